@@ -1,0 +1,249 @@
+//! Request and response bodies of the labelling API, v1 (`/api/v1/...`).
+//!
+//! Each type names the endpoint that sends or receives it. Ids are integers; times are
+//! RFC 3339 strings in UTC. Optional request fields may be left out.
+
+use serde::{Deserialize, Serialize};
+
+use crate::clip::Clip;
+use crate::preference::{Choice, Counts};
+
+/// The most labels a query may ask for.
+pub const MAX_LABELS_REQUIRED: u8 = 9;
+
+/// `POST /api/v1/labellers` (admin).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct NewLabeller {
+    /// A display name, 1–64 characters.
+    pub name: String,
+}
+
+/// `POST /api/v1/labellers` → 201. The token is shown only here; the server keeps its hash.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct CreatedLabeller {
+    pub id: i64,
+    pub name: String,
+    /// The labeller's bearer token.
+    pub token: String,
+}
+
+/// `POST /api/v1/runs` (admin).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct NewRun {
+    /// A display name, 1–100 characters.
+    pub name: String,
+    /// The Gymnasium id every clip of this run must name.
+    pub env: String,
+    /// Any JSON the trainer wants to keep with the run (its configuration).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<Object>))]
+    pub config: Option<serde_json::Value>,
+}
+
+/// A run as `POST /api/v1/runs` (201) and `GET /api/v1/runs` return it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Run {
+    pub id: i64,
+    pub name: String,
+    pub env: String,
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<Object>))]
+    pub config: Option<serde_json::Value>,
+    pub created_at: String,
+    pub counts: QueryCounts,
+}
+
+/// Where a run's queries stand. Every query is in exactly one of the four states.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct QueryCounts {
+    /// Still needs labels and nobody holds a live lease on it.
+    pub pending: u64,
+    /// Still needs labels and at least one labeller holds a live lease on it.
+    pub leased: u64,
+    /// Has all its labels and a μ.
+    pub complete: u64,
+    /// Has all its labels, all incomparable: no μ.
+    pub discarded: u64,
+}
+
+/// `GET /api/v1/runs` (admin).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct RunList {
+    pub runs: Vec<Run>,
+}
+
+/// One query pair in `POST /api/v1/runs/{run_id}/queries`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct NewQuery {
+    /// Chosen by the trainer, unique within the run (1–128 characters). Posting the same
+    /// `client_id` again creates nothing and returns the id of the first post.
+    pub client_id: String,
+    /// σ¹
+    pub left: Clip,
+    /// σ²
+    pub right: Clip,
+    /// How many different labellers must answer, 1–9; default 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub labels_required: Option<u8>,
+    /// Higher goes first; default 0. Ties go oldest first.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub priority: Option<f64>,
+}
+
+/// `POST /api/v1/runs/{run_id}/queries` (admin).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct NewQueries {
+    pub queries: Vec<NewQuery>,
+}
+
+/// `POST /api/v1/runs/{run_id}/queries` → 201 (200 if every query already existed): the query
+/// ids in the order of the request.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct QueryIds {
+    pub ids: Vec<i64>,
+}
+
+/// `GET /api/v1/queries/next` (labeller) → 200. The query is leased to the caller until
+/// `lease_expires_at`; asking again before then returns the same query with a fresh lease.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct NextQuery {
+    pub query_id: i64,
+    pub run_id: i64,
+    pub left: Clip,
+    pub right: Clip,
+    pub lease_expires_at: String,
+}
+
+/// `POST /api/v1/queries/{id}/answer` (labeller).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Answer {
+    pub choice: Choice,
+}
+
+/// `POST /api/v1/queries/{id}/answer` → 201 (stored) or 200 (the same answer was already stored).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct AnswerReceipt {
+    pub query_id: i64,
+    pub choice: Choice,
+    /// Whether this query now has all the labels it asked for.
+    pub complete: bool,
+}
+
+/// One answered query in `GET /api/v1/runs/{run_id}/preferences`: the triple (σ¹, σ², μ) of the
+/// seed's §2.2.1, with the clips named by the trainer's `client_id`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Preference {
+    pub query_id: i64,
+    pub client_id: String,
+    /// [μ_left, μ_right], or `null` when every label was incomparable (discard the pair).
+    pub mu: Option<[f64; 2]>,
+    pub counts: Counts,
+}
+
+/// `GET /api/v1/runs/{run_id}/preferences?after=<cursor>&limit=<n>` (admin): complete queries
+/// in completion order. Pass `next_cursor` back as `after` to get only what completed since;
+/// it equals `after` when nothing did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct PreferencesPage {
+    pub preferences: Vec<Preference>,
+    pub next_cursor: i64,
+}
+
+/// `GET /api/v1/runs/{run_id}/stats` (admin).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct RunStats {
+    pub run_id: i64,
+    pub counts: QueryCounts,
+    /// Every labeller who answered at least one of this run's queries.
+    pub labellers: Vec<LabellerStats>,
+}
+
+/// One labeller's work on one run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct LabellerStats {
+    pub labeller_id: i64,
+    pub name: String,
+    pub answers: u64,
+    /// Median seconds from lease to answer.
+    pub median_answer_seconds: Option<f64>,
+    /// On complete multi-label queries with a strict majority choice: how often this labeller
+    /// chose it. `None` when there is no such query.
+    pub agreement: Option<f64>,
+    /// How many queries `agreement` was computed over.
+    pub agreement_queries: u64,
+}
+
+/// Every 4xx and 5xx response: `{"error": {"code": "...", "message": "..."}}`.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct ErrorBody {
+    pub error: ErrorDetail,
+}
+
+/// A stable machine-readable `code` (e.g. `invalid_clip`, `not_found`) and a human message.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct ErrorDetail {
+    pub code: String,
+    pub message: String,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn optional_query_fields_may_be_left_out() {
+        let clip = r#"{"env":"Pendulum-v1","fps":30,"observations":[[0],[0]],"actions":[[0]]}"#;
+        let json = format!(r#"{{"queries":[{{"client_id":"a","left":{clip},"right":{clip}}}]}}"#);
+        let body: NewQueries = serde_json::from_str(&json).expect("parses");
+        assert_eq!(body.queries[0].labels_required, None);
+        assert_eq!(body.queries[0].priority, None);
+    }
+
+    #[test]
+    fn a_discarded_preference_has_null_mu() {
+        let pref = Preference {
+            query_id: 1,
+            client_id: "c".into(),
+            mu: None,
+            counts: Counts {
+                incomparable: 2,
+                ..Counts::default()
+            },
+        };
+        let json = serde_json::to_value(&pref).expect("serialises");
+        assert_eq!(json["mu"], serde_json::Value::Null);
+        assert_eq!(json["counts"]["incomparable"], 2);
+    }
+
+    #[test]
+    fn the_error_shape() {
+        let body = ErrorBody {
+            error: ErrorDetail {
+                code: "not_found".into(),
+                message: "no such run".into(),
+            },
+        };
+        let json = serde_json::to_string(&body).expect("serialises");
+        assert_eq!(
+            json,
+            r#"{"error":{"code":"not_found","message":"no such run"}}"#
+        );
+    }
+}

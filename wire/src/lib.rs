@@ -1,0 +1,26 @@
+//! The labelling service's wire format, defined once and shared by the server, the trainer's
+//! HTTP client and the label bot.
+//!
+//! A trainer posts pairs of [`Clip`]s as [`NewQueries`]; a labeller fetches a [`NextQuery`] and
+//! posts an [`Answer`] (a [`Choice`]); the trainer polls a [`PreferencesPage`] whose entries
+//! carry μ, aggregated from the labels by [`Counts::mu`] with the seed's table (§2.2.1).
+//!
+//! Modules:
+//! - [`clip`]: the [`Clip`] and its validation ([`Clip::validate`], [`KNOWN_ENVS`]).
+//! - [`preference`]: [`Choice`], [`Counts`] and the μ table.
+//! - [`api`]: every request and response body of `/api/v1`, and the [`ErrorBody`].
+//!
+//! The crate depends on serde and serde_json only; the `openapi` feature (used by the server)
+//! adds `utoipa::ToSchema` derives.
+
+pub mod api;
+pub mod clip;
+pub mod preference;
+
+pub use api::{
+    Answer, AnswerReceipt, CreatedLabeller, ErrorBody, ErrorDetail, LabellerStats,
+    MAX_LABELS_REQUIRED, NewLabeller, NewQueries, NewQuery, NewRun, NextQuery, Preference,
+    PreferencesPage, QueryCounts, QueryIds, Run, RunList, RunStats,
+};
+pub use clip::{Clip, ClipError, KNOWN_ENVS, MAX_FPS, MAX_STEPS, is_known_env};
+pub use preference::{Choice, Counts};
