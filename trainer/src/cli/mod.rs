@@ -1,0 +1,65 @@
+//! The `trainer` command line: `train`, `eval`, `replay`, `bench`.
+
+pub mod bench;
+pub mod replay;
+pub mod train;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use std::io::Read;
+use std::path::PathBuf;
+
+/// Reinforcement learning from human preferences: PPO on Gymnasium-exact environments.
+#[derive(Parser, Debug)]
+#[command(name = "trainer", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Train a policy (PPO) and write a run folder with config, metrics and checkpoints.
+    Train(Box<train::TrainArgs>),
+    /// Evaluate a checkpoint deterministically on the true reward; the last stdout line is JSON.
+    Eval(EvalArgs),
+    /// Step an environment from a given state through given actions (JSON on stdin and stdout).
+    Replay,
+    /// Print speed figures: env steps/s, policy inference, PPO update, a short run.
+    Bench(bench::BenchArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct EvalArgs {
+    /// A checkpoint file, or a run folder (its final `agent.safetensors` is used).
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// Episodes to average over.
+    #[arg(long, default_value_t = 100)]
+    pub episodes: usize,
+    /// Seed of the first episode's reset (episode k uses seed + k).
+    #[arg(long, default_value_t = 10_000)]
+    pub seed: u64,
+}
+
+/// Runs the parsed command.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Train(args) => train::run(&args),
+        Command::Eval(args) => {
+            let path = train::resolve_checkpoint(&args.checkpoint)?;
+            let (agent, _) = crate::ppo::Agent::load(&path)?;
+            let result = crate::ppo::evaluate(&agent, args.episodes, args.seed)?;
+            println!("{}", serde_json::to_string(&result)?);
+            Ok(())
+        }
+        Command::Replay => {
+            let mut text = String::new();
+            std::io::stdin().read_to_string(&mut text)?;
+            let out = replay::replay(&replay::parse_input(&text)?)?;
+            println!("{}", serde_json::to_string(&out)?);
+            Ok(())
+        }
+        Command::Bench(args) => bench::run(&args),
+    }
+}

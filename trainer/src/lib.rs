@@ -1,0 +1,16 @@
+//! # trainer — reinforcement learning from human preferences
+//!
+//! The learning half of the project (Christiano et al. 2017, following the seed replication
+//! report): environments with Gymnasium's exact dynamics, a small fast neural-net module, and
+//! PPO in the shape of CleanRL's `ppo_continuous_action`.
+//!
+//! - [`env`]: the environment interface (Gymnasium's reset/step semantics), the ports of
+//!   Pendulum-v1 and MountainCarContinuous-v0, `make` by id, and the vectorised runner.
+//! - [`nn`]: dense layers, tanh MLPs, the Gaussian policy head, Adam, safetensors checkpoints.
+//! - [`ppo`]: the PPO config, agent, rollout and update, evaluation and checkpoints.
+//! - [`cli`]: the `trainer` binary's subcommands (`train`, `eval`, `replay`, `bench`).
+
+pub mod cli;
+pub mod env;
+pub mod nn;
+pub mod ppo;

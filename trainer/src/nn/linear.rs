@@ -1,0 +1,76 @@
+//! A dense layer `y = x·W + b`, with its hand-written backward pass.
+//!
+//! `W` is stored row-major as `(in_dim, out_dim)`, so a batch `x` of shape `(B, in_dim)`
+//! multiplies it directly. From a batch of ~8 rows up the product goes through sgemm; a single
+//! row (the policy acting in one env) uses a plain vector × matrix loop, which is ~9× faster
+//! than sgemm's packing at that size (shared/MEASURED.md).
+
+use super::gemm::{MatRef, gemm};
+use super::init::orthogonal;
+use rand::Rng;
+
+/// Below this batch size the forward pass uses the plain loop instead of sgemm.
+const SMALL_BATCH: usize = 8;
+
+/// A dense layer. The same struct holds a layer's gradients (see [`Linear::zeros_like`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Linear {
+    /// `(in_dim, out_dim)`, row-major.
+    pub weight: Vec<f32>,
+    /// `(out_dim,)`.
+    pub bias: Vec<f32>,
+    pub in_dim: usize,
+    pub out_dim: usize,
+}
+
+impl Linear {
+    /// Orthogonal weights scaled by `gain`, zero bias (CleanRL's `layer_init`).
+    pub fn new<R: Rng + ?Sized>(in_dim: usize, out_dim: usize, gain: f32, rng: &mut R) -> Self {
+        Self { weight: orthogonal(in_dim, out_dim, gain, rng), bias: vec![0.0; out_dim], in_dim, out_dim }
+    }
+
+    /// A layer of the same shape holding zeros: the gradient accumulator.
+    pub fn zeros_like(&self) -> Self {
+        Self {
+            weight: vec![0.0; self.weight.len()],
+            bias: vec![0.0; self.bias.len()],
+            in_dim: self.in_dim,
+            out_dim: self.out_dim,
+        }
+    }
+
+    /// `y = x·W + b` for `batch` rows; `x: (B, in)`, `y: (B, out)`.
+    pub fn forward(&self, x: &[f32], batch: usize, y: &mut [f32]) {
+        let (i, o) = (self.in_dim, self.out_dim);
+        debug_assert_eq!(x.len(), batch * i);
+        debug_assert_eq!(y.len(), batch * o);
+        for row in y.chunks_exact_mut(o) {
+            row.copy_from_slice(&self.bias);
+        }
+        if batch < SMALL_BATCH {
+            for (xr, yr) in x.chunks_exact(i).zip(y.chunks_exact_mut(o)) {
+                for (&xv, wr) in xr.iter().zip(self.weight.chunks_exact(o)) {
+                    for (yv, &wv) in yr.iter_mut().zip(wr) {
+                        *yv = xv.mul_add(wv, *yv);
+                    }
+                }
+            }
+        } else {
+            gemm(1.0, MatRef::new(x, batch, i), MatRef::new(&self.weight, i, o), 1.0, y);
+        }
+    }
+
+    /// Accumulates `dW += xᵀ·dy`, `db += Σ dy` into `grad`, and writes `dx = dy·Wᵀ` if asked.
+    pub fn backward(&self, x: &[f32], dy: &[f32], batch: usize, grad: &mut Linear, dx: Option<&mut [f32]>) {
+        let (i, o) = (self.in_dim, self.out_dim);
+        gemm(1.0, MatRef::new(x, batch, i).t(), MatRef::new(dy, batch, o), 1.0, &mut grad.weight);
+        for row in dy.chunks_exact(o) {
+            for (g, &d) in grad.bias.iter_mut().zip(row) {
+                *g += d;
+            }
+        }
+        if let Some(dx) = dx {
+            gemm(1.0, MatRef::new(dy, batch, o), MatRef::new(&self.weight, i, o).t(), 0.0, dx);
+        }
+    }
+}

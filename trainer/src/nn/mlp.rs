@@ -1,0 +1,183 @@
+//! A multi-layer perceptron with `tanh` between layers and a linear output, the network shape
+//! of the policy, the value function and the reward predictor.
+
+use super::linear::Linear;
+use super::tanh::{tanh, tanh_inplace};
+use rand::Rng;
+
+/// Layers `sizes[0] → sizes[1] → … → sizes[n]`, `tanh` after every layer but the last.
+/// The same struct holds an MLP's gradients (see [`Mlp::zeros_like`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mlp {
+    pub layers: Vec<Linear>,
+}
+
+/// What a training forward pass keeps for the backward pass, reused across calls.
+#[derive(Clone, Debug, Default)]
+pub struct MlpCache {
+    batch: usize,
+    /// `acts[0]` is the input, `acts[l + 1]` the output of layer `l` (after `tanh` if hidden).
+    acts: Vec<Vec<f32>>,
+    /// Gradient w.r.t. each layer's output, `(B, sizes[l + 1])`.
+    grads: Vec<Vec<f32>>,
+}
+
+impl Mlp {
+    /// Orthogonal init: `hidden_gain` for hidden layers (CleanRL: √2), `out_gain` for the last.
+    pub fn new<R: Rng + ?Sized>(sizes: &[usize], hidden_gain: f32, out_gain: f32, rng: &mut R) -> Self {
+        assert!(sizes.len() >= 2, "an MLP needs an input and an output size");
+        let n = sizes.len() - 1;
+        let layers = (0..n)
+            .map(|l| {
+                let gain = if l + 1 == n { out_gain } else { hidden_gain };
+                Linear::new(sizes[l], sizes[l + 1], gain, rng)
+            })
+            .collect();
+        Self { layers }
+    }
+
+    pub fn in_dim(&self) -> usize {
+        self.layers[0].in_dim
+    }
+
+    pub fn out_dim(&self) -> usize {
+        self.layers[self.layers.len() - 1].out_dim
+    }
+
+    /// Same shapes, all zeros: the gradient accumulator.
+    pub fn zeros_like(&self) -> Self {
+        Self { layers: self.layers.iter().map(Linear::zeros_like).collect() }
+    }
+
+    /// Sets every parameter to zero (used on gradient accumulators).
+    pub fn zero(&mut self) {
+        for p in self.params_mut() {
+            p.fill(0.0);
+        }
+    }
+
+    /// Inference: `(B, in) → (B, out)`, keeping nothing for a backward pass.
+    pub fn forward(&self, x: &[f32], batch: usize) -> Vec<f32> {
+        let mut cur = x.to_vec();
+        let last = self.layers.len() - 1;
+        for (l, layer) in self.layers.iter().enumerate() {
+            let mut next = vec![0.0; batch * layer.out_dim];
+            layer.forward(&cur, batch, &mut next);
+            if l != last {
+                tanh_inplace(&mut next);
+            }
+            cur = next;
+        }
+        cur
+    }
+
+    /// Single-sample inference without allocation beyond two small stack-like buffers.
+    pub fn forward_one(&self, x: &[f32], out: &mut [f32]) {
+        // Hidden widths are small; two reusable buffers hold the ping-pong activations.
+        let mut a = x.to_vec();
+        let mut b = Vec::new();
+        let last = self.layers.len() - 1;
+        for (l, layer) in self.layers.iter().enumerate() {
+            b.clear();
+            b.extend_from_slice(&layer.bias);
+            for (&xv, wr) in a.iter().zip(layer.weight.chunks_exact(layer.out_dim)) {
+                for (yv, &wv) in b.iter_mut().zip(wr) {
+                    *yv = xv.mul_add(wv, *yv);
+                }
+            }
+            if l != last {
+                for v in &mut b {
+                    *v = tanh(*v);
+                }
+            }
+            std::mem::swap(&mut a, &mut b);
+        }
+        out.copy_from_slice(&a);
+    }
+
+    /// Training forward pass: `(B, in) → (B, out)`, remembering activations in `cache`.
+    pub fn forward_cached<'c>(&self, x: &[f32], batch: usize, cache: &'c mut MlpCache) -> &'c [f32] {
+        let n = self.layers.len();
+        cache.batch = batch;
+        cache.acts.resize_with(n + 1, Vec::new);
+        cache.grads.resize_with(n, Vec::new);
+        cache.acts[0].clear();
+        cache.acts[0].extend_from_slice(x);
+        for (l, layer) in self.layers.iter().enumerate() {
+            let (done, rest) = cache.acts.split_at_mut(l + 1);
+            let out = &mut rest[0];
+            out.resize(batch * layer.out_dim, 0.0);
+            layer.forward(&done[l], batch, out);
+            if l + 1 != n {
+                tanh_inplace(out);
+            }
+        }
+        &cache.acts[n]
+    }
+
+    /// Backward pass of the last [`Mlp::forward_cached`]: accumulates parameter gradients into
+    /// `grads` given `dy = ∂loss/∂output (B, out)`, and writes `∂loss/∂input` into `dx` if asked.
+    pub fn backward(&self, cache: &mut MlpCache, dy: &[f32], grads: &mut Mlp, dx: Option<&mut [f32]>) {
+        let n = self.layers.len();
+        let batch = cache.batch;
+        cache.grads[n - 1].clear();
+        cache.grads[n - 1].extend_from_slice(dy);
+        let mut dx = dx;
+        for l in (0..n).rev() {
+            let layer = &self.layers[l];
+            if l + 1 != n {
+                // Through tanh: dz = dy · (1 − y²).
+                let y = &cache.acts[l + 1];
+                for (g, &yv) in cache.grads[l].iter_mut().zip(y) {
+                    *g *= 1.0 - yv * yv;
+                }
+            }
+            let (lower, upper) = cache.grads.split_at_mut(l);
+            let dz = &upper[0];
+            if l > 0 {
+                let d_in = &mut lower[l - 1];
+                d_in.resize(batch * layer.in_dim, 0.0);
+                layer.backward(&cache.acts[l], dz, batch, &mut grads.layers[l], Some(d_in));
+            } else {
+                layer.backward(&cache.acts[0], dz, batch, &mut grads.layers[0], dx.take());
+            }
+        }
+    }
+
+    /// Parameter slices in a fixed order (layer by layer: weight, bias).
+    pub fn params(&self) -> Vec<&[f32]> {
+        self.layers.iter().flat_map(|l| [l.weight.as_slice(), l.bias.as_slice()]).collect()
+    }
+
+    pub fn params_mut(&mut self) -> Vec<&mut [f32]> {
+        self.layers.iter_mut().flat_map(|l| [l.weight.as_mut_slice(), l.bias.as_mut_slice()]).collect()
+    }
+
+    /// Named tensors for checkpoints: `{prefix}.{l}.weight` `(in, out)` and `{prefix}.{l}.bias`.
+    pub fn named(&self, prefix: &str) -> Vec<(String, Vec<usize>, &[f32])> {
+        self.layers
+            .iter()
+            .enumerate()
+            .flat_map(|(l, layer)| {
+                [
+                    (format!("{prefix}.{l}.weight"), vec![layer.in_dim, layer.out_dim], layer.weight.as_slice()),
+                    (format!("{prefix}.{l}.bias"), vec![layer.out_dim], layer.bias.as_slice()),
+                ]
+            })
+            .collect()
+    }
+
+    pub fn named_mut(&mut self, prefix: &str) -> Vec<(String, Vec<usize>, &mut [f32])> {
+        self.layers
+            .iter_mut()
+            .enumerate()
+            .flat_map(|(l, layer)| {
+                let shape = vec![layer.in_dim, layer.out_dim];
+                [
+                    (format!("{prefix}.{l}.weight"), shape, layer.weight.as_mut_slice()),
+                    (format!("{prefix}.{l}.bias"), vec![layer.out_dim], layer.bias.as_mut_slice()),
+                ]
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,118 @@
+//! PPO's hyperparameters, in one documented place. The doc line of each field is also its
+//! `--help` text. Defaults are CleanRL's `ppo_continuous_action` except where a comment says
+//! why Pendulum-v1 wants otherwise (rl-zoo's tuned Pendulum settings: 4 envs × 1024 steps,
+//! γ 0.9, λ 0.95, 10 epochs, lr 1e-3).
+
+use serde::{Deserialize, Serialize};
+
+#[derive(clap::Args, Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PpoConfig {
+    /// Parallel environment copies in a rollout.
+    #[arg(long, default_value_t = 4)]
+    pub num_envs: usize,
+    /// Steps per environment copy in a rollout (the batch is num_envs × num_steps).
+    #[arg(long, default_value_t = 1024)]
+    pub num_steps: usize,
+    /// Adam learning rate (annealed linearly to 0 unless --no-anneal-lr).
+    #[arg(long, default_value_t = 1e-3)] // rl-zoo Pendulum; CleanRL 3e-4
+    pub learning_rate: f32,
+    /// Keep the learning rate constant instead of annealing it to 0.
+    #[arg(long)]
+    pub no_anneal_lr: bool,
+    /// Discount factor γ.
+    #[arg(long, default_value_t = 0.9)] // Pendulum's cost is immediate; CleanRL 0.99
+    pub gamma: f64,
+    /// GAE λ.
+    #[arg(long, default_value_t = 0.95)]
+    pub gae_lambda: f64,
+    /// Samples per minibatch.
+    #[arg(long, default_value_t = 64)]
+    pub minibatch_size: usize,
+    /// Passes over the batch per update.
+    #[arg(long, default_value_t = 10)]
+    pub update_epochs: usize,
+    /// Don't normalise advantages within each minibatch.
+    #[arg(long)]
+    pub no_norm_adv: bool,
+    /// PPO's clipping ε for the probability ratio.
+    #[arg(long, default_value_t = 0.2)]
+    pub clip_coef: f64,
+    /// Don't clip the value loss around the old values (CleanRL clips it).
+    #[arg(long)]
+    pub no_clip_vloss: bool,
+    /// Entropy bonus coefficient (the seed's key finding: 0.01–0.1 for RLHF).
+    #[arg(long, default_value_t = 0.0)]
+    pub ent_coef: f64,
+    /// Value-loss coefficient.
+    #[arg(long, default_value_t = 0.5)]
+    pub vf_coef: f64,
+    /// Global gradient-norm clip.
+    #[arg(long, default_value_t = 0.5)]
+    pub max_grad_norm: f32,
+    /// Stop an update's epochs early when the approximate KL exceeds this (0 = never).
+    #[arg(long, default_value_t = 0.0)]
+    pub target_kl: f64,
+    /// Hidden layer width of the policy and value MLPs (two hidden layers).
+    #[arg(long, default_value_t = 64)]
+    pub hidden: usize,
+    /// Initial log standard deviation of the Gaussian policy.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub init_log_std: f32,
+    /// Don't normalise observations with running statistics (CleanRL normalises and clips ±10).
+    #[arg(long)]
+    pub no_norm_obs: bool,
+    /// Scale rewards by the running std of the discounted return (Gymnasium's NormalizeReward).
+    #[arg(long)]
+    pub norm_reward: bool,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        Self {
+            num_envs: 4,
+            num_steps: 1024,
+            learning_rate: 1e-3,
+            no_anneal_lr: false,
+            gamma: 0.9,
+            gae_lambda: 0.95,
+            minibatch_size: 64,
+            update_epochs: 10,
+            no_norm_adv: false,
+            clip_coef: 0.2,
+            no_clip_vloss: false,
+            ent_coef: 0.0,
+            vf_coef: 0.5,
+            max_grad_norm: 0.5,
+            target_kl: 0.0,
+            hidden: 64,
+            init_log_std: 0.0,
+            no_norm_obs: false,
+            norm_reward: false,
+        }
+    }
+}
+
+impl PpoConfig {
+    /// Samples per rollout.
+    pub fn batch_size(&self) -> usize {
+        self.num_envs * self.num_steps
+    }
+
+    /// Checks the values make sense, naming the flag that doesn't.
+    pub fn validate(&self) -> Result<(), String> {
+        let checks: [(bool, &str); 8] = [
+            (self.num_envs >= 1, "--num-envs must be at least 1"),
+            (self.num_steps >= 1, "--num-steps must be at least 1"),
+            (self.minibatch_size >= 2, "--minibatch-size must be at least 2"),
+            (self.minibatch_size <= self.batch_size(), "--minibatch-size must not exceed num_envs × num_steps"),
+            (self.learning_rate > 0.0 && self.learning_rate.is_finite(), "--learning-rate must be positive"),
+            ((0.0..=1.0).contains(&self.gamma), "--gamma must be in [0, 1]"),
+            ((0.0..=1.0).contains(&self.gae_lambda), "--gae-lambda must be in [0, 1]"),
+            (self.hidden >= 1, "--hidden must be at least 1"),
+        ];
+        match checks.iter().find(|(ok, _)| !ok) {
+            Some((_, msg)) => Err(msg.to_string()),
+            None => Ok(()),
+        }
+    }
+}

@@ -1,0 +1,19 @@
+//! PPO, in the shape of CleanRL's `ppo_continuous_action`.
+//!
+//! - [`config`]: every hyperparameter, documented, with its default (also the CLI flags).
+//! - [`agent`]: the Gaussian policy and value networks, and their checkpoints.
+//! - [`normalize`]: running observation normalisation and reward scaling.
+//! - [`ppo`]: rollout, GAE, and the clipped-objective update ([`Ppo::iterate`]).
+//! - [`eval`]: deterministic evaluation on the true reward.
+
+pub mod agent;
+pub mod config;
+pub mod eval;
+pub mod normalize;
+#[allow(clippy::module_inception)]
+pub mod ppo;
+
+pub use agent::Agent;
+pub use config::PpoConfig;
+pub use eval::{EvalResult, evaluate};
+pub use ppo::{Ppo, UpdateMetrics};

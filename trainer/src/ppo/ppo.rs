@@ -1,0 +1,422 @@
+//! Proximal Policy Optimization (Schulman et al. 2017) for continuous actions, following
+//! CleanRL's `ppo_continuous_action.py` step for step: rollout without gradients → bootstrap and
+//! GAE(λ) backwards → flatten → epochs of shuffled minibatches (ratio, approx-KL, clip fraction,
+//! normalised advantages, clipped policy and value losses, entropy bonus, global grad-norm clip)
+//! → early stop on target KL → explained variance → log.
+//!
+//! One deviation in form, not in effect: the loop body is [`Ppo::iterate`], one rollout and one
+//! update, so a caller (the `train` command, the RLHF loop) owns the outer loop, logging,
+//! evaluation and checkpoints. PPO knows nothing of preferences: it learns from whatever
+//! rewards its [`VecEnv`] returns.
+
+use super::agent::Agent;
+use super::config::PpoConfig;
+use super::normalize::RewardScaler;
+use crate::env::VecEnv;
+use crate::nn::gaussian::{log_prob, log_prob_backward};
+use crate::nn::{Adam, Mlp, MlpCache, clip_grad_norm};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use std::time::{Duration, Instant};
+
+/// What one [`Ppo::iterate`] did, with CleanRL's metric names in [`UpdateMetrics::named`].
+#[derive(Clone, Debug, Default)]
+pub struct UpdateMetrics {
+    pub global_step: usize,
+    pub update: usize,
+    pub learning_rate: f64,
+    /// Returns and lengths of the (true-reward or wrapped-reward) episodes finished in the rollout.
+    pub episode_returns: Vec<f64>,
+    pub episode_lengths: Vec<usize>,
+    pub value_loss: f64,
+    pub policy_loss: f64,
+    pub entropy: f64,
+    pub old_approx_kl: f64,
+    pub approx_kl: f64,
+    pub clipfrac: f64,
+    pub explained_variance: f64,
+    /// Epochs actually run (fewer than configured if target-KL stopped them).
+    pub epochs: usize,
+    /// Wall time of the rollout's env stepping, the policy's inference, and the update.
+    pub time_env: Duration,
+    pub time_policy: Duration,
+    pub time_update: Duration,
+}
+
+impl UpdateMetrics {
+    /// The metrics under CleanRL's names.
+    pub fn named(&self) -> Vec<(&'static str, f64)> {
+        let mut m = vec![
+            ("global_step", self.global_step as f64),
+            ("charts/learning_rate", self.learning_rate),
+            ("losses/value_loss", self.value_loss),
+            ("losses/policy_loss", self.policy_loss),
+            ("losses/entropy", self.entropy),
+            ("losses/old_approx_kl", self.old_approx_kl),
+            ("losses/approx_kl", self.approx_kl),
+            ("losses/clipfrac", self.clipfrac),
+            ("losses/explained_variance", self.explained_variance),
+        ];
+        if !self.episode_returns.is_empty() {
+            let n = self.episode_returns.len() as f64;
+            m.push(("charts/episodic_return", self.episode_returns.iter().sum::<f64>() / n));
+            m.push(("charts/episodic_length", self.episode_lengths.iter().sum::<usize>() as f64 / n));
+        }
+        m
+    }
+}
+
+/// PPO's state between iterations: the agent, its optimiser, the generator, the counters.
+pub struct Ppo {
+    pub cfg: PpoConfig,
+    pub agent: Agent,
+    pub optimizer: Adam,
+    pub rng: ChaCha8Rng,
+    pub global_step: usize,
+    pub update: usize,
+    pub num_updates: usize,
+    reward_scaler: Option<RewardScaler>,
+    buf: Buffers,
+}
+
+/// Rollout storage `(T, N, …)` flattened, and reusable minibatch scratch.
+#[derive(Default)]
+struct Buffers {
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    logprobs: Vec<f64>,
+    rewards: Vec<f64>,
+    values: Vec<f64>,
+    /// V of the state after each step: 0 after termination, V(final obs) after truncation.
+    next_values: Vec<f64>,
+    /// 1 where the episode continues past the step, 0 where it ended.
+    continues: Vec<f64>,
+    advantages: Vec<f64>,
+    returns: Vec<f64>,
+    actor_cache: MlpCache,
+    critic_cache: MlpCache,
+}
+
+impl Ppo {
+    /// A fresh agent for `envs`' spec, everything drawn from `seed`.
+    pub fn new(cfg: PpoConfig, env_id: &str, obs_dim: usize, act_dim: usize, seed: u64, total_steps: usize) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut agent = Agent::new(env_id, obs_dim, act_dim, cfg.hidden, !cfg.no_norm_obs, &mut rng);
+        agent.actor.log_std.fill(cfg.init_log_std);
+        let lens: Vec<usize> = agent.params().iter().map(|p| p.len()).collect();
+        let optimizer = Adam::new(&lens, cfg.learning_rate, 1e-5); // CleanRL: eps=1e-5
+        let num_updates = total_steps.div_ceil(cfg.batch_size()).max(1);
+        let reward_scaler = cfg.norm_reward.then(|| RewardScaler::new(cfg.num_envs, cfg.gamma));
+        Self { cfg, agent, optimizer, rng, global_step: 0, update: 0, num_updates, reward_scaler, buf: Buffers::default() }
+    }
+
+    /// One rollout of `num_steps` in every env copy, then one PPO update.
+    pub fn iterate(&mut self, envs: &mut VecEnv) -> UpdateMetrics {
+        let cfg = self.cfg.clone();
+        let (n, t_max) = (cfg.num_envs, cfg.num_steps);
+        let (obs_dim, act_dim) = (envs.spec().obs_dim, envs.spec().act_dim);
+        assert_eq!(envs.num_envs(), n, "VecEnv has a different number of copies than --num-envs");
+        let batch = n * t_max;
+        self.update += 1;
+        let mut m = UpdateMetrics { update: self.update, ..Default::default() };
+
+        // Annealing the learning rate: linearly from lr to 0 over the run.
+        let lr = if cfg.no_anneal_lr {
+            cfg.learning_rate as f64
+        } else {
+            let frac = 1.0 - (self.update - 1) as f64 / self.num_updates as f64;
+            frac.max(0.0) * cfg.learning_rate as f64
+        };
+        self.optimizer.lr = lr as f32;
+        m.learning_rate = lr;
+
+        // ---- Rollout: act in the envs without gradients.
+        let b = &mut self.buf;
+        b.obs.resize(batch * obs_dim, 0.0); // (T, N, obs_dim)
+        b.actions.resize(batch * act_dim, 0.0); // (T, N, act_dim)
+        for v in [&mut b.logprobs, &mut b.rewards, &mut b.values, &mut b.next_values, &mut b.continues] {
+            v.resize(batch, 0.0); // (T, N)
+        }
+        let mut raw = envs.obs().to_vec();
+        let mut env_action = vec![0.0f32; n * act_dim];
+        for t in 0..t_max {
+            let tp = Instant::now();
+            self.global_step += n;
+            if let Some(rms) = &mut self.agent.obs_rms {
+                rms.update(&raw);
+            }
+            let mut obs = raw.clone();
+            self.agent.normalize(&mut obs); // (N, obs_dim)
+            let mu = self.agent.actor.mean.forward(&obs, n); // (N, act_dim)
+            let v = self.agent.critic.forward(&obs, n); // (N, 1)
+            let rows = t * n..(t + 1) * n;
+            let act = &mut b.actions[rows.start * act_dim..rows.end * act_dim];
+            self.agent.actor.sample(&mu, &mut self.rng, act);
+            for i in 0..n {
+                let a = &act[i * act_dim..(i + 1) * act_dim];
+                b.logprobs[t * n + i] = log_prob(&mu[i * act_dim..(i + 1) * act_dim], &self.agent.actor.log_std, a);
+                b.values[t * n + i] = v[i] as f64;
+            }
+            b.obs[rows.start * obs_dim..rows.end * obs_dim].copy_from_slice(&obs);
+            // The env sees the action clipped to its space (Gymnasium's ClipAction); the
+            // buffer keeps the sampled one, whose log-probability PPO uses.
+            env_action.copy_from_slice(act);
+            for row in env_action.chunks_exact_mut(act_dim) {
+                envs.spec().clip_action(row);
+            }
+            m.time_policy += tp.elapsed();
+
+            let te = Instant::now();
+            let mut step = envs.step(&env_action);
+            m.time_env += te.elapsed();
+
+            let tp = Instant::now();
+            let done: Vec<bool> = step.terminated.iter().zip(&step.truncated).map(|(a, b)| *a || *b).collect();
+            if let Some(s) = &mut self.reward_scaler {
+                s.scale(&mut step.rewards, &done);
+            }
+            for i in 0..n {
+                b.rewards[t * n + i] = step.rewards[i];
+                b.continues[t * n + i] = if done[i] { 0.0 } else { 1.0 };
+                // Bootstrap on truncation from V(final obs), never after termination.
+                b.next_values[t * n + i] = match (&step.final_obs[i], step.terminated[i]) {
+                    (_, true) => 0.0,
+                    (Some(fin), false) => {
+                        let mut o = fin.clone();
+                        self.agent.normalize(&mut o);
+                        self.agent.critic.forward(&o, 1)[0] as f64
+                    }
+                    (None, false) => f64::NAN, // filled below from the next state's value
+                };
+            }
+            for e in &step.episodes {
+                m.episode_returns.push(e.ret);
+                m.episode_lengths.push(e.length);
+            }
+            raw = step.obs;
+            m.time_policy += tp.elapsed();
+        }
+        m.global_step = self.global_step;
+
+        // ---- Bootstrap value if not done, then GAE(λ) backwards.
+        let tu = Instant::now();
+        let mut last = raw.clone();
+        self.agent.normalize(&mut last);
+        let last_v = self.agent.critic.forward(&last, n);
+        for t in 0..t_max {
+            for i in 0..n {
+                let k = t * n + i;
+                if b.next_values[k].is_nan() {
+                    b.next_values[k] = if t + 1 < t_max { b.values[k + n] } else { last_v[i] as f64 };
+                }
+            }
+        }
+        b.advantages.resize(batch, 0.0);
+        b.returns.resize(batch, 0.0);
+        let mut lastgaelam = vec![0.0f64; n];
+        for t in (0..t_max).rev() {
+            for i in 0..n {
+                let k = t * n + i;
+                let delta = b.rewards[k] + cfg.gamma * b.next_values[k] - b.values[k];
+                lastgaelam[i] = delta + cfg.gamma * cfg.gae_lambda * b.continues[k] * lastgaelam[i];
+                b.advantages[k] = lastgaelam[i];
+                b.returns[k] = b.advantages[k] + b.values[k];
+            }
+        }
+
+        // ---- Optimizing the policy and value network over shuffled minibatches.
+        let mb = cfg.minibatch_size;
+        let mut inds: Vec<usize> = (0..batch).collect();
+        let mut grads_actor = self.agent.actor.mean.zeros_like();
+        let mut grads_critic = self.agent.critic.zeros_like();
+        let mut mb_obs = vec![0.0f32; mb * obs_dim];
+        let mut mb_act = vec![0.0f32; mb * act_dim];
+        let (mut n_mb, mut sum) = (0usize, MinibatchStats::default());
+        for _epoch in 0..cfg.update_epochs {
+            inds.shuffle(&mut self.rng);
+            let mut epoch_kl = 0.0;
+            for chunk in inds.chunks(mb) {
+                let len = chunk.len();
+                for (r, &k) in chunk.iter().enumerate() {
+                    mb_obs[r * obs_dim..(r + 1) * obs_dim].copy_from_slice(&b.obs[k * obs_dim..(k + 1) * obs_dim]);
+                    mb_act[r * act_dim..(r + 1) * act_dim].copy_from_slice(&b.actions[k * act_dim..(k + 1) * act_dim]);
+                }
+                let s = minibatch_step(
+                    &mut self.agent,
+                    &mut self.optimizer,
+                    &mut MinibatchGrads { actor: &mut grads_actor, critic: &mut grads_critic },
+                    (&mut b.actor_cache, &mut b.critic_cache),
+                    &Minibatch {
+                        obs: &mb_obs[..len * obs_dim],
+                        actions: &mb_act[..len * act_dim],
+                        logprobs: &chunk.iter().map(|&k| b.logprobs[k]).collect::<Vec<_>>(),
+                        advantages: &chunk.iter().map(|&k| b.advantages[k]).collect::<Vec<_>>(),
+                        returns: &chunk.iter().map(|&k| b.returns[k]).collect::<Vec<_>>(),
+                        values: &chunk.iter().map(|&k| b.values[k]).collect::<Vec<_>>(),
+                    },
+                    &cfg,
+                );
+                epoch_kl = s.approx_kl;
+                sum.add(&s);
+                n_mb += 1;
+            }
+            m.epochs += 1;
+            if cfg.target_kl > 0.0 && epoch_kl > cfg.target_kl {
+                break;
+            }
+        }
+        let nm = n_mb.max(1) as f64;
+        m.policy_loss = sum.policy_loss / nm;
+        m.value_loss = sum.value_loss / nm;
+        m.entropy = sum.entropy / nm;
+        m.old_approx_kl = sum.old_approx_kl / nm;
+        m.approx_kl = sum.approx_kl / nm;
+        m.clipfrac = sum.clipfrac / nm;
+        m.explained_variance = explained_variance(&b.values, &b.returns);
+        m.time_update = tu.elapsed();
+        m
+    }
+}
+
+/// One minibatch, flattened rows of the rollout.
+struct Minibatch<'a> {
+    obs: &'a [f32],
+    actions: &'a [f32],
+    logprobs: &'a [f64],
+    advantages: &'a [f64],
+    returns: &'a [f64],
+    values: &'a [f64],
+}
+
+/// Gradient accumulators, reused across minibatches.
+struct MinibatchGrads<'a> {
+    actor: &'a mut Mlp,
+    critic: &'a mut Mlp,
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct MinibatchStats {
+    policy_loss: f64,
+    value_loss: f64,
+    entropy: f64,
+    old_approx_kl: f64,
+    approx_kl: f64,
+    clipfrac: f64,
+}
+
+impl MinibatchStats {
+    fn add(&mut self, o: &MinibatchStats) {
+        self.policy_loss += o.policy_loss;
+        self.value_loss += o.value_loss;
+        self.entropy += o.entropy;
+        self.old_approx_kl += o.old_approx_kl;
+        self.approx_kl += o.approx_kl;
+        self.clipfrac += o.clipfrac;
+    }
+}
+
+/// The PPO loss on one minibatch, its gradient by hand, clipping, and one Adam step.
+///
+/// `loss = pg_loss − ent_coef·entropy + vf_coef·v_loss` with
+/// `pg_loss = mean(max(−A·ρ, −A·clip(ρ, 1±ε)))`, `ρ = exp(log π − log π_old)`, and
+/// `v_loss = ½·mean(max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²))`.
+fn minibatch_step(
+    agent: &mut Agent,
+    opt: &mut Adam,
+    grads: &mut MinibatchGrads<'_>,
+    caches: (&mut MlpCache, &mut MlpCache),
+    mb: &Minibatch<'_>,
+    cfg: &PpoConfig,
+) -> MinibatchStats {
+    let len = mb.logprobs.len();
+    let act_dim = agent.actor.act_dim();
+    let (actor_cache, critic_cache) = caches;
+    let mu = agent.actor.mean.forward_cached(mb.obs, len, actor_cache).to_vec(); // (B, act_dim)
+    let v = agent.critic.forward_cached(mb.obs, len, critic_cache).to_vec(); // (B, 1)
+
+    // Advantage normalisation within the minibatch (torch's unbiased std).
+    let adv: Vec<f64> = if cfg.no_norm_adv {
+        mb.advantages.to_vec()
+    } else {
+        let mean = mb.advantages.iter().sum::<f64>() / len as f64;
+        let var = mb.advantages.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / (len as f64 - 1.0).max(1.0);
+        mb.advantages.iter().map(|a| (a - mean) / (var.sqrt() + 1e-8)).collect()
+    };
+
+    let mut s = MinibatchStats::default();
+    let mut d_mu = vec![0.0f32; len * act_dim];
+    let mut d_log_std = vec![0.0f64; act_dim];
+    let mut d_v = vec![0.0f32; len];
+    let inv = 1.0 / len as f64;
+    let eps = cfg.clip_coef;
+    for i in 0..len {
+        let mu_i = &mu[i * act_dim..(i + 1) * act_dim];
+        let a_i = &mb.actions[i * act_dim..(i + 1) * act_dim];
+        let newlogprob = log_prob(mu_i, &agent.actor.log_std, a_i);
+        let logratio = newlogprob - mb.logprobs[i];
+        let ratio = logratio.exp();
+        s.old_approx_kl += -logratio * inv;
+        s.approx_kl += ((ratio - 1.0) - logratio) * inv;
+        if (ratio - 1.0).abs() > eps {
+            s.clipfrac += inv;
+        }
+        // Policy loss: the gradient flows through the unclipped branch where it is the max.
+        let pg1 = -adv[i] * ratio;
+        let pg2 = -adv[i] * ratio.clamp(1.0 - eps, 1.0 + eps);
+        s.policy_loss += pg1.max(pg2) * inv;
+        if pg1 >= pg2 {
+            // ∂pg1/∂log π = −A·ρ
+            log_prob_backward(mu_i, &agent.actor.log_std, a_i, -adv[i] * ratio * inv, &mut d_mu[i * act_dim..(i + 1) * act_dim], &mut d_log_std);
+        }
+        // Value loss.
+        let (vi, ret, old) = (v[i] as f64, mb.returns[i], mb.values[i]);
+        let unclipped = (vi - ret).powi(2);
+        let dv = if cfg.no_clip_vloss {
+            s.value_loss += 0.5 * unclipped * inv;
+            vi - ret
+        } else {
+            let v_clipped = old + (vi - old).clamp(-eps, eps);
+            let clipped = (v_clipped - ret).powi(2);
+            s.value_loss += 0.5 * unclipped.max(clipped) * inv;
+            if unclipped >= clipped {
+                vi - ret
+            } else if (vi - old).abs() < eps {
+                v_clipped - ret
+            } else {
+                0.0
+            }
+        };
+        d_v[i] = (cfg.vf_coef * dv * inv) as f32;
+    }
+    s.entropy = agent.actor.entropy();
+    // Entropy bonus: ∂(−c·H)/∂log σⱼ = −c.
+    for d in &mut d_log_std {
+        *d -= cfg.ent_coef;
+    }
+
+    grads.actor.zero();
+    grads.critic.zero();
+    agent.actor.mean.backward(actor_cache, &d_mu, grads.actor, None);
+    agent.critic.backward(critic_cache, &d_v, grads.critic, None);
+    let mut g_log_std: Vec<f32> = d_log_std.iter().map(|&x| x as f32).collect();
+    let mut g: Vec<&mut [f32]> = grads.actor.params_mut();
+    g.push(&mut g_log_std);
+    g.extend(grads.critic.params_mut());
+    clip_grad_norm(&mut g, cfg.max_grad_norm);
+    let g: Vec<&[f32]> = g.into_iter().map(|x| &*x).collect();
+    opt.step(&mut agent.params_mut(), &g);
+    s
+}
+
+/// `1 − Var(returns − values) / Var(returns)`, NaN when the returns are constant.
+pub fn explained_variance(values: &[f64], returns: &[f64]) -> f64 {
+    let n = returns.len() as f64;
+    let mean = |x: &mut dyn Iterator<Item = f64>| x.sum::<f64>() / n;
+    let my = mean(&mut returns.iter().copied());
+    let vy = mean(&mut returns.iter().map(|y| (y - my).powi(2)));
+    let diff: Vec<f64> = returns.iter().zip(values).map(|(y, v)| y - v).collect();
+    let md = mean(&mut diff.iter().copied());
+    let vd = mean(&mut diff.iter().map(|d| (d - md).powi(2)));
+    if vy == 0.0 { f64::NAN } else { 1.0 - vd / vy }
+}
