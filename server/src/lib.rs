@@ -1,1 +1,37 @@
-//! stub
+//! The labelling service: a trainer posts pairs of clips, labellers (people in a browser, or
+//! bots) say which clip of each pair is better, and the trainer polls the answers as
+//! preferences (σ¹, σ², μ) for its reward model — the human-feedback half of Christiano et
+//! al. (2017), over HTTP.
+//!
+//! One preference through this crate: `routes::queries::create` stores a pair →
+//! `leasing::lease_next` hands it to a labeller → `leasing::answer` stores the choice and, at
+//! the last label, numbers the completion → `routes::preferences` returns it with μ
+//! (`wire::Counts::mu`).
+//!
+//! Modules:
+//! - [`config`]: flags and environment → [`config::Settings`].
+//! - [`startup`]: [`startup::Application`] (bind, migrate, serve, shut down), [`startup::app`].
+//! - [`routes`]: one module per slice of the API, each with `fn router()`.
+//! - [`leasing`]: the lease and answer transactions, the rules of who labels what.
+//! - [`auth`]: tokens, the [`auth::Admin`] and [`auth::Labeller`] extractors.
+//! - [`domain`]: request fields parsed into types at the boundary.
+//! - [`extract`]: JSON, path and query extractors that reject in our error shape.
+//! - [`error`]: [`error::ApiError`], the one error type, and its responses.
+//! - [`db`]: the SQLite pools, pragmas and migrations (`migrations/` at the repository root).
+//! - [`openapi`]: the generated OpenAPI document.
+//! - [`clock`], [`telemetry`]: time and logging.
+//!
+//! The wire format itself is the `wire` crate, shared with the trainer.
+
+pub mod auth;
+pub mod clock;
+pub mod config;
+pub mod db;
+pub mod domain;
+pub mod error;
+pub mod extract;
+pub mod leasing;
+pub mod openapi;
+pub mod routes;
+pub mod startup;
+pub mod telemetry;

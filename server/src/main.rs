@@ -1,1 +1,41 @@
-fn main() {}
+//! `server`: run the labelling service, or manage its labellers. See `docs/SERVER.md`.
+
+use anyhow::Context;
+use clap::Parser;
+use server::config::{Cli, Command, LabellerCommand};
+use server::db::Db;
+use server::domain::LabellerName;
+use server::routes::labellers::create_labeller;
+use server::startup::{Application, shutdown_signal};
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    server::telemetry::init("info,tower_http=info,sqlx=warn", std::io::stderr);
+    match cli.into_command() {
+        Command::Serve(args) => {
+            let app = Application::build(args.settings()).await?;
+            if let Some(token) = app.generated_admin_token() {
+                println!("admin token (shown once, store it now): {}", token.expose());
+            }
+            println!("listening on http://{}", app.local_addr()?);
+            app.run_until(shutdown_signal()).await
+        }
+        Command::Labeller {
+            command: LabellerCommand::Add { name, database },
+        } => {
+            let name = LabellerName::parse(&name).map_err(|err| anyhow::anyhow!("{err}"))?;
+            let db = Db::connect(&database.settings()).await?;
+            let (id, token) = create_labeller(&db.writer, &name)
+                .await
+                .context("creating the labeller")?;
+            db.close().await;
+            println!(
+                "labeller {id} {:?}, token (shown once): {}",
+                name.as_str(),
+                token.expose()
+            );
+            Ok(())
+        }
+    }
+}

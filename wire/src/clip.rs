@@ -154,7 +154,10 @@ impl Clip {
 fn check_matrix(name: &str, rows: &[Vec<f64>]) -> Result<(), ClipError> {
     let width = rows.first().map_or(0, Vec::len);
     if width == 0 {
-        return Err(ClipError::new(format!("{name}[0]"), "rows must not be empty"));
+        return Err(ClipError::new(
+            format!("{name}[0]"),
+            "rows must not be empty",
+        ));
     }
     for (i, row) in rows.iter().enumerate() {
         if row.len() != width {
@@ -280,14 +283,18 @@ mod tests {
     fn errors_can_be_placed_within_a_request() {
         let mut clip = pendulum(2);
         clip.fps = 0.0;
-        let err = clip.validate().expect_err("bad fps").within("queries[1].left");
+        let err = clip
+            .validate()
+            .expect_err("bad fps")
+            .within("queries[1].left");
         assert_eq!(err.field, "queries[1].left.fps");
         assert!(err.to_string().starts_with("queries[1].left.fps: "));
     }
 
     #[test]
     fn render_is_optional_in_json() {
-        let json = r#"{"env":"Pendulum-v1","fps":30,"observations":[[1,0,0],[1,0,0]],"actions":[[0]]}"#;
+        let json =
+            r#"{"env":"Pendulum-v1","fps":30,"observations":[[1,0,0],[1,0,0]],"actions":[[0]]}"#;
         let clip: Clip = serde_json::from_str(json).expect("parses");
         assert_eq!(clip.render, None);
         assert_eq!(clip.validate(), Ok(()));

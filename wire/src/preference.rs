@@ -122,7 +122,11 @@ mod tests {
     #[test]
     fn one_label_aggregates_to_its_own_row_of_the_table() {
         for choice in Choice::ALL {
-            assert_eq!(Counts::from_choices([choice]).mu(), choice.mu(), "{choice:?}");
+            assert_eq!(
+                Counts::from_choices([choice]).mu(),
+                choice.mu(),
+                "{choice:?}"
+            );
         }
     }
 

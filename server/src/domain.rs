@@ -1,0 +1,348 @@
+//! Input parsed into types at the boundary ("parse, don't validate").
+//!
+//! A handler turns a wire body into these before it touches the database, so everything below
+//! the handlers can trust a `RunName` to be a sensible name and a `QueryDraft` to hold two
+//! valid clips of the run's environment.
+
+use std::fmt;
+
+use wire::{Clip, MAX_LABELS_REQUIRED, NewQuery};
+
+/// A field the client sent that we cannot accept; becomes a 422 naming the field.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Invalid {
+    /// The error code clients see (`invalid_field` or `invalid_clip`).
+    pub code: &'static str,
+    pub field: String,
+    pub reason: String,
+}
+
+impl Invalid {
+    fn field(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        Invalid {
+            code: "invalid_field",
+            field: field.into(),
+            reason: reason.into(),
+        }
+    }
+}
+
+impl fmt::Display for Invalid {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.field, self.reason)
+    }
+}
+
+/// A trimmed, non-empty name of at most `max` characters without control characters.
+fn parse_name(field: &str, raw: &str, max: usize) -> Result<String, Invalid> {
+    let name = raw.trim();
+    if name.is_empty() {
+        return Err(Invalid::field(field, "must not be empty"));
+    }
+    if name.chars().count() > max {
+        return Err(Invalid::field(
+            field,
+            format!("must be at most {max} characters"),
+        ));
+    }
+    if name.chars().any(char::is_control) {
+        return Err(Invalid::field(field, "must not contain control characters"));
+    }
+    Ok(name.to_owned())
+}
+
+/// A labeller's display name.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LabellerName(String);
+
+impl LabellerName {
+    pub const MAX_CHARS: usize = 64;
+
+    pub fn parse(raw: &str) -> Result<Self, Invalid> {
+        parse_name("name", raw, Self::MAX_CHARS).map(LabellerName)
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+/// A run's display name.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunName(String);
+
+impl RunName {
+    pub const MAX_CHARS: usize = 100;
+
+    pub fn parse(raw: &str) -> Result<Self, Invalid> {
+        parse_name("name", raw, Self::MAX_CHARS).map(RunName)
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+/// One of [`wire::KNOWN_ENVS`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct EnvId(String);
+
+impl EnvId {
+    pub fn parse(raw: &str) -> Result<Self, Invalid> {
+        if wire::is_known_env(raw) {
+            Ok(EnvId(raw.to_owned()))
+        } else {
+            Err(Invalid::field(
+                "env",
+                format!(
+                    "unknown environment id {raw:?}; known ids are {}",
+                    wire::KNOWN_ENVS.join(", ")
+                ),
+            ))
+        }
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+/// The trainer's idempotency key for a query: 1–128 printable characters, kept verbatim.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ClientId(String);
+
+impl ClientId {
+    pub const MAX_CHARS: usize = 128;
+
+    pub fn parse(field: &str, raw: &str) -> Result<Self, Invalid> {
+        if raw.is_empty() || raw.chars().count() > Self::MAX_CHARS {
+            return Err(Invalid::field(
+                field,
+                format!("must be 1 to {} characters", Self::MAX_CHARS),
+            ));
+        }
+        if raw.chars().any(char::is_control) {
+            return Err(Invalid::field(field, "must not contain control characters"));
+        }
+        Ok(ClientId(raw.to_owned()))
+    }
+
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+/// How many different labellers must answer a query: 1 ..= [`MAX_LABELS_REQUIRED`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LabelsRequired(u8);
+
+impl LabelsRequired {
+    pub fn parse(field: &str, raw: Option<u8>) -> Result<Self, Invalid> {
+        match raw.unwrap_or(1) {
+            n @ 1..=MAX_LABELS_REQUIRED => Ok(LabelsRequired(n)),
+            _ => Err(Invalid::field(
+                field,
+                format!("must be between 1 and {MAX_LABELS_REQUIRED}"),
+            )),
+        }
+    }
+
+    pub fn get(self) -> u8 {
+        self.0
+    }
+}
+
+/// A query's priority: any finite number, default 0; higher is leased first.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Priority(f64);
+
+impl Priority {
+    pub fn parse(field: &str, raw: Option<f64>) -> Result<Self, Invalid> {
+        match raw.unwrap_or(0.0) {
+            p if p.is_finite() => Ok(Priority(p)),
+            _ => Err(Invalid::field(field, "must be a finite number")),
+        }
+    }
+
+    pub fn get(self) -> f64 {
+        self.0
+    }
+}
+
+/// A query ready to store: both clips checked and matching the run's env, kept as JSON text.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QueryDraft {
+    pub client_id: ClientId,
+    pub labels_required: LabelsRequired,
+    pub priority: Priority,
+    pub left_json: String,
+    pub right_json: String,
+}
+
+impl QueryDraft {
+    /// Parse `queries[index]` of a post to a run whose environment is `run_env`.
+    pub fn parse(index: usize, run_env: &str, query: &NewQuery) -> Result<Self, Invalid> {
+        let at = format!("queries[{index}]");
+        let clip_json = |side: &str, clip: &Clip| -> Result<String, Invalid> {
+            let path = format!("{at}.{side}");
+            clip.validate().map_err(|err| {
+                let err = err.within(&path);
+                Invalid {
+                    code: "invalid_clip",
+                    field: err.field,
+                    reason: err.reason,
+                }
+            })?;
+            if clip.env != run_env {
+                return Err(Invalid {
+                    code: "invalid_clip",
+                    field: format!("{path}.env"),
+                    reason: format!("is {:?} but the run's env is {run_env:?}", clip.env),
+                });
+            }
+            serde_json::to_string(clip)
+                .map_err(|err| Invalid::field(path, format!("cannot be stored: {err}")))
+        };
+        Ok(QueryDraft {
+            client_id: ClientId::parse(&format!("{at}.client_id"), &query.client_id)?,
+            labels_required: LabelsRequired::parse(
+                &format!("{at}.labels_required"),
+                query.labels_required,
+            )?,
+            priority: Priority::parse(&format!("{at}.priority"), query.priority)?,
+            left_json: clip_json("left", &query.left)?,
+            right_json: clip_json("right", &query.right)?,
+        })
+    }
+}
+
+/// How many preferences one page may hold: 1 ..= 1000, default 100.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PageLimit(u32);
+
+impl PageLimit {
+    pub const DEFAULT: u32 = 100;
+    pub const MAX: u32 = 1000;
+
+    pub fn parse(raw: Option<u32>) -> Result<Self, Invalid> {
+        match raw.unwrap_or(Self::DEFAULT) {
+            n @ 1..=Self::MAX => Ok(PageLimit(n)),
+            _ => Err(Invalid::field(
+                "limit",
+                format!("must be between 1 and {}", Self::MAX),
+            )),
+        }
+    }
+
+    pub fn get(self) -> u32 {
+        self.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn clip(env: &str) -> Clip {
+        Clip {
+            env: env.into(),
+            fps: 30.0,
+            observations: vec![vec![0.0; 3]; 3],
+            actions: vec![vec![0.0]; 2],
+            render: None,
+        }
+    }
+
+    fn query() -> NewQuery {
+        NewQuery {
+            client_id: "pair-1".into(),
+            left: clip("Pendulum-v1"),
+            right: clip("Pendulum-v1"),
+            labels_required: None,
+            priority: None,
+        }
+    }
+
+    #[test]
+    fn names_are_trimmed_and_bounded() {
+        assert_eq!(LabellerName::parse("  ada ").map(|n| n.0), Ok("ada".into()));
+        assert!(LabellerName::parse("   ").is_err());
+        assert!(LabellerName::parse(&"x".repeat(65)).is_err());
+        assert!(LabellerName::parse("a\u{0}b").is_err());
+        assert!(RunName::parse(&"é".repeat(100)).is_ok());
+        assert!(RunName::parse(&"é".repeat(101)).is_err());
+    }
+
+    #[test]
+    fn env_ids_must_be_known() {
+        assert!(EnvId::parse("Pendulum-v1").is_ok());
+        assert_eq!(
+            EnvId::parse("CartPole-v1").map_err(|e| e.field),
+            Err("env".into())
+        );
+    }
+
+    #[test]
+    fn client_ids_are_bounded() {
+        assert!(ClientId::parse("c", "step-1200/pair-3").is_ok());
+        assert!(ClientId::parse("c", "").is_err());
+        assert!(ClientId::parse("c", &"x".repeat(129)).is_err());
+        assert!(ClientId::parse("c", "a\nb").is_err());
+    }
+
+    #[test]
+    fn labels_required_defaults_to_one_and_is_bounded() {
+        assert_eq!(
+            LabelsRequired::parse("f", None).map(LabelsRequired::get),
+            Ok(1)
+        );
+        assert_eq!(
+            LabelsRequired::parse("f", Some(9)).map(LabelsRequired::get),
+            Ok(9)
+        );
+        assert!(LabelsRequired::parse("f", Some(0)).is_err());
+        assert!(LabelsRequired::parse("f", Some(10)).is_err());
+    }
+
+    #[test]
+    fn priority_defaults_to_zero_and_must_be_finite() {
+        assert_eq!(Priority::parse("p", None).map(Priority::get), Ok(0.0));
+        assert_eq!(
+            Priority::parse("p", Some(-2.5)).map(Priority::get),
+            Ok(-2.5)
+        );
+        assert!(Priority::parse("p", Some(f64::NAN)).is_err());
+    }
+
+    #[test]
+    fn a_good_query_becomes_a_draft() {
+        let draft = QueryDraft::parse(0, "Pendulum-v1", &query()).expect("valid");
+        assert_eq!(draft.client_id.as_str(), "pair-1");
+        let left: Clip = serde_json::from_str(&draft.left_json).expect("stored JSON");
+        assert_eq!(left, query().left);
+    }
+
+    #[test]
+    fn a_bad_clip_is_named_by_its_place_in_the_request() {
+        let mut q = query();
+        q.right.actions[1][0] = f64::INFINITY;
+        let err = QueryDraft::parse(4, "Pendulum-v1", &q).expect_err("inf");
+        assert_eq!(err.field, "queries[4].right.actions[1][0]");
+        assert_eq!(err.code, "invalid_clip");
+    }
+
+    #[test]
+    fn clips_must_match_the_run_env() {
+        let mut q = query();
+        q.left = clip("MountainCarContinuous-v0");
+        let err = QueryDraft::parse(0, "Pendulum-v1", &q).expect_err("env");
+        assert_eq!(err.field, "queries[0].left.env");
+    }
+
+    #[test]
+    fn page_limits() {
+        assert_eq!(PageLimit::parse(None).map(PageLimit::get), Ok(100));
+        assert!(PageLimit::parse(Some(0)).is_err());
+        assert!(PageLimit::parse(Some(1001)).is_err());
+    }
+}

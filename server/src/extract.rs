@@ -1,0 +1,191 @@
+//! Extractors that reject in our error shape instead of axum's plain-text bodies.
+//!
+//! [`ApiJson`] reads a JSON body: a missing JSON content type is 415, a body over the limit 413,
+//! malformed JSON 400, and JSON of the wrong shape 422 with the path of the offending field
+//! (`queries[0].left.fps: invalid type: string "x", expected f64`). [`ApiPath`] and
+//! [`ApiQuery`] do the same for path and query-string parameters.
+
+use axum::body::Bytes;
+use axum::extract::{FromRequest, FromRequestParts, Path, Query, Request};
+use axum::http::request::Parts;
+use axum::http::{StatusCode, header};
+use serde::de::DeserializeOwned;
+use serde_json::error::Category;
+
+use crate::error::ApiError;
+
+/// A JSON request body, deserialised with field paths in its errors.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ApiJson<T>(pub T);
+
+impl<S, T> FromRequest<S> for ApiJson<T>
+where
+    T: DeserializeOwned,
+    S: Send + Sync,
+{
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
+        if !is_json(req.headers()) {
+            return Err(ApiError::UnsupportedMediaType);
+        }
+        let bytes = Bytes::from_request(req, state).await.map_err(|rejection| {
+            if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                ApiError::PayloadTooLarge
+            } else {
+                ApiError::BadRequest(format!("could not read the body: {rejection}"))
+            }
+        })?;
+        parse_json(&bytes).map(ApiJson)
+    }
+}
+
+fn is_json(headers: &axum::http::HeaderMap) -> bool {
+    let Some(value) = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+    else {
+        return false;
+    };
+    let essence = value.split(';').next().unwrap_or_default().trim();
+    essence.eq_ignore_ascii_case("application/json")
+        || (essence.starts_with("application/") && essence.ends_with("+json"))
+}
+
+/// Deserialise `bytes`, mapping serde's errors onto 400 (not JSON) and 422 (wrong shape).
+pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    let value = serde_path_to_error::deserialize(&mut de).map_err(|err| {
+        let path = err.path().to_string();
+        classify(err.into_inner(), &path)
+    })?;
+    de.end().map_err(|err| classify(err, "."))?;
+    Ok(value)
+}
+
+fn classify(err: serde_json::Error, path: &str) -> ApiError {
+    // JSON allows numbers that f64 cannot hold (1e999); serde_json reports them as a syntax
+    // error, but the document is well-formed, so we treat them as an unacceptable value.
+    let out_of_range = err.to_string().starts_with("number out of range");
+    match err.classify() {
+        Category::Data => ApiError::Unprocessable {
+            code: "invalid_body",
+            message: if path == "." {
+                err.to_string()
+            } else {
+                format!("{path}: {err}")
+            },
+        },
+        Category::Syntax if out_of_range => ApiError::Unprocessable {
+            code: "invalid_body",
+            message: format!("{path}: {err} (numbers must be finite f64)"),
+        },
+        Category::Syntax | Category::Eof | Category::Io => {
+            ApiError::BadRequest(format!("malformed JSON: {err}"))
+        }
+    }
+}
+
+/// Path parameters; a value of the wrong type (`/queries/abc/answer`) is a 400.
+#[derive(Debug, Clone, Copy)]
+pub struct ApiPath<T>(pub T);
+
+impl<S, T> FromRequestParts<S> for ApiPath<T>
+where
+    T: DeserializeOwned + Send,
+    S: Send + Sync,
+{
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, Self::Rejection> {
+        Path::<T>::from_request_parts(parts, state)
+            .await
+            .map(|Path(value)| ApiPath(value))
+            .map_err(|rejection| ApiError::BadRequest(rejection.body_text()))
+    }
+}
+
+/// Query-string parameters; a malformed one is a 400.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ApiQuery<T>(pub T);
+
+impl<S, T> FromRequestParts<S> for ApiQuery<T>
+where
+    T: DeserializeOwned,
+    S: Send + Sync,
+{
+    type Rejection = ApiError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, Self::Rejection> {
+        Query::<T>::from_request_parts(parts, state)
+            .await
+            .map(|Query(value)| ApiQuery(value))
+            .map_err(|rejection| ApiError::BadRequest(rejection.body_text()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, serde::Deserialize)]
+    struct Body {
+        #[allow(dead_code)]
+        xs: Vec<f64>,
+    }
+
+    fn status(result: Result<Body, ApiError>) -> StatusCode {
+        use axum::response::IntoResponse;
+        result.expect_err("should fail").into_response().status()
+    }
+
+    #[test]
+    fn good_json_parses() {
+        assert!(parse_json::<Body>(br#"{"xs": [1, 2.5]}"#).is_ok());
+    }
+
+    #[test]
+    fn malformed_json_is_400() {
+        assert_eq!(
+            status(parse_json(br#"{"xs": [1,"#)),
+            StatusCode::BAD_REQUEST
+        );
+        assert_eq!(
+            status(parse_json(br#"{"xs": [NaN]}"#)),
+            StatusCode::BAD_REQUEST
+        );
+        assert_eq!(
+            status(parse_json(br#"{"xs": []} x"#)),
+            StatusCode::BAD_REQUEST
+        );
+    }
+
+    #[test]
+    fn wrong_types_and_huge_numbers_are_422_naming_the_field() {
+        let err = parse_json::<Body>(br#"{"xs": [1, "two"]}"#).expect_err("wrong type");
+        assert!(err.to_string().starts_with("xs[1]: "), "{err}");
+        assert_eq!(
+            status(parse_json(br#"{"xs": [1e999]}"#)),
+            StatusCode::UNPROCESSABLE_ENTITY
+        );
+        assert_eq!(
+            status(parse_json(br#"{"ys": []}"#)),
+            StatusCode::UNPROCESSABLE_ENTITY
+        );
+    }
+
+    #[test]
+    fn json_content_types() {
+        let mut headers = axum::http::HeaderMap::new();
+        assert!(!is_json(&headers));
+        for (value, ok) in [
+            ("application/json", true),
+            ("application/json; charset=utf-8", true),
+            ("application/problem+json", true),
+            ("text/plain", false),
+        ] {
+            headers.insert(header::CONTENT_TYPE, value.parse().expect("header value"));
+            assert_eq!(is_json(&headers), ok, "{value}");
+        }
+    }
+}

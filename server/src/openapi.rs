@@ -1,0 +1,51 @@
+//! The OpenAPI document of `/api/v1`, generated from the handlers' `#[utoipa::path]`
+//! attributes and the `wire` types, served at `/api/v1/openapi.json`.
+
+use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+use utoipa::{Modify, OpenApi};
+
+use crate::routes;
+
+#[derive(OpenApi)]
+#[openapi(
+    info(
+        title = "RLHF labelling service",
+        description = "Trainers post pairs of clips; labellers answer which is better; \
+                       trainers poll the answers as preferences with μ."
+    ),
+    paths(
+        routes::health,
+        routes::openapi,
+        routes::labellers::create,
+        routes::runs::create,
+        routes::runs::list,
+        routes::queries::create,
+        routes::queries::next,
+        routes::queries::answer,
+        routes::preferences::list,
+        routes::stats::show,
+    ),
+    components(schemas(wire::ErrorBody, wire::Clip, wire::Choice)),
+    modifiers(&BearerTokens),
+    tags(
+        (name = "admin", description = "needs the admin token"),
+        (name = "labeller", description = "needs a labeller's token"),
+        (name = "meta", description = "no token needed"),
+    )
+)]
+pub struct ApiDoc;
+
+/// Declares the two bearer-token schemes the paths refer to.
+struct BearerTokens;
+
+impl Modify for BearerTokens {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        let components = openapi.components.get_or_insert_with(Default::default);
+        for name in ["admin_token", "labeller_token"] {
+            components.add_security_scheme(
+                name,
+                SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()),
+            );
+        }
+    }
+}

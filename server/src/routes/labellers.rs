@@ -1,0 +1,64 @@
+//! `POST /api/v1/labellers` (admin): create a labeller and hand out its token once.
+
+use axum::extract::State;
+use axum::http::StatusCode;
+use axum::routing::post;
+use axum::{Json, Router};
+use sqlx::SqlitePool;
+use wire::{CreatedLabeller, ErrorBody, NewLabeller};
+
+use crate::auth::{Admin, Token};
+use crate::clock::UnixMillis;
+use crate::domain::LabellerName;
+use crate::error::ApiError;
+use crate::extract::ApiJson;
+use crate::startup::AppState;
+
+pub fn router() -> Router<AppState> {
+    Router::new().route("/api/v1/labellers", post(create))
+}
+
+/// Create a labeller; the response holds its token, which is not shown again.
+#[utoipa::path(post, path = "/api/v1/labellers", tag = "admin",
+    request_body = NewLabeller,
+    responses(
+        (status = 201, body = CreatedLabeller),
+        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+        (status = 422, body = ErrorBody),
+    ),
+    security(("admin_token" = [])))]
+#[tracing::instrument(skip_all)]
+async fn create(
+    _admin: Admin,
+    State(state): State<AppState>,
+    ApiJson(body): ApiJson<NewLabeller>,
+) -> Result<(StatusCode, Json<CreatedLabeller>), ApiError> {
+    let name = LabellerName::parse(&body.name)?;
+    let (id, token) = create_labeller(&state.db.writer, &name).await?;
+    tracing::info!(labeller_id = id, "labeller created");
+    Ok((
+        StatusCode::CREATED,
+        Json(CreatedLabeller {
+            id,
+            name: name.as_str().to_owned(),
+            token: token.expose().to_owned(),
+        }),
+    ))
+}
+
+/// Store a new labeller with a fresh token; also used by `server labeller add`.
+pub async fn create_labeller(
+    writer: &SqlitePool,
+    name: &LabellerName,
+) -> anyhow::Result<(i64, Token)> {
+    let token = Token::generate("lab")?;
+    let id = sqlx::query_scalar(
+        "INSERT INTO labellers (name, token_hash, created_at) VALUES (?1, ?2, ?3) RETURNING id",
+    )
+    .bind(name.as_str())
+    .bind(token.hash().as_bytes())
+    .bind(UnixMillis::now().0)
+    .fetch_one(writer)
+    .await?;
+    Ok((id, token))
+}

@@ -1,0 +1,48 @@
+//! The HTTP surface: each module owns a slice of the API and exposes `fn router()`.
+//!
+//! - [`labellers`]: `POST /api/v1/labellers` (admin).
+//! - [`runs`]: `POST /api/v1/runs`, `GET /api/v1/runs` (admin).
+//! - [`queries`]: posting query pairs (admin); `next` and `answer` (labeller).
+//! - [`preferences`]: the answered pairs with μ, by cursor (admin).
+//! - [`stats`]: a run's progress and each labeller's work (admin).
+//! - [`pages`]: the HTML index at `/`.
+//! - `/healthz` and `/api/v1/openapi.json` are here.
+
+pub mod labellers;
+pub mod pages;
+pub mod preferences;
+pub mod queries;
+pub mod runs;
+pub mod stats;
+
+use axum::routing::get;
+use axum::{Json, Router};
+use utoipa::OpenApi;
+
+use crate::openapi::ApiDoc;
+use crate::startup::AppState;
+
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route("/healthz", get(health))
+        .route("/api/v1/openapi.json", get(openapi))
+        .merge(labellers::router())
+        .merge(runs::router())
+        .merge(queries::router())
+        .merge(preferences::router())
+        .merge(stats::router())
+        .merge(pages::router())
+}
+
+/// Liveness: 200 while the process serves requests.
+#[utoipa::path(get, path = "/healthz", tag = "meta", responses((status = 200, description = "alive")))]
+async fn health() -> Json<serde_json::Value> {
+    Json(serde_json::json!({ "status": "ok" }))
+}
+
+/// This API's OpenAPI document, generated from the handlers and the `wire` types.
+#[utoipa::path(get, path = "/api/v1/openapi.json", tag = "meta",
+    responses((status = 200, description = "the OpenAPI document")))]
+async fn openapi() -> Json<utoipa::openapi::OpenApi> {
+    Json(ApiDoc::openapi())
+}

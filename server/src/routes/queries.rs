@@ -1,0 +1,211 @@
+//! Queries: the trainer posts pairs (admin); labellers take the next one and answer it.
+//!
+//! - `POST /api/v1/runs/{run_id}/queries` stores pairs, idempotent by `client_id`.
+//! - `GET /api/v1/queries/next` leases the next query to the calling labeller (or 204).
+//! - `POST /api/v1/queries/{id}/answer` records the labeller's choice.
+//!
+//! The rules of leasing and answering live in [`crate::leasing`].
+
+use axum::extract::State;
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use serde::Serialize;
+use serde_json::value::RawValue;
+use wire::{Answer, AnswerReceipt, ErrorBody, NewQueries, NextQuery, QueryIds};
+
+use crate::auth::{Admin, Labeller};
+use crate::clock::UnixMillis;
+use crate::domain::{Invalid, QueryDraft};
+use crate::error::ApiError;
+use crate::extract::{ApiJson, ApiPath};
+use crate::leasing::{self, AnswerOutcome};
+use crate::routes::runs::run_env;
+use crate::startup::AppState;
+
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route("/api/v1/runs/{run_id}/queries", post(create))
+        .route("/api/v1/queries/next", get(next))
+        .route("/api/v1/queries/{id}/answer", post(answer))
+}
+
+/// Post query pairs to a run. A `client_id` the run already has creates nothing and returns
+/// the stored query's id, so a retried post is harmless. 201 if anything was created, else 200.
+#[utoipa::path(post, path = "/api/v1/runs/{run_id}/queries", tag = "admin",
+    params(("run_id" = i64, Path, description = "the run")),
+    request_body = NewQueries,
+    responses(
+        (status = 201, body = QueryIds, description = "created (ids in request order)"),
+        (status = 200, body = QueryIds, description = "every query already existed"),
+        (status = 400, body = ErrorBody), (status = 401, body = ErrorBody),
+        (status = 403, body = ErrorBody), (status = 404, body = ErrorBody),
+        (status = 413, body = ErrorBody), (status = 422, body = ErrorBody),
+    ),
+    security(("admin_token" = [])))]
+#[tracing::instrument(skip(_admin, state, body), fields(queries = body.queries.len()))]
+async fn create(
+    _admin: Admin,
+    State(state): State<AppState>,
+    ApiPath(run_id): ApiPath<i64>,
+    ApiJson(body): ApiJson<NewQueries>,
+) -> Result<(StatusCode, Json<QueryIds>), ApiError> {
+    let env = run_env(&state.db.reader, run_id).await?;
+    if body.queries.is_empty() {
+        return Err(Invalid {
+            code: "invalid_field",
+            field: "queries".into(),
+            reason: "must hold at least one query".into(),
+        }
+        .into());
+    }
+    let drafts = body
+        .queries
+        .iter()
+        .enumerate()
+        .map(|(i, q)| QueryDraft::parse(i, &env, q))
+        .collect::<Result<Vec<_>, _>>()?;
+
+    let now = UnixMillis::now();
+    let mut created = 0usize;
+    let mut ids = Vec::with_capacity(drafts.len());
+    let mut tx = state.db.writer.begin_with("BEGIN IMMEDIATE").await?;
+    for draft in &drafts {
+        let inserted: Option<i64> = sqlx::query_scalar(
+            "INSERT INTO queries
+               (run_id, client_id, labels_required, priority, created_at, left_clip, right_clip)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)
+             ON CONFLICT (run_id, client_id) DO NOTHING
+             RETURNING id",
+        )
+        .bind(run_id)
+        .bind(draft.client_id.as_str())
+        .bind(i64::from(draft.labels_required.get()))
+        .bind(draft.priority.get())
+        .bind(now.0)
+        .bind(&draft.left_json)
+        .bind(&draft.right_json)
+        .fetch_optional(&mut *tx)
+        .await?;
+        let id = match inserted {
+            Some(id) => {
+                created += 1;
+                id
+            }
+            None => {
+                sqlx::query_scalar("SELECT id FROM queries WHERE run_id = ?1 AND client_id = ?2")
+                    .bind(run_id)
+                    .bind(draft.client_id.as_str())
+                    .fetch_one(&mut *tx)
+                    .await?
+            }
+        };
+        ids.push(id);
+    }
+    tx.commit().await?;
+    tracing::info!(run_id, created, "queries posted");
+    let status = if created > 0 {
+        StatusCode::CREATED
+    } else {
+        StatusCode::OK
+    };
+    Ok((status, Json(QueryIds { ids })))
+}
+
+/// [`wire::NextQuery`] with the stored clip JSON passed through unparsed.
+#[derive(Serialize)]
+struct NextQueryBody {
+    query_id: i64,
+    run_id: i64,
+    left: Box<RawValue>,
+    right: Box<RawValue>,
+    lease_expires_at: String,
+}
+
+/// Lease the next query to the calling labeller: highest priority first, then oldest; never
+/// one it answered. Asking again while holding a live lease returns the same query.
+#[utoipa::path(get, path = "/api/v1/queries/next", tag = "labeller",
+    responses(
+        (status = 200, body = NextQuery),
+        (status = 204, description = "no query is waiting for this labeller"),
+        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+    ),
+    security(("labeller_token" = [])))]
+#[tracing::instrument(skip(state), fields(labeller_id = labeller.id))]
+async fn next(labeller: Labeller, State(state): State<AppState>) -> Result<Response, ApiError> {
+    let now = UnixMillis::now();
+    let Some(lease) = leasing::lease_next(&state.db.writer, labeller.id, now, state.lease).await?
+    else {
+        return Ok(StatusCode::NO_CONTENT.into_response());
+    };
+    // The clips never change once stored, so a read connection can fetch them after commit.
+    let (run_id, left, right): (i64, String, String) =
+        sqlx::query_as("SELECT run_id, left_clip, right_clip FROM queries WHERE id = ?1")
+            .bind(lease.query_id)
+            .fetch_one(&state.db.reader)
+            .await?;
+    let raw = |json: String| RawValue::from_string(json).map_err(anyhow::Error::from);
+    let body = NextQueryBody {
+        query_id: lease.query_id,
+        run_id,
+        left: raw(left)?,
+        right: raw(right)?,
+        lease_expires_at: lease.expires_at.rfc3339(),
+    };
+    Ok(Json(body).into_response())
+}
+
+/// Answer a leased query. The same answer again is 200; a different one 409.
+#[utoipa::path(post, path = "/api/v1/queries/{id}/answer", tag = "labeller",
+    params(("id" = i64, Path, description = "the query")),
+    request_body = Answer,
+    responses(
+        (status = 201, body = AnswerReceipt, description = "stored (committed)"),
+        (status = 200, body = AnswerReceipt, description = "this answer was already stored"),
+        (status = 400, body = ErrorBody), (status = 401, body = ErrorBody),
+        (status = 403, body = ErrorBody), (status = 404, body = ErrorBody),
+        (status = 409, body = ErrorBody,
+         description = "a different answer is stored, the query is complete, or it was never \
+                        leased to this labeller"),
+        (status = 422, body = ErrorBody),
+    ),
+    security(("labeller_token" = [])))]
+#[tracing::instrument(skip(state, body), fields(labeller_id = labeller.id, choice = body.choice.as_str()))]
+async fn answer(
+    labeller: Labeller,
+    State(state): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+    ApiJson(body): ApiJson<Answer>,
+) -> Result<(StatusCode, Json<AnswerReceipt>), ApiError> {
+    let outcome = leasing::answer(
+        &state.db.writer,
+        labeller.id,
+        id,
+        body.choice,
+        UnixMillis::now(),
+    )
+    .await?;
+    let receipt = |complete| AnswerReceipt {
+        query_id: id,
+        choice: body.choice,
+        complete,
+    };
+    match outcome {
+        AnswerOutcome::Stored { complete } => Ok((StatusCode::CREATED, Json(receipt(complete)))),
+        AnswerOutcome::AlreadyStored { complete } => Ok((StatusCode::OK, Json(receipt(complete)))),
+        AnswerOutcome::DifferentAnswer { stored } => Err(ApiError::conflict(
+            "different_answer",
+            format!("you already answered {:?} to this query", stored.as_str()),
+        )),
+        AnswerOutcome::AlreadyComplete => Err(ApiError::conflict(
+            "query_complete",
+            "this query already has all the labels it needs",
+        )),
+        AnswerOutcome::NotLeased => Err(ApiError::conflict(
+            "not_leased",
+            "this query was not leased to you; fetch it from /api/v1/queries/next first",
+        )),
+        AnswerOutcome::UnknownQuery => Err(ApiError::NotFound("query")),
+    }
+}

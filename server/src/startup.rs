@@ -1,0 +1,141 @@
+//! Building and running the application: state, router, layers, listener, shutdown.
+//!
+//! [`Application::build`] binds the listener before anything else, so `127.0.0.1:0` gives a
+//! free port that tests read back with [`Application::port`]. [`app`] is the whole router
+//! over a given state, for tests that want to call it without a socket.
+
+use std::future::Future;
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use anyhow::Context;
+use axum::Router;
+use axum::extract::DefaultBodyLimit;
+use axum::http::StatusCode;
+use tokio::net::TcpListener;
+use tower_http::compression::CompressionLayer;
+use tower_http::services::ServeDir;
+use tower_http::timeout::TimeoutLayer;
+use tower_http::trace::TraceLayer;
+
+use crate::auth::{self, Token, TokenHash};
+use crate::config::Settings;
+use crate::db::Db;
+use crate::error::ApiError;
+use crate::routes;
+
+/// What every handler can reach.
+#[derive(Debug, Clone)]
+pub struct AppState {
+    pub db: Db,
+    /// SHA-256 of the admin token.
+    pub admin: TokenHash,
+    /// How long a lease lasts.
+    pub lease: Duration,
+}
+
+/// The router with its layers, static files and fallbacks.
+pub fn app(state: AppState, settings: &Settings) -> Router {
+    routes::router()
+        .nest_service("/static", ServeDir::new(settings.web_dir.join("static")))
+        .fallback(|| async { ApiError::NotFound("route") })
+        .method_not_allowed_fallback(|| async {
+            ApiError::BadRequest("this method is not allowed on this path".to_owned())
+        })
+        .layer(DefaultBodyLimit::max(settings.max_body_bytes))
+        .layer(CompressionLayer::new())
+        .layer(TimeoutLayer::with_status_code(
+            StatusCode::REQUEST_TIMEOUT,
+            settings.request_timeout,
+        ))
+        .layer(TraceLayer::new_for_http())
+        .with_state(state)
+}
+
+/// A bound, migrated, ready-to-run server.
+#[derive(Debug)]
+pub struct Application {
+    listener: TcpListener,
+    router: Router,
+    db: Db,
+    generated_admin_token: Option<Token>,
+}
+
+impl Application {
+    pub async fn build(settings: Settings) -> anyhow::Result<Application> {
+        let listener = TcpListener::bind(settings.bind)
+            .await
+            .with_context(|| format!("binding {}", settings.bind))?;
+        let db = Db::connect(&settings.database).await?;
+        let (admin, generated_admin_token) =
+            auth::admin_token(&db.writer, settings.admin_token.as_deref()).await?;
+        let state = AppState {
+            db: db.clone(),
+            admin,
+            lease: settings.lease,
+        };
+        Ok(Application {
+            listener,
+            router: app(state, &settings),
+            db,
+            generated_admin_token,
+        })
+    }
+
+    pub fn local_addr(&self) -> anyhow::Result<SocketAddr> {
+        self.listener
+            .local_addr()
+            .context("reading the bound address")
+    }
+
+    pub fn port(&self) -> anyhow::Result<u16> {
+        Ok(self.local_addr()?.port())
+    }
+
+    /// The admin token generated on this first start, to be shown once; `None` otherwise.
+    pub fn generated_admin_token(&self) -> Option<&Token> {
+        self.generated_admin_token.as_ref()
+    }
+
+    /// Serve until `shutdown` resolves, let in-flight requests finish, then close the store.
+    pub async fn run_until<F>(self, shutdown: F) -> anyhow::Result<()>
+    where
+        F: Future<Output = ()> + Send + 'static,
+    {
+        let served = axum::serve(self.listener, self.router)
+            .with_graceful_shutdown(shutdown)
+            .await
+            .context("serving");
+        self.db.close().await;
+        served
+    }
+}
+
+/// Resolves on Ctrl-C or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        if let Err(err) = tokio::signal::ctrl_c().await {
+            tracing::error!(%err, "cannot listen for Ctrl-C");
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let terminate = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut sigterm) => {
+                sigterm.recv().await;
+            }
+            Err(err) => {
+                tracing::error!(%err, "cannot listen for SIGTERM");
+                std::future::pending::<()>().await;
+            }
+        }
+    };
+    #[cfg(not(unix))]
+    let terminate = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => {},
+        () = terminate => {},
+    }
+    tracing::info!("shutting down: finishing requests in flight");
+}
