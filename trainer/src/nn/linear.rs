@@ -51,7 +51,7 @@ impl Linear {
             for (xr, yr) in x.chunks_exact(i).zip(y.chunks_exact_mut(o)) {
                 for (&xv, wr) in xr.iter().zip(self.weight.chunks_exact(o)) {
                     for (yv, &wv) in yr.iter_mut().zip(wr) {
-                        *yv = xv.mul_add(wv, *yv);
+                        *yv += xv * wv;
                     }
                 }
             }

@@ -82,7 +82,7 @@ impl Mlp {
             b.extend_from_slice(&layer.bias);
             for (&xv, wr) in a.iter().zip(layer.weight.chunks_exact(layer.out_dim)) {
                 for (yv, &wv) in b.iter_mut().zip(wr) {
-                    *yv = xv.mul_add(wv, *yv);
+                    *yv += xv * wv;
                 }
             }
             if l != last {

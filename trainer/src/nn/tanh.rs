@@ -3,7 +3,8 @@
 //! glibc's `tanhf` costs ~84 ns a call on these machines and would dominate the small
 //! networks' train step (see shared/MEASURED.md). This is the rational minimax approximation
 //! Eigen uses (`generic_fast_tanh_float`): a degree-13 odd polynomial over a degree-6 even one,
-//! on inputs clamped to ±7.9053, where `tanh` already rounds to ±1 in `f32`. Max abs error
+//! on inputs clamped to ±7.9053, where `tanh` already rounds to ±1 in `f32`. Plain `*`/`+`
+//! rather than `mul_add`: without the FMA target feature `mul_add` is a libm call (~20× slower). Max abs error
 //! against `f64::tanh` is checked in the tests below (< 1e-6); it is branch-free, so the
 //! slice version auto-vectorises.
 
@@ -25,16 +26,16 @@ const B6: f32 = 1.198_258_4e-6;
 pub fn tanh(x: f32) -> f32 {
     let x = x.clamp(-CLAMP, CLAMP);
     let x2 = x * x;
-    let p = x2.mul_add(A13, A11);
-    let p = x2.mul_add(p, A9);
-    let p = x2.mul_add(p, A7);
-    let p = x2.mul_add(p, A5);
-    let p = x2.mul_add(p, A3);
-    let p = x2.mul_add(p, A1);
+    let p = x2 * A13 + A11;
+    let p = x2 * p + A9;
+    let p = x2 * p + A7;
+    let p = x2 * p + A5;
+    let p = x2 * p + A3;
+    let p = x2 * p + A1;
     let p = x * p;
-    let q = x2.mul_add(B6, B4);
-    let q = x2.mul_add(q, B2);
-    let q = x2.mul_add(q, B0);
+    let q = x2 * B6 + B4;
+    let q = x2 * q + B2;
+    let q = x2 * q + B0;
     p / q
 }
 
