@@ -1,7 +1,9 @@
 //! PPO's hyperparameters, in one documented place. The doc line of each field is also its
 //! `--help` text. Defaults are CleanRL's `ppo_continuous_action` except where a comment says
-//! why Pendulum-v1 wants otherwise (rl-zoo's tuned Pendulum settings: 4 envs × 1024 steps,
-//! γ 0.9, λ 0.95, 10 epochs, lr 1e-3).
+//! why Pendulum-v1 wants otherwise. The defaults were chosen by a sweep on Pendulum-v1 (200k
+//! steps, 3–8 seeds, deterministic eval over 100 episodes; see README "PPO on the true reward"),
+//! starting from rl-zoo's tuned Pendulum settings (4 envs × 1024 steps, γ 0.9, λ 0.95,
+//! 10 epochs, lr 1e-3, which reach only about −480 there without gSDE).
 
 use serde::{Deserialize, Serialize};
 
@@ -11,7 +13,7 @@ pub struct PpoConfig {
     #[arg(long, default_value_t = 4)]
     pub num_envs: usize,
     /// Steps per environment copy in a rollout (the batch is num_envs × num_steps).
-    #[arg(long, default_value_t = 1024)]
+    #[arg(long, default_value_t = 256)] // more, smaller updates learn Pendulum faster than 1024
     pub num_steps: usize,
     /// Adam learning rate (annealed linearly to 0 unless --no-anneal-lr).
     #[arg(long, default_value_t = 1e-3)] // rl-zoo Pendulum; CleanRL 3e-4
@@ -20,7 +22,7 @@ pub struct PpoConfig {
     #[arg(long)]
     pub no_anneal_lr: bool,
     /// Discount factor γ.
-    #[arg(long, default_value_t = 0.9)] // Pendulum's cost is immediate; CleanRL 0.99
+    #[arg(long, default_value_t = 0.95)] // swing-ups need ~20 steps of foresight; rl-zoo 0.9, CleanRL 0.99
     pub gamma: f64,
     /// GAE λ.
     #[arg(long, default_value_t = 0.95)]
@@ -37,9 +39,9 @@ pub struct PpoConfig {
     /// PPO's clipping ε for the probability ratio.
     #[arg(long, default_value_t = 0.2)]
     pub clip_coef: f64,
-    /// Don't clip the value loss around the old values (CleanRL clips it).
+    /// Clip the value loss around the old values, as CleanRL does (off: it slowed Pendulum).
     #[arg(long)]
-    pub no_clip_vloss: bool,
+    pub clip_vloss: bool,
     /// Entropy bonus coefficient (the seed's key finding: 0.01–0.1 for RLHF).
     #[arg(long, default_value_t = 0.0)]
     pub ent_coef: f64,
@@ -61,25 +63,26 @@ pub struct PpoConfig {
     /// Don't normalise observations with running statistics (CleanRL normalises and clips ±10).
     #[arg(long)]
     pub no_norm_obs: bool,
-    /// Scale rewards by the running std of the discounted return (Gymnasium's NormalizeReward).
+    /// Don't scale rewards by the running std of the discounted return (Gymnasium's
+    /// NormalizeReward, on by default as in CleanRL).
     #[arg(long)]
-    pub norm_reward: bool,
+    pub no_norm_reward: bool,
 }
 
 impl Default for PpoConfig {
     fn default() -> Self {
         Self {
             num_envs: 4,
-            num_steps: 1024,
+            num_steps: 256,
             learning_rate: 1e-3,
             no_anneal_lr: false,
-            gamma: 0.9,
+            gamma: 0.95,
             gae_lambda: 0.95,
             minibatch_size: 64,
             update_epochs: 10,
             no_norm_adv: false,
             clip_coef: 0.2,
-            no_clip_vloss: false,
+            clip_vloss: false,
             ent_coef: 0.0,
             vf_coef: 0.5,
             max_grad_norm: 0.5,
@@ -87,7 +90,7 @@ impl Default for PpoConfig {
             hidden: 64,
             init_log_std: 0.0,
             no_norm_obs: false,
-            norm_reward: false,
+            no_norm_reward: false,
         }
     }
 }

@@ -107,7 +107,7 @@ impl Ppo {
         let lens: Vec<usize> = agent.params().iter().map(|p| p.len()).collect();
         let optimizer = Adam::new(&lens, cfg.learning_rate, 1e-5); // CleanRL: eps=1e-5
         let num_updates = total_steps.div_ceil(cfg.batch_size()).max(1);
-        let reward_scaler = cfg.norm_reward.then(|| RewardScaler::new(cfg.num_envs, cfg.gamma));
+        let reward_scaler = (!cfg.no_norm_reward).then(|| RewardScaler::new(cfg.num_envs, cfg.gamma));
         Self { cfg, agent, optimizer, rng, global_step: 0, update: 0, num_updates, reward_scaler, buf: Buffers::default() }
     }
 
@@ -372,7 +372,7 @@ fn minibatch_step(
         // Value loss.
         let (vi, ret, old) = (v[i] as f64, mb.returns[i], mb.values[i]);
         let unclipped = (vi - ret).powi(2);
-        let dv = if cfg.no_clip_vloss {
+        let dv = if !cfg.clip_vloss {
             s.value_loss += 0.5 * unclipped * inv;
             vi - ret
         } else {
