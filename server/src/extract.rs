@@ -52,38 +52,38 @@ fn is_json(headers: &axum::http::HeaderMap) -> bool {
         || (essence.starts_with("application/") && essence.ends_with("+json"))
 }
 
-/// Deserialise `bytes`, mapping serde's errors onto 400 (not JSON) and 422 (wrong shape).
+/// Deserialise `bytes`: 400 if they are not JSON at all, 422 (naming the field) if they are
+/// JSON of the wrong shape — including numbers no f64 can hold, such as `1e999`.
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
     let mut de = serde_json::Deserializer::from_slice(bytes);
-    let value = serde_path_to_error::deserialize(&mut de).map_err(|err| {
-        let path = err.path().to_string();
-        classify(err.into_inner(), &path)
-    })?;
-    de.end().map_err(|err| classify(err, "."))?;
-    Ok(value)
+    let err = match serde_path_to_error::deserialize(&mut de) {
+        Ok(value) => match de.end() {
+            Ok(()) => return Ok(value),
+            Err(err) => return Err(malformed(&err)),
+        },
+        Err(err) => err,
+    };
+    let path = err.path().to_string();
+    let inner = err.into_inner();
+    // serde_json reports some shape errors (an integer where an enum belongs, a number out
+    // of f64's range) as syntax errors. Scanning the body without types tells them apart.
+    let well_formed = inner.classify() == Category::Data
+        || serde_json::from_slice::<serde::de::IgnoredAny>(bytes).is_ok();
+    if !well_formed {
+        return Err(malformed(&inner));
+    }
+    Err(ApiError::Unprocessable {
+        code: "invalid_body",
+        message: if path == "." {
+            inner.to_string()
+        } else {
+            format!("{path}: {inner}")
+        },
+    })
 }
 
-fn classify(err: serde_json::Error, path: &str) -> ApiError {
-    // JSON allows numbers that f64 cannot hold (1e999); serde_json reports them as a syntax
-    // error, but the document is well-formed, so we treat them as an unacceptable value.
-    let out_of_range = err.to_string().starts_with("number out of range");
-    match err.classify() {
-        Category::Data => ApiError::Unprocessable {
-            code: "invalid_body",
-            message: if path == "." {
-                err.to_string()
-            } else {
-                format!("{path}: {err}")
-            },
-        },
-        Category::Syntax if out_of_range => ApiError::Unprocessable {
-            code: "invalid_body",
-            message: format!("{path}: {err} (numbers must be finite f64)"),
-        },
-        Category::Syntax | Category::Eof | Category::Io => {
-            ApiError::BadRequest(format!("malformed JSON: {err}"))
-        }
-    }
+fn malformed(err: &serde_json::Error) -> ApiError {
+    ApiError::BadRequest(format!("malformed JSON: {err}"))
 }
 
 /// Path parameters; a value of the wrong type (`/queries/abc/answer`) is a 400.
@@ -170,6 +170,10 @@ mod tests {
         );
         assert_eq!(
             status(parse_json(br#"{"ys": []}"#)),
+            StatusCode::UNPROCESSABLE_ENTITY
+        );
+        assert_eq!(
+            status(parse_json(br#"{"xs": {"a": 1}}"#)),
             StatusCode::UNPROCESSABLE_ENTITY
         );
     }

@@ -1,1 +1,15 @@
-fn main() {}
+//! Integration tests of the labelling API: each test spawns the real application on
+//! 127.0.0.1:0 with a fresh SQLite file and talks to it over HTTP with reqwest.
+//! Responses are read into the `wire` types, which keeps the server and its clients honest.
+
+mod answers;
+mod auth;
+mod concurrency;
+mod durability;
+mod helpers;
+mod leases;
+mod meta;
+mod preferences;
+mod queries;
+mod runs;
+mod validation;

@@ -1,0 +1,290 @@
+//! Spawning the real application on 127.0.0.1:0 with a fresh SQLite file, and a client for it.
+//!
+//! Logs are printed only when `TEST_LOG` is set (`TEST_LOG=1 cargo test -p server --test api`).
+
+use std::path::PathBuf;
+use std::sync::{Arc, LazyLock};
+use std::time::Duration;
+
+use reqwest::{Response, StatusCode};
+use serde_json::{Value, json};
+use server::config::Settings;
+use server::db::{DatabaseSettings, Synchronous};
+use server::startup::Application;
+use sqlx::SqlitePool;
+use tempfile::TempDir;
+use tokio::sync::oneshot;
+use tokio::task::JoinHandle;
+
+pub const ADMIN_TOKEN: &str = "adm_test-admin-token-0123456789";
+
+static TRACING: LazyLock<()> = LazyLock::new(|| {
+    if std::env::var_os("TEST_LOG").is_some() {
+        server::telemetry::init("info,sqlx=warn", std::io::stdout);
+    } else {
+        server::telemetry::init("off", std::io::sink);
+    }
+});
+
+/// A running application and what a test needs to talk to it.
+pub struct TestApp {
+    pub address: String,
+    pub client: reqwest::Client,
+    /// Holds the database file; dropped last.
+    pub dir: Arc<TempDir>,
+    pub settings: Settings,
+    shutdown: Option<oneshot::Sender<()>>,
+    handle: Option<JoinHandle<anyhow::Result<()>>>,
+}
+
+/// Settings for a fresh app in `dir`.
+pub fn test_settings(dir: &TempDir) -> Settings {
+    Settings {
+        bind: "127.0.0.1:0".parse().expect("loopback address"),
+        database: DatabaseSettings {
+            url: format!("sqlite://{}", dir.path().join("test.db").display()),
+            synchronous: Synchronous::Normal,
+            readers: 4,
+        },
+        lease: Duration::from_secs(120),
+        admin_token: Some(ADMIN_TOKEN.to_owned()),
+        max_body_bytes: 4 * 1024 * 1024,
+        web_dir: PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../web"),
+        request_timeout: Duration::from_secs(30),
+    }
+}
+
+pub async fn spawn_app() -> TestApp {
+    spawn_app_with(|_| {}).await
+}
+
+/// Spawn with settings adjusted by `configure` (a short lease, a small body limit, ...).
+pub async fn spawn_app_with(configure: impl FnOnce(&mut Settings)) -> TestApp {
+    let dir = Arc::new(tempfile::tempdir().expect("temp dir"));
+    let mut settings = test_settings(&dir);
+    configure(&mut settings);
+    start(dir, settings).await
+}
+
+async fn start(dir: Arc<TempDir>, settings: Settings) -> TestApp {
+    LazyLock::force(&TRACING);
+    let app = Application::build(settings.clone())
+        .await
+        .expect("the app builds");
+    let address = format!("http://127.0.0.1:{}", app.port().expect("bound port"));
+    let (tx, rx) = oneshot::channel::<()>();
+    let handle = tokio::spawn(app.run_until(async {
+        let _ = rx.await;
+    }));
+    TestApp {
+        address,
+        client: reqwest::Client::new(),
+        dir,
+        settings,
+        shutdown: Some(tx),
+        handle: Some(handle),
+    }
+}
+
+impl TestApp {
+    /// Shut down gracefully and wait until the store is closed.
+    pub async fn stop(mut self) -> (Arc<TempDir>, Settings) {
+        if let Some(tx) = self.shutdown.take() {
+            let _ = tx.send(());
+        }
+        if let Some(handle) = self.handle.take() {
+            handle
+                .await
+                .expect("server task")
+                .expect("server ran cleanly");
+        }
+        (self.dir.clone(), self.settings.clone())
+    }
+
+    /// Stop, then start a new app on the same database file.
+    pub async fn restart(self) -> TestApp {
+        let (dir, settings) = self.stop().await;
+        start(dir, settings).await
+    }
+
+    /// A direct connection to the database file, for checking what was (not) written.
+    pub async fn db(&self) -> SqlitePool {
+        SqlitePool::connect(&self.settings.database.url)
+            .await
+            .expect("open the test database")
+    }
+
+    pub async fn count(&self, table: &str) -> i64 {
+        let sql = match table {
+            "labellers" => "SELECT COUNT(*) FROM labellers",
+            "runs" => "SELECT COUNT(*) FROM runs",
+            "queries" => "SELECT COUNT(*) FROM queries",
+            "labels" => "SELECT COUNT(*) FROM labels",
+            "leases" => "SELECT COUNT(*) FROM leases",
+            other => panic!("no count for {other}"),
+        };
+        let pool = self.db().await;
+        let n = sqlx::query_scalar(sql)
+            .fetch_one(&pool)
+            .await
+            .expect("count");
+        pool.close().await;
+        n
+    }
+
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.address)
+    }
+
+    pub async fn get(&self, path: &str, token: Option<&str>) -> Response {
+        let mut req = self.client.get(self.url(path));
+        if let Some(token) = token {
+            req = req.bearer_auth(token);
+        }
+        req.send().await.expect("request sent")
+    }
+
+    pub async fn post(&self, path: &str, token: Option<&str>, body: &Value) -> Response {
+        let mut req = self.client.post(self.url(path)).json(body);
+        if let Some(token) = token {
+            req = req.bearer_auth(token);
+        }
+        req.send().await.expect("request sent")
+    }
+
+    /// POST a raw body declared as JSON.
+    pub async fn post_raw(&self, path: &str, token: Option<&str>, body: String) -> Response {
+        let mut req = self
+            .client
+            .post(self.url(path))
+            .header("content-type", "application/json")
+            .body(body);
+        if let Some(token) = token {
+            req = req.bearer_auth(token);
+        }
+        req.send().await.expect("request sent")
+    }
+
+    pub async fn create_run(&self, name: &str) -> i64 {
+        let response = self
+            .post(
+                "/api/v1/runs",
+                Some(ADMIN_TOKEN),
+                &json!({"name": name, "env": "Pendulum-v1", "config": {"seed": 1}}),
+            )
+            .await;
+        assert_eq!(response.status(), StatusCode::CREATED);
+        response.json::<wire::Run>().await.expect("a run").id
+    }
+
+    /// A new labeller's token.
+    pub async fn create_labeller(&self, name: &str) -> String {
+        let response = self
+            .post(
+                "/api/v1/labellers",
+                Some(ADMIN_TOKEN),
+                &json!({"name": name}),
+            )
+            .await;
+        assert_eq!(response.status(), StatusCode::CREATED);
+        let created: wire::CreatedLabeller = response.json().await.expect("a labeller");
+        created.token
+    }
+
+    pub async fn post_queries(&self, run_id: i64, queries: Vec<Value>) -> Response {
+        self.post(
+            &format!("/api/v1/runs/{run_id}/queries"),
+            Some(ADMIN_TOKEN),
+            &json!({ "queries": queries }),
+        )
+        .await
+    }
+
+    /// Post and return the ids, asserting success.
+    pub async fn add_queries(&self, run_id: i64, queries: Vec<Value>) -> Vec<i64> {
+        let response = self.post_queries(run_id, queries).await;
+        assert!(response.status().is_success(), "{}", response.status());
+        response.json::<wire::QueryIds>().await.expect("ids").ids
+    }
+
+    pub async fn next(&self, token: &str) -> Response {
+        self.get("/api/v1/queries/next", Some(token)).await
+    }
+
+    /// The id of the query leased to `token`, or `None` on 204.
+    pub async fn next_id(&self, token: &str) -> Option<i64> {
+        let response = self.next(token).await;
+        match response.status() {
+            StatusCode::OK => Some(
+                response
+                    .json::<wire::NextQuery>()
+                    .await
+                    .expect("a query")
+                    .query_id,
+            ),
+            StatusCode::NO_CONTENT => None,
+            other => panic!("next: unexpected {other}"),
+        }
+    }
+
+    pub async fn answer(&self, token: &str, query_id: i64, choice: &str) -> Response {
+        self.post(
+            &format!("/api/v1/queries/{query_id}/answer"),
+            Some(token),
+            &json!({ "choice": choice }),
+        )
+        .await
+    }
+
+    pub async fn preferences(&self, run_id: i64, after: i64) -> wire::PreferencesPage {
+        let response = self
+            .get(
+                &format!("/api/v1/runs/{run_id}/preferences?after={after}"),
+                Some(ADMIN_TOKEN),
+            )
+            .await;
+        assert_eq!(response.status(), StatusCode::OK);
+        response.json().await.expect("a page")
+    }
+
+    pub async fn runs(&self) -> Vec<wire::Run> {
+        let response = self.get("/api/v1/runs", Some(ADMIN_TOKEN)).await;
+        assert_eq!(response.status(), StatusCode::OK);
+        response.json::<wire::RunList>().await.expect("runs").runs
+    }
+}
+
+/// A valid Pendulum-v1 clip of `steps` steps.
+pub fn clip(steps: usize) -> Value {
+    let observations: Vec<[f64; 3]> = (0..=steps)
+        .map(|t| {
+            let theta = 0.1 * t as f64;
+            [theta.cos(), theta.sin(), 0.5]
+        })
+        .collect();
+    let actions: Vec<[f64; 1]> = (0..steps).map(|t| [(t as f64 * 0.3).sin()]).collect();
+    json!({"env": "Pendulum-v1", "fps": 30, "observations": observations, "actions": actions})
+}
+
+/// A query with `client_id`, needing `labels` labels.
+pub fn query(client_id: &str, labels: u8) -> Value {
+    json!({"client_id": client_id, "left": clip(10), "right": clip(12), "labels_required": labels})
+}
+
+/// The error code of an error response.
+pub async fn error_code(response: Response) -> String {
+    let body: wire::ErrorBody = response.json().await.expect("our error shape");
+    body.error.code
+}
+
+/// Start an app on an existing folder with the given settings (after [`TestApp::stop`]).
+pub async fn restart_with(dir: Arc<TempDir>, settings: Settings) -> TestApp {
+    start(dir, settings).await
+}
+
+impl TestApp {
+    /// The status of an admin GET.
+    pub async fn get_owned(&self, path: String) -> StatusCode {
+        self.get(&path, Some(ADMIN_TOKEN)).await.status()
+    }
+}

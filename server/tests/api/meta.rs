@@ -1,0 +1,87 @@
+//! Health, the OpenAPI document, the index page and static files.
+
+use reqwest::StatusCode;
+use serde_json::json;
+
+use crate::helpers::{ADMIN_TOKEN, spawn_app};
+
+#[tokio::test]
+async fn health_is_ok() {
+    let app = spawn_app().await;
+    let response = app.get("/healthz", None).await;
+    assert_eq!(response.status(), StatusCode::OK);
+}
+
+#[tokio::test]
+async fn the_openapi_document_describes_the_api() {
+    let app = spawn_app().await;
+    let response = app.get("/api/v1/openapi.json", None).await;
+    assert_eq!(response.status(), StatusCode::OK);
+    let doc: serde_json::Value = response.json().await.expect("JSON");
+    for path in [
+        "/api/v1/labellers",
+        "/api/v1/runs",
+        "/api/v1/runs/{run_id}/queries",
+        "/api/v1/queries/next",
+        "/api/v1/queries/{id}/answer",
+        "/api/v1/runs/{run_id}/preferences",
+        "/api/v1/runs/{run_id}/stats",
+    ] {
+        assert!(doc["paths"][path].is_object(), "missing {path}");
+    }
+    for schema in [
+        "Clip",
+        "NewQueries",
+        "NextQuery",
+        "PreferencesPage",
+        "ErrorBody",
+    ] {
+        assert!(
+            doc["components"]["schemas"][schema].is_object(),
+            "missing {schema}"
+        );
+    }
+    assert!(doc["components"]["securitySchemes"]["labeller_token"].is_object());
+}
+
+#[tokio::test]
+async fn the_index_lists_runs_escaped() {
+    let app = spawn_app().await;
+    let response = app
+        .post(
+            "/api/v1/runs",
+            Some(ADMIN_TOKEN),
+            &json!({"name": "<script>alert(1)</script>", "env": "Pendulum-v1"}),
+        )
+        .await;
+    assert_eq!(response.status(), StatusCode::CREATED);
+    let response = app.get("/", None).await;
+    assert_eq!(response.status(), StatusCode::OK);
+    assert!(
+        response.headers()["content-type"]
+            .to_str()
+            .expect("ascii")
+            .starts_with("text/html")
+    );
+    let html = response.text().await.expect("text");
+    assert!(!html.contains("<script>alert"), "{html}");
+    assert!(html.contains("script&#62;alert(1)"), "{html}");
+    assert!(html.contains("Pendulum-v1"));
+}
+
+#[tokio::test]
+async fn static_files_are_served() {
+    let app = spawn_app().await;
+    let response = app.get("/static/style.css", None).await;
+    assert_eq!(response.status(), StatusCode::OK);
+    let response = app.get("/static/nope.css", None).await;
+    assert_eq!(response.status(), StatusCode::NOT_FOUND);
+}
+
+#[tokio::test]
+async fn unknown_routes_are_404_in_our_shape() {
+    let app = spawn_app().await;
+    let response = app.get("/api/v1/nothing", Some(ADMIN_TOKEN)).await;
+    assert_eq!(response.status(), StatusCode::NOT_FOUND);
+    assert_eq!(crate::helpers::error_code(response).await, "not_found");
+}
