@@ -29,20 +29,39 @@ fn check_file(name: &str) {
     assert_eq!(fx.gymnasium, "1.4.0");
     let (mut max_obs, mut max_rew, mut inexact, mut total) = (0.0f64, 0.0f64, 0usize, 0usize);
     for (case, label) in fx.cases.iter().zip(&fx.case_names) {
-        let input = ReplayInput { env: case.env.clone(), state: case.state.clone(), actions: case.actions.clone() };
+        let input = ReplayInput {
+            env: case.env.clone(),
+            state: case.state.clone(),
+            actions: case.actions.clone(),
+        };
         let out = replay(&input).unwrap();
         assert_eq!(out.steps.len(), case.steps.len(), "{label}");
         for (t, (ours, theirs)) in out.steps.iter().zip(&case.steps).enumerate() {
             total += 1;
-            let d_obs = ours.obs.iter().zip(&theirs.obs).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            let d_obs = ours
+                .obs
+                .iter()
+                .zip(&theirs.obs)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
             let d_rew = (ours.reward - theirs.reward).abs();
             max_obs = max_obs.max(d_obs);
             max_rew = max_rew.max(d_rew);
             if ours != theirs {
                 inexact += 1;
             }
-            assert!(d_obs <= 1e-5, "{label}, step {t}: obs {:?} vs gymnasium {:?}", ours.obs, theirs.obs);
-            assert!(d_rew <= 1e-4, "{label}, step {t}: reward {} vs gymnasium {}", ours.reward, theirs.reward);
+            assert!(
+                d_obs <= 1e-5,
+                "{label}, step {t}: obs {:?} vs gymnasium {:?}",
+                ours.obs,
+                theirs.obs
+            );
+            assert!(
+                d_rew <= 1e-4,
+                "{label}, step {t}: reward {} vs gymnasium {}",
+                ours.reward,
+                theirs.reward
+            );
             assert_eq!(
                 (ours.terminated, ours.truncated),
                 (theirs.terminated, theirs.truncated),
@@ -50,8 +69,14 @@ fn check_file(name: &str) {
             );
         }
     }
-    println!("{name}: {} cases, {total} steps, max |Δobs| {max_obs:e}, max |Δreward| {max_rew:e}, {inexact} steps not bit-exact", fx.cases.len());
-    assert_eq!(inexact, 0, "{name}: {inexact} of {total} steps are within tolerance but not bit-exact");
+    println!(
+        "{name}: {} cases, {total} steps, max |Δobs| {max_obs:e}, max |Δreward| {max_rew:e}, {inexact} steps not bit-exact",
+        fx.cases.len()
+    );
+    assert_eq!(
+        inexact, 0,
+        "{name}: {inexact} of {total} steps are within tolerance but not bit-exact"
+    );
 }
 
 #[test]
@@ -72,14 +97,25 @@ fn run_replay(stdin: &str) -> (bool, String, String) {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    child.stdin.take().unwrap().write_all(stdin.as_bytes()).unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(stdin.as_bytes())
+        .unwrap();
     let out = child.wait_with_output().unwrap();
-    (out.status.success(), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
 }
 
 #[test]
 fn replay_subcommand_speaks_the_documented_json() {
-    let (ok, stdout, _) = run_replay(r#"{"env": "Pendulum-v1", "state": [3.141592653589793, 0.0], "actions": [[5.0], [5.0]]}"#);
+    let (ok, stdout, _) = run_replay(
+        r#"{"env": "Pendulum-v1", "state": [3.141592653589793, 0.0], "actions": [[5.0], [5.0]]}"#,
+    );
     assert!(ok);
     let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     let steps = v["steps"].as_array().unwrap();
@@ -95,15 +131,30 @@ fn replay_subcommand_speaks_the_documented_json() {
 fn replay_rejects_bad_input_with_a_clear_message() {
     let cases = [
         ("not json", "JSON"),
-        (r#"{"env": "CartPole-v1", "state": [0, 0], "actions": []}"#, "unknown environment id \"CartPole-v1\""),
-        (r#"{"env": "Pendulum-v1", "state": [0], "actions": []}"#, "state must have 2 values"),
-        (r#"{"env": "Pendulum-v1", "state": [0, 0], "actions": [[1, 2]]}"#, "actions[0] must have 1 values"),
-        (r#"{"env": "Pendulum-v1", "state": [0, 0], "actions": [[1e999]]}"#, "JSON"),
+        (
+            r#"{"env": "CartPole-v1", "state": [0, 0], "actions": []}"#,
+            "unknown environment id \"CartPole-v1\"",
+        ),
+        (
+            r#"{"env": "Pendulum-v1", "state": [0], "actions": []}"#,
+            "state must have 2 values",
+        ),
+        (
+            r#"{"env": "Pendulum-v1", "state": [0, 0], "actions": [[1, 2]]}"#,
+            "actions[0] must have 1 values",
+        ),
+        (
+            r#"{"env": "Pendulum-v1", "state": [0, 0], "actions": [[1e999]]}"#,
+            "JSON",
+        ),
         (r#"{"env": "Pendulum-v1", "state": [0, 0]}"#, "actions"),
     ];
     for (input, want) in cases {
         let (ok, _, stderr) = run_replay(input);
         assert!(!ok, "{input} should fail");
-        assert!(stderr.contains(want), "{input}: stderr {stderr:?} should mention {want:?}");
+        assert!(
+            stderr.contains(want),
+            "{input}: stderr {stderr:?} should mention {want:?}"
+        );
     }
 }

@@ -60,7 +60,10 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             black_box(venv.step(&actions[(i % 100) * 8..(i % 100) * 8 + 8]));
         }
         let vsps = steps as f64 / s.elapsed().as_secs_f64();
-        println!("env {id:<26} {:>12.0} steps/s single, {:>12.0} steps/s VecEnv(8)", sps, vsps);
+        println!(
+            "env {id:<26} {:>12.0} steps/s single, {:>12.0} steps/s VecEnv(8)",
+            sps, vsps
+        );
     }
 
     let mut rng = ChaCha8Rng::seed_from_u64(0);
@@ -74,7 +77,10 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         let t = median_us(2000, || {
             black_box(mlp.forward(black_box(&xb), b));
         });
-        println!("mlp 3→64→64→1 batched forward, batch {b:<5} {t:>9.2} µs   ({:.3} µs/sample)", t / b as f64);
+        println!(
+            "mlp 3→64→64→1 batched forward, batch {b:<5} {t:>9.2} µs   ({:.3} µs/sample)",
+            t / b as f64
+        );
     }
     let xb: Vec<f32> = (0..64 * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
     let dy: Vec<f32> = (0..64).map(|_| rng.random_range(-1.0..1.0)).collect();
@@ -91,7 +97,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         let g: Vec<&[f32]> = g.into_iter().map(|x| &*x).collect();
         adam.step(&mut mlp.params_mut(), &g);
     });
-    println!("mlp 3→64→64→1 train step, batch 64 (fwd+bwd+clip+Adam) {step:>7.2} µs   (target ≤ 120 µs)");
+    println!(
+        "mlp 3→64→64→1 train step, batch 64 (fwd+bwd+clip+Adam) {step:>7.2} µs   (target ≤ 120 µs)"
+    );
 
     // One PPO update on Pendulum: 4×1024 rollout, 10 epochs of 64-sample minibatches.
     let cfg = PpoConfig::default();

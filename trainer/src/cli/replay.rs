@@ -43,18 +43,29 @@ pub fn replay(input: &ReplayInput) -> Result<ReplayOutput> {
     let mut steps = Vec::with_capacity(input.actions.len());
     for (t, a) in input.actions.iter().enumerate() {
         if a.len() != spec.act_dim {
-            bail!("actions[{t}] must have {} values for {}, got {}", spec.act_dim, spec.id, a.len());
+            bail!(
+                "actions[{t}] must have {} values for {}, got {}",
+                spec.act_dim,
+                spec.id,
+                a.len()
+            );
         }
         if !a.iter().all(|x| x.is_finite()) {
             bail!("actions[{t}] must be finite numbers");
         }
         let s = env.step(a);
-        steps.push(ReplayStep { obs: s.obs.iter().map(|&x| x as f64).collect(), reward: s.reward, terminated: s.terminated, truncated: s.truncated });
+        steps.push(ReplayStep {
+            obs: s.obs.iter().map(|&x| x as f64).collect(),
+            reward: s.reward,
+            terminated: s.terminated,
+            truncated: s.truncated,
+        });
     }
     Ok(ReplayOutput { steps })
 }
 
 /// Parses the input JSON with an error that names what is wrong.
 pub fn parse_input(text: &str) -> Result<ReplayInput> {
-    serde_json::from_str(text).context("replay: stdin must be one JSON object {\"env\", \"state\", \"actions\"}")
+    serde_json::from_str(text)
+        .context("replay: stdin must be one JSON object {\"env\", \"state\", \"actions\"}")
 }

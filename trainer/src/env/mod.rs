@@ -42,7 +42,11 @@ pub struct EnvSpec {
 impl EnvSpec {
     /// Clips an action into the action space, as Gymnasium's `ClipAction` wrapper does.
     pub fn clip_action(&self, action: &mut [f32]) {
-        for ((a, &lo), &hi) in action.iter_mut().zip(&self.action_low).zip(&self.action_high) {
+        for ((a, &lo), &hi) in action
+            .iter_mut()
+            .zip(&self.action_low)
+            .zip(&self.action_high)
+        {
             *a = a.clamp(lo, hi);
         }
     }
@@ -63,11 +67,22 @@ pub enum EnvError {
     #[error("unknown environment id {0:?} (known: {known})", known = KNOWN_IDS.join(", "))]
     UnknownId(String),
     #[error("{env}: state must have {expected} values, got {got}")]
-    StateLength { env: &'static str, expected: usize, got: usize },
+    StateLength {
+        env: &'static str,
+        expected: usize,
+        got: usize,
+    },
     #[error("{env}: action must have {expected} values, got {got}")]
-    ActionLength { env: &'static str, expected: usize, got: usize },
+    ActionLength {
+        env: &'static str,
+        expected: usize,
+        got: usize,
+    },
     #[error("{env}: {what} must be finite")]
-    NotFinite { env: &'static str, what: &'static str },
+    NotFinite {
+        env: &'static str,
+        what: &'static str,
+    },
 }
 
 /// An environment in Gymnasium's terms. Object-safe, so `make` can return any of them.
@@ -94,7 +109,11 @@ pub struct TimeLimit {
 
 impl TimeLimit {
     pub fn new(inner: Box<dyn Env>, max_episode_steps: usize) -> Self {
-        Self { inner, max_episode_steps, elapsed: 0 }
+        Self {
+            inner,
+            max_episode_steps,
+            elapsed: 0,
+        }
     }
 }
 

@@ -193,7 +193,12 @@ impl Env for MountainCarContinuous {
         // self.state = np.array([position, velocity], dtype=np.float32)
         self.position = Numeric::F32(position.value() as f32);
         self.velocity = Numeric::F32(velocity.value() as f32);
-        Step { obs: self.obs(), reward, terminated, truncated: false }
+        Step {
+            obs: self.obs(),
+            reward,
+            terminated,
+            truncated: false,
+        }
     }
 
     fn state(&self) -> Vec<f64> {
@@ -203,10 +208,17 @@ impl Env for MountainCarContinuous {
     /// Sets a float64 state, as Gymnasium's `reset` leaves it.
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
         if state.len() != 2 {
-            return Err(EnvError::StateLength { env: ID, expected: 2, got: state.len() });
+            return Err(EnvError::StateLength {
+                env: ID,
+                expected: 2,
+                got: state.len(),
+            });
         }
         if !state.iter().all(|x| x.is_finite()) {
-            return Err(EnvError::NotFinite { env: ID, what: "state" });
+            return Err(EnvError::NotFinite {
+                env: ID,
+                what: "state",
+            });
         }
         self.position = Numeric::F64(state[0]);
         self.velocity = Numeric::F64(state[1]);

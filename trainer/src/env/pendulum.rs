@@ -58,7 +58,11 @@ impl Pendulum {
     }
 
     fn obs(&self) -> Vec<f32> {
-        vec![self.th.cos() as f32, self.th.sin() as f32, self.thdot as f32]
+        vec![
+            self.th.cos() as f32,
+            self.th.sin() as f32,
+            self.thdot as f32,
+        ]
     }
 }
 
@@ -74,7 +78,9 @@ pub fn reward(th: f64, thdot: f64, action: f32) -> f64 {
     // now and then); black_box keeps LLVM from rewriting pow(x, 2) into x*x.
     let two32 = std::hint::black_box(2.0f32);
     let two64 = std::hint::black_box(2.0f64);
-    let costs = angle_normalize(th).powf(two64) + 0.1 * thdot.powf(two64) + (0.001f32 * u.powf(two32)) as f64;
+    let costs = angle_normalize(th).powf(two64)
+        + 0.1 * thdot.powf(two64)
+        + (0.001f32 * u.powf(two32)) as f64;
     -costs
 }
 
@@ -101,7 +107,12 @@ impl Env for Pendulum {
         let newthdot = newthdot.clamp(-MAX_SPEED, MAX_SPEED);
         self.th += newthdot * DT;
         self.thdot = newthdot;
-        Step { obs: self.obs(), reward, terminated: false, truncated: false }
+        Step {
+            obs: self.obs(),
+            reward,
+            terminated: false,
+            truncated: false,
+        }
     }
 
     fn state(&self) -> Vec<f64> {
@@ -110,10 +121,17 @@ impl Env for Pendulum {
 
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
         if state.len() != 2 {
-            return Err(EnvError::StateLength { env: ID, expected: 2, got: state.len() });
+            return Err(EnvError::StateLength {
+                env: ID,
+                expected: 2,
+                got: state.len(),
+            });
         }
         if !state.iter().all(|x| x.is_finite()) {
-            return Err(EnvError::NotFinite { env: ID, what: "state" });
+            return Err(EnvError::NotFinite {
+                env: ID,
+                what: "state",
+            });
         }
         self.th = state[0];
         self.thdot = state[1];

@@ -47,7 +47,13 @@ impl VecEnv {
         assert!(!envs.is_empty(), "a VecEnv needs at least one environment");
         let spec = envs[0].spec().clone();
         let n = envs.len();
-        Self { obs: vec![0.0; n * spec.obs_dim], envs, spec, returns: vec![0.0; n], lengths: vec![0; n] }
+        Self {
+            obs: vec![0.0; n * spec.obs_dim],
+            envs,
+            spec,
+            returns: vec![0.0; n],
+            lengths: vec![0; n],
+        }
     }
 
     pub fn num_envs(&self) -> usize {
@@ -78,7 +84,11 @@ impl VecEnv {
     /// Steps every copy with its row of `actions (N, act_dim)`.
     pub fn step(&mut self, actions: &[f32]) -> VecStep {
         let (n, d, a) = (self.envs.len(), self.spec.obs_dim, self.spec.act_dim);
-        assert_eq!(actions.len(), n * a, "VecEnv::step: actions must be (N, act_dim)");
+        assert_eq!(
+            actions.len(),
+            n * a,
+            "VecEnv::step: actions must be (N, act_dim)"
+        );
         let mut out = VecStep {
             obs: vec![0.0; n * d],
             rewards: vec![0.0; n],
@@ -95,7 +105,10 @@ impl VecEnv {
             out.terminated[i] = step.terminated;
             out.truncated[i] = step.truncated;
             let next = if step.terminated || step.truncated {
-                out.episodes.push(EpisodeInfo { ret: self.returns[i], length: self.lengths[i] });
+                out.episodes.push(EpisodeInfo {
+                    ret: self.returns[i],
+                    length: self.lengths[i],
+                });
                 self.returns[i] = 0.0;
                 self.lengths[i] = 0;
                 out.final_obs[i] = Some(step.obs);

@@ -45,9 +45,23 @@ impl Adam {
         let bc2_sqrt = (1.0 - self.beta2.powi(self.step as i32)).sqrt();
         let step_size = self.lr / bc1;
         let (b1, b2, eps, wd) = (self.beta1, self.beta2, self.eps, self.weight_decay);
-        for (((p, g), m), v) in params.iter_mut().zip(grads).zip(&mut self.m).zip(&mut self.v) {
-            assert_eq!(p.len(), g.len(), "Adam: gradient shape differs from parameter");
-            for (((p, &g), m), v) in p.iter_mut().zip(g.iter()).zip(m.iter_mut()).zip(v.iter_mut()) {
+        for (((p, g), m), v) in params
+            .iter_mut()
+            .zip(grads)
+            .zip(&mut self.m)
+            .zip(&mut self.v)
+        {
+            assert_eq!(
+                p.len(),
+                g.len(),
+                "Adam: gradient shape differs from parameter"
+            );
+            for (((p, &g), m), v) in p
+                .iter_mut()
+                .zip(g.iter())
+                .zip(m.iter_mut())
+                .zip(v.iter_mut())
+            {
                 let g = if wd != 0.0 { g + wd * *p } else { g };
                 *m = b1 * *m + (1.0 - b1) * g;
                 *v = b2 * *v + (1.0 - b2) * g * g;
@@ -75,7 +89,12 @@ impl Adam {
 /// Scales all gradients together so their global L2 norm is at most `max_norm`; returns the
 /// norm before clipping (what CleanRL does with `clip_grad_norm_`, including its 1e-6 guard).
 pub fn clip_grad_norm(grads: &mut [&mut [f32]], max_norm: f32) -> f32 {
-    let total = grads.iter().flat_map(|g| g.iter()).map(|&x| (x as f64) * (x as f64)).sum::<f64>().sqrt() as f32;
+    let total = grads
+        .iter()
+        .flat_map(|g| g.iter())
+        .map(|&x| (x as f64) * (x as f64))
+        .sum::<f64>()
+        .sqrt() as f32;
     let coef = max_norm / (total + 1e-6);
     if coef < 1.0 {
         for g in grads.iter_mut() {
@@ -97,7 +116,10 @@ mod tests {
         let mut adam = Adam::new(&[2], 0.1, 1e-8);
         let mut p = vec![1.0f32, -1.0];
         adam.step(&mut [&mut p], &[&[0.5, -2.0]]);
-        assert!((p[0] - 0.9).abs() < 1e-6 && (p[1] + 0.9).abs() < 1e-6, "{p:?}");
+        assert!(
+            (p[0] - 0.9).abs() < 1e-6 && (p[1] + 0.9).abs() < 1e-6,
+            "{p:?}"
+        );
         // Second step with g = 0.5 again on p[0]: m = 0.095, v = 0.0004975 → m̂/√v̂ = 1.
         adam.step(&mut [&mut p], &[&[0.5, 0.0]]);
         assert!((p[0] - 0.8).abs() < 1e-5, "{p:?}");

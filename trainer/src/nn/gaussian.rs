@@ -22,7 +22,10 @@ pub struct GaussianPolicy {
 impl GaussianPolicy {
     pub fn new(mean: Mlp) -> Self {
         let act_dim = mean.out_dim();
-        Self { mean, log_std: vec![0.0; act_dim] }
+        Self {
+            mean,
+            log_std: vec![0.0; act_dim],
+        }
     }
 
     pub fn act_dim(&self) -> usize {
@@ -31,7 +34,10 @@ impl GaussianPolicy {
 
     /// Entropy of the action distribution (the same for every state).
     pub fn entropy(&self) -> f64 {
-        self.log_std.iter().map(|&l| l as f64 + HALF_LOG_2PI + 0.5).sum()
+        self.log_std
+            .iter()
+            .map(|&l| l as f64 + HALF_LOG_2PI + 0.5)
+            .sum()
     }
 
     /// Samples `a = μ + σ·ε` for each row of `mean (B, act_dim)`, into `out`.
@@ -46,24 +52,32 @@ impl GaussianPolicy {
     }
 }
 
-/// `log π(a|s)` of one action under mean `mu` and `log_std`, computed in f64.
-pub fn log_prob(mu: &[f32], log_std: &[f32], action: &[f32]) -> f64 {
+/// `log π(a|s)` of one action under mean `mu` and `log_std` (f64: the PPO ratio is a
+/// difference of log-probabilities, where f32 would lose digits).
+pub fn log_prob(mu: &[f64], log_std: &[f64], action: &[f32]) -> f64 {
     mu.iter()
         .zip(log_std)
         .zip(action)
         .map(|((&m, &l), &a)| {
-            let z = (a as f64 - m as f64) / (l as f64).exp();
-            -0.5 * z * z - l as f64 - HALF_LOG_2PI
+            let z = (a as f64 - m) / l.exp();
+            -0.5 * z * z - l - HALF_LOG_2PI
         })
         .sum()
 }
 
 /// Adds `scale · ∂log π/∂μ` to `d_mu` and `scale · ∂log π/∂log σ` to `d_log_std`.
-pub fn log_prob_backward(mu: &[f32], log_std: &[f32], action: &[f32], scale: f64, d_mu: &mut [f32], d_log_std: &mut [f64]) {
+pub fn log_prob_backward(
+    mu: &[f64],
+    log_std: &[f64],
+    action: &[f32],
+    scale: f64,
+    d_mu: &mut [f64],
+    d_log_std: &mut [f64],
+) {
     for j in 0..mu.len() {
-        let inv_std = (-(log_std[j] as f64)).exp();
-        let z = (action[j] as f64 - mu[j] as f64) * inv_std;
-        d_mu[j] += (scale * z * inv_std) as f32;
+        let inv_std = (-log_std[j]).exp();
+        let z = (action[j] as f64 - mu[j]) * inv_std;
+        d_mu[j] += scale * z * inv_std;
         d_log_std[j] += scale * (z * z - 1.0);
     }
 }
@@ -81,30 +95,35 @@ mod tests {
         let lp = log_prob(&[1.0], &[1.0], &[1.0 + e]);
         assert!((lp - (-1.5 - HALF_LOG_2PI)).abs() < 1e-6, "{lp}");
         let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
-        let p = GaussianPolicy { mean: Mlp::new(&[1, 2], 1.0, 1.0, &mut rng), log_std: vec![0.0, 1.0] };
+        let p = GaussianPolicy {
+            mean: Mlp::new(&[1, 2], 1.0, 1.0, &mut rng),
+            log_std: vec![0.0, 1.0],
+        };
         assert!((p.entropy() - (2.0 * (HALF_LOG_2PI + 0.5) + 1.0)).abs() < 1e-12);
     }
 
     #[test]
     fn log_prob_gradient_matches_finite_differences() {
-        let (mu, ls, a) = ([0.3f32, -0.7], [-0.2f32, 0.4], [1.1f32, -0.1]);
-        let mut d_mu = [0.0f32; 2];
+        let (mu, ls, a) = ([0.3f64, -0.7], [-0.2f64, 0.4], [1.1f32, -0.1]);
+        let mut d_mu = [0.0f64; 2];
         let mut d_ls = [0.0f64; 2];
         log_prob_backward(&mu, &ls, &a, 1.0, &mut d_mu, &mut d_ls);
-        // log_prob is evaluated in f64, so central differences on f32 inputs with h = 1e-3 are
-        // accurate to ~1e-6 (the function is smooth and h is exactly representable-ish).
-        let h = 1e-3f32;
+        let h = 1e-6;
         for j in 0..2 {
             let (mut p, mut m) = (mu, mu);
             p[j] += h;
             m[j] -= h;
-            let fd = (log_prob(&p, &ls, &a) - log_prob(&m, &ls, &a)) / (p[j] - m[j]) as f64;
-            assert!((fd - d_mu[j] as f64).abs() < 1e-4, "mu {j}: {fd} vs {}", d_mu[j]);
+            let fd = (log_prob(&p, &ls, &a) - log_prob(&m, &ls, &a)) / (2.0 * h);
+            assert!((fd - d_mu[j]).abs() < 1e-6, "mu {j}: {fd} vs {}", d_mu[j]);
             let (mut p, mut m) = (ls, ls);
             p[j] += h;
             m[j] -= h;
-            let fd = (log_prob(&mu, &p, &a) - log_prob(&mu, &m, &a)) / (p[j] - m[j]) as f64;
-            assert!((fd - d_ls[j]).abs() < 1e-4, "log_std {j}: {fd} vs {}", d_ls[j]);
+            let fd = (log_prob(&mu, &p, &a) - log_prob(&mu, &m, &a)) / (2.0 * h);
+            assert!(
+                (fd - d_ls[j]).abs() < 1e-6,
+                "log_std {j}: {fd} vs {}",
+                d_ls[j]
+            );
         }
     }
 }

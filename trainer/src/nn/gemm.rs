@@ -17,8 +17,19 @@ pub struct MatRef<'a> {
 impl<'a> MatRef<'a> {
     /// `data` holds a row-major `rows × cols` matrix.
     pub fn new(data: &'a [f32], rows: usize, cols: usize) -> Self {
-        assert!(data.len() >= rows * cols, "matrix {rows}×{cols} needs {} values, got {}", rows * cols, data.len());
-        Self { data, rows, cols, row_stride: cols as isize, col_stride: 1 }
+        assert!(
+            data.len() >= rows * cols,
+            "matrix {rows}×{cols} needs {} values, got {}",
+            rows * cols,
+            data.len()
+        );
+        Self {
+            data,
+            rows,
+            cols,
+            row_stride: cols as isize,
+            col_stride: 1,
+        }
     }
 
     /// The transpose, without copying.
@@ -37,7 +48,12 @@ impl<'a> MatRef<'a> {
 pub fn gemm(alpha: f32, a: MatRef<'_>, b: MatRef<'_>, beta: f32, c: &mut [f32]) {
     assert_eq!(a.cols, b.rows, "gemm: inner dimensions differ");
     let (m, k, n) = (a.rows, a.cols, b.cols);
-    assert!(c.len() >= m * n, "gemm: output needs {} values, got {}", m * n, c.len());
+    assert!(
+        c.len() >= m * n,
+        "gemm: output needs {} values, got {}",
+        m * n,
+        c.len()
+    );
     if m == 0 || n == 0 {
         return;
     }
@@ -87,19 +103,37 @@ mod tests {
         let b: Vec<f32> = (0..k * n).map(|i| (i as f32 * 0.11).cos()).collect();
         let want = naive(&a, &b, m, k, n);
         let mut c = vec![1.0; m * n];
-        gemm(1.0, MatRef::new(&a, m, k), MatRef::new(&b, k, n), 0.0, &mut c);
+        gemm(
+            1.0,
+            MatRef::new(&a, m, k),
+            MatRef::new(&b, k, n),
+            0.0,
+            &mut c,
+        );
         for (x, y) in c.iter().zip(&want) {
             assert!((x - y).abs() < 1e-5);
         }
         // aᵀ stored as k×m, used transposed, gives the same product.
         let at: Vec<f32> = (0..k * m).map(|idx| a[(idx % m) * k + idx / m]).collect();
         let mut c2 = vec![0.0; m * n];
-        gemm(1.0, MatRef::new(&at, k, m).t(), MatRef::new(&b, k, n), 0.0, &mut c2);
+        gemm(
+            1.0,
+            MatRef::new(&at, k, m).t(),
+            MatRef::new(&b, k, n),
+            0.0,
+            &mut c2,
+        );
         for (x, y) in c2.iter().zip(&want) {
             assert!((x - y).abs() < 1e-5);
         }
         // beta accumulates.
-        gemm(1.0, MatRef::new(&a, m, k), MatRef::new(&b, k, n), 1.0, &mut c2);
+        gemm(
+            1.0,
+            MatRef::new(&a, m, k),
+            MatRef::new(&b, k, n),
+            1.0,
+            &mut c2,
+        );
         for (x, y) in c2.iter().zip(&want) {
             assert!((x - 2.0 * y).abs() < 1e-5);
         }

@@ -33,9 +33,13 @@ fn check_mlp(sizes: &[usize], batch: usize) {
             *b = rng.random_range(-0.5..0.5);
         }
     }
-    let x: Vec<f32> = (0..batch * sizes[0]).map(|_| rng.random_range(-2.0..2.0)).collect();
+    let x: Vec<f32> = (0..batch * sizes[0])
+        .map(|_| rng.random_range(-2.0..2.0))
+        .collect();
     let out_dim = *sizes.last().unwrap();
-    let c: Vec<f32> = (0..batch * out_dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let c: Vec<f32> = (0..batch * out_dim)
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
 
     // Analytical, f32: loss = Σ c · y, so dy = c.
     let mut cache = MlpCache::default();
@@ -61,14 +65,22 @@ fn check_mlp(sizes: &[usize], batch: usize) {
     let x64: Vec<f64> = x.iter().map(|&v| v as f64).collect();
     let c64: Vec<f64> = c.iter().map(|&v| v as f64).collect();
     let loss = |layers: &[(Vec<f64>, Vec<f64>, usize, usize)], x: &[f64]| -> f64 {
-        forward_f64(layers, x, batch).iter().zip(&c64).map(|(a, b)| a * b).sum()
+        forward_f64(layers, x, batch)
+            .iter()
+            .zip(&c64)
+            .map(|(a, b)| a * b)
+            .sum()
     };
     let y64 = forward_f64(&layers, &x64, batch);
     for (a, b) in y.iter().zip(&y64) {
-        assert!((*a as f64 - b).abs() < 1e-5, "forward differs from the f64 reference: {a} vs {b}");
+        assert!(
+            (*a as f64 - b).abs() < 1e-5,
+            "forward differs from the f64 reference: {a} vs {b}"
+        );
     }
     let h = 1e-6;
-    let rel = |num: f64, ana: f32| (num - ana as f64).abs() / (num.abs().max(ana.abs() as f64)).max(1e-2);
+    let rel =
+        |num: f64, ana: f32| (num - ana as f64).abs() / (num.abs().max(ana.abs() as f64)).max(1e-2);
     let mut worst = 0.0f64;
     for l in 0..layers.len() {
         for k in 0..layers[l].0.len() {
@@ -100,7 +112,10 @@ fn check_mlp(sizes: &[usize], batch: usize) {
         xp[k] = orig;
         worst = worst.max(rel((lp - lm) / (2.0 * h), dx[k]));
     }
-    assert!(worst < 1e-3, "{sizes:?} batch {batch}: worst relative gradient error {worst}");
+    assert!(
+        worst < 1e-3,
+        "{sizes:?} batch {batch}: worst relative gradient error {worst}"
+    );
 }
 
 #[test]

@@ -12,9 +12,14 @@ use rand_distr::{Distribution, StandardNormal};
 /// orthonormal, times `gain`.
 pub fn orthogonal<R: Rng + ?Sized>(rows: usize, cols: usize, gain: f32, rng: &mut R) -> Vec<f32> {
     // Work on the tall orientation: n vectors of length len, n ≤ len.
-    let (n, len) = if rows <= cols { (rows, cols) } else { (cols, rows) };
-    let mut v: Vec<Vec<f64>> =
-        (0..n).map(|_| (0..len).map(|_| StandardNormal.sample(rng)).collect()).collect();
+    let (n, len) = if rows <= cols {
+        (rows, cols)
+    } else {
+        (cols, rows)
+    };
+    let mut v: Vec<Vec<f64>> = (0..n)
+        .map(|_| (0..len).map(|_| StandardNormal.sample(rng)).collect())
+        .collect();
     for i in 0..n {
         for j in 0..i {
             let dot: f64 = v[i].iter().zip(&v[j]).map(|(a, b)| a * b).sum();
@@ -47,7 +52,11 @@ mod tests {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let w = orthogonal(rows, cols, 2.0, &mut rng);
         // WWᵀ = 4·I when rows ≤ cols, WᵀW = 4·I otherwise.
-        let (n, by_rows) = if rows <= cols { (rows, true) } else { (cols, false) };
+        let (n, by_rows) = if rows <= cols {
+            (rows, true)
+        } else {
+            (cols, false)
+        };
         for i in 0..n {
             for j in 0..n {
                 let dot: f32 = if by_rows {

@@ -12,12 +12,16 @@ pub type NamedMut<'a> = (String, Vec<usize>, &'a mut [f32]);
 
 /// Writes the tensors and metadata to `path` (atomically: a temp file, then rename).
 pub fn save(path: &Path, tensors: &[Named<'_>], metadata: HashMap<String, String>) -> Result<()> {
-    let bytes: Vec<Vec<u8>> =
-        tensors.iter().map(|(_, _, data)| data.iter().flat_map(|x| x.to_le_bytes()).collect()).collect();
+    let bytes: Vec<Vec<u8>> = tensors
+        .iter()
+        .map(|(_, _, data)| data.iter().flat_map(|x| x.to_le_bytes()).collect())
+        .collect();
     let views = tensors
         .iter()
         .zip(&bytes)
-        .map(|((name, shape, _), b)| Ok((name.clone(), TensorView::new(Dtype::F32, shape.clone(), b)?)))
+        .map(|((name, shape, _), b)| {
+            Ok((name.clone(), TensorView::new(Dtype::F32, shape.clone(), b)?))
+        })
         .collect::<Result<Vec<_>, safetensors::SafeTensorError>>()?;
     let out = safetensors::serialize(views, Some(metadata))?;
     let tmp = path.with_extension("tmp");
@@ -35,9 +39,14 @@ pub struct Checkpoint {
 
 impl Checkpoint {
     pub fn open(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).with_context(|| format!("reading checkpoint {}", path.display()))?;
-        SafeTensors::deserialize(&bytes).with_context(|| format!("{} is not a safetensors file", path.display()))?;
-        Ok(Self { bytes, path: path.display().to_string() })
+        let bytes = std::fs::read(path)
+            .with_context(|| format!("reading checkpoint {}", path.display()))?;
+        SafeTensors::deserialize(&bytes)
+            .with_context(|| format!("{} is not a safetensors file", path.display()))?;
+        Ok(Self {
+            bytes,
+            path: path.display().to_string(),
+        })
     }
 
     /// The string metadata stored with the tensors.
@@ -50,7 +59,9 @@ impl Checkpoint {
     pub fn load_into(&self, targets: Vec<NamedMut<'_>>) -> Result<()> {
         let st = SafeTensors::deserialize(&self.bytes)?;
         for (name, shape, dst) in targets {
-            let view = st.tensor(&name).with_context(|| format!("{}: no tensor {name}", self.path))?;
+            let view = st
+                .tensor(&name)
+                .with_context(|| format!("{}: no tensor {name}", self.path))?;
             if view.dtype() != Dtype::F32 || view.shape() != shape.as_slice() {
                 bail!(
                     "{}: tensor {name} is {:?} {:?}, expected F32 {:?}",
@@ -83,10 +94,16 @@ mod tests {
         let ck = Checkpoint::open(&path).unwrap();
         assert_eq!(ck.metadata().unwrap()["k"], "v");
         let mut b = vec![0.0f32; 6];
-        ck.load_into(vec![("a".into(), vec![2, 3], &mut b)]).unwrap();
+        ck.load_into(vec![("a".into(), vec![2, 3], &mut b)])
+            .unwrap();
         assert_eq!(a, b);
-        let err = ck.load_into(vec![("a".into(), vec![3, 2], &mut b)]).unwrap_err();
+        let err = ck
+            .load_into(vec![("a".into(), vec![3, 2], &mut b)])
+            .unwrap_err();
         assert!(err.to_string().contains("expected F32 [3, 2]"), "{err}");
-        assert!(ck.load_into(vec![("missing".into(), vec![1], &mut b[..1])]).is_err());
+        assert!(
+            ck.load_into(vec![("missing".into(), vec![1], &mut b[..1])])
+                .is_err()
+        );
     }
 }

@@ -26,7 +26,12 @@ pub struct Linear {
 impl Linear {
     /// Orthogonal weights scaled by `gain`, zero bias (CleanRL's `layer_init`).
     pub fn new<R: Rng + ?Sized>(in_dim: usize, out_dim: usize, gain: f32, rng: &mut R) -> Self {
-        Self { weight: orthogonal(in_dim, out_dim, gain, rng), bias: vec![0.0; out_dim], in_dim, out_dim }
+        Self {
+            weight: orthogonal(in_dim, out_dim, gain, rng),
+            bias: vec![0.0; out_dim],
+            in_dim,
+            out_dim,
+        }
     }
 
     /// A layer of the same shape holding zeros: the gradient accumulator.
@@ -56,21 +61,46 @@ impl Linear {
                 }
             }
         } else {
-            gemm(1.0, MatRef::new(x, batch, i), MatRef::new(&self.weight, i, o), 1.0, y);
+            gemm(
+                1.0,
+                MatRef::new(x, batch, i),
+                MatRef::new(&self.weight, i, o),
+                1.0,
+                y,
+            );
         }
     }
 
     /// Accumulates `dW += xᵀ·dy`, `db += Σ dy` into `grad`, and writes `dx = dy·Wᵀ` if asked.
-    pub fn backward(&self, x: &[f32], dy: &[f32], batch: usize, grad: &mut Linear, dx: Option<&mut [f32]>) {
+    pub fn backward(
+        &self,
+        x: &[f32],
+        dy: &[f32],
+        batch: usize,
+        grad: &mut Linear,
+        dx: Option<&mut [f32]>,
+    ) {
         let (i, o) = (self.in_dim, self.out_dim);
-        gemm(1.0, MatRef::new(x, batch, i).t(), MatRef::new(dy, batch, o), 1.0, &mut grad.weight);
+        gemm(
+            1.0,
+            MatRef::new(x, batch, i).t(),
+            MatRef::new(dy, batch, o),
+            1.0,
+            &mut grad.weight,
+        );
         for row in dy.chunks_exact(o) {
             for (g, &d) in grad.bias.iter_mut().zip(row) {
                 *g += d;
             }
         }
         if let Some(dx) = dx {
-            gemm(1.0, MatRef::new(dy, batch, o), MatRef::new(&self.weight, i, o).t(), 0.0, dx);
+            gemm(
+                1.0,
+                MatRef::new(dy, batch, o),
+                MatRef::new(&self.weight, i, o).t(),
+                0.0,
+                dx,
+            );
         }
     }
 }

@@ -24,7 +24,12 @@ pub struct MlpCache {
 
 impl Mlp {
     /// Orthogonal init: `hidden_gain` for hidden layers (CleanRL: √2), `out_gain` for the last.
-    pub fn new<R: Rng + ?Sized>(sizes: &[usize], hidden_gain: f32, out_gain: f32, rng: &mut R) -> Self {
+    pub fn new<R: Rng + ?Sized>(
+        sizes: &[usize],
+        hidden_gain: f32,
+        out_gain: f32,
+        rng: &mut R,
+    ) -> Self {
         assert!(sizes.len() >= 2, "an MLP needs an input and an output size");
         let n = sizes.len() - 1;
         let layers = (0..n)
@@ -46,7 +51,9 @@ impl Mlp {
 
     /// Same shapes, all zeros: the gradient accumulator.
     pub fn zeros_like(&self) -> Self {
-        Self { layers: self.layers.iter().map(Linear::zeros_like).collect() }
+        Self {
+            layers: self.layers.iter().map(Linear::zeros_like).collect(),
+        }
     }
 
     /// Sets every parameter to zero (used on gradient accumulators).
@@ -96,7 +103,12 @@ impl Mlp {
     }
 
     /// Training forward pass: `(B, in) → (B, out)`, remembering activations in `cache`.
-    pub fn forward_cached<'c>(&self, x: &[f32], batch: usize, cache: &'c mut MlpCache) -> &'c [f32] {
+    pub fn forward_cached<'c>(
+        &self,
+        x: &[f32],
+        batch: usize,
+        cache: &'c mut MlpCache,
+    ) -> &'c [f32] {
         let n = self.layers.len();
         cache.batch = batch;
         cache.acts.resize_with(n + 1, Vec::new);
@@ -117,7 +129,13 @@ impl Mlp {
 
     /// Backward pass of the last [`Mlp::forward_cached`]: accumulates parameter gradients into
     /// `grads` given `dy = ∂loss/∂output (B, out)`, and writes `∂loss/∂input` into `dx` if asked.
-    pub fn backward(&self, cache: &mut MlpCache, dy: &[f32], grads: &mut Mlp, dx: Option<&mut [f32]>) {
+    pub fn backward(
+        &self,
+        cache: &mut MlpCache,
+        dy: &[f32],
+        grads: &mut Mlp,
+        dx: Option<&mut [f32]>,
+    ) {
         let n = self.layers.len();
         let batch = cache.batch;
         cache.grads[n - 1].clear();
@@ -146,11 +164,17 @@ impl Mlp {
 
     /// Parameter slices in a fixed order (layer by layer: weight, bias).
     pub fn params(&self) -> Vec<&[f32]> {
-        self.layers.iter().flat_map(|l| [l.weight.as_slice(), l.bias.as_slice()]).collect()
+        self.layers
+            .iter()
+            .flat_map(|l| [l.weight.as_slice(), l.bias.as_slice()])
+            .collect()
     }
 
     pub fn params_mut(&mut self) -> Vec<&mut [f32]> {
-        self.layers.iter_mut().flat_map(|l| [l.weight.as_mut_slice(), l.bias.as_mut_slice()]).collect()
+        self.layers
+            .iter_mut()
+            .flat_map(|l| [l.weight.as_mut_slice(), l.bias.as_mut_slice()])
+            .collect()
     }
 
     /// Named tensors for checkpoints: `{prefix}.{l}.weight` `(in, out)` and `{prefix}.{l}.bias`.
@@ -160,8 +184,16 @@ impl Mlp {
             .enumerate()
             .flat_map(|(l, layer)| {
                 [
-                    (format!("{prefix}.{l}.weight"), vec![layer.in_dim, layer.out_dim], layer.weight.as_slice()),
-                    (format!("{prefix}.{l}.bias"), vec![layer.out_dim], layer.bias.as_slice()),
+                    (
+                        format!("{prefix}.{l}.weight"),
+                        vec![layer.in_dim, layer.out_dim],
+                        layer.weight.as_slice(),
+                    ),
+                    (
+                        format!("{prefix}.{l}.bias"),
+                        vec![layer.out_dim],
+                        layer.bias.as_slice(),
+                    ),
                 ]
             })
             .collect()
@@ -174,8 +206,16 @@ impl Mlp {
             .flat_map(|(l, layer)| {
                 let shape = vec![layer.in_dim, layer.out_dim];
                 [
-                    (format!("{prefix}.{l}.weight"), shape, layer.weight.as_mut_slice()),
-                    (format!("{prefix}.{l}.bias"), vec![layer.out_dim], layer.bias.as_mut_slice()),
+                    (
+                        format!("{prefix}.{l}.weight"),
+                        shape,
+                        layer.weight.as_mut_slice(),
+                    ),
+                    (
+                        format!("{prefix}.{l}.bias"),
+                        vec![layer.out_dim],
+                        layer.bias.as_mut_slice(),
+                    ),
                 ]
             })
             .collect()

@@ -24,11 +24,24 @@ pub struct Agent {
 }
 
 impl Agent {
-    pub fn new<R: Rng + ?Sized>(env_id: &str, obs_dim: usize, act_dim: usize, hidden: usize, norm_obs: bool, rng: &mut R) -> Self {
+    pub fn new<R: Rng + ?Sized>(
+        env_id: &str,
+        obs_dim: usize,
+        act_dim: usize,
+        hidden: usize,
+        norm_obs: bool,
+        rng: &mut R,
+    ) -> Self {
         let s2 = 2f32.sqrt();
         let critic = Mlp::new(&[obs_dim, hidden, hidden, 1], s2, 1.0, rng);
-        let actor = GaussianPolicy::new(Mlp::new(&[obs_dim, hidden, hidden, act_dim], s2, 0.01, rng));
-        Self { actor, critic, obs_rms: norm_obs.then(|| RunningMeanStd::new(obs_dim)), env_id: env_id.to_string() }
+        let actor =
+            GaussianPolicy::new(Mlp::new(&[obs_dim, hidden, hidden, act_dim], s2, 0.01, rng));
+        Self {
+            actor,
+            critic,
+            obs_rms: norm_obs.then(|| RunningMeanStd::new(obs_dim)),
+            env_id: env_id.to_string(),
+        }
     }
 
     pub fn obs_dim(&self) -> usize {
@@ -67,7 +80,11 @@ impl Agent {
     /// Saves weights and observation statistics as safetensors, with `extra` metadata.
     pub fn save(&self, path: &Path, mut extra: HashMap<String, String>) -> Result<()> {
         let mut tensors = self.actor.mean.named("actor.mean");
-        tensors.push(("actor.log_std".into(), vec![self.actor.act_dim()], &self.actor.log_std));
+        tensors.push((
+            "actor.log_std".into(),
+            vec![self.actor.act_dim()],
+            &self.actor.log_std,
+        ));
         tensors.extend(self.critic.named("critic"));
         extra.insert("env".into(), self.env_id.clone());
         extra.insert("obs_dim".into(), self.obs_dim().to_string());
@@ -81,14 +98,32 @@ impl Agent {
     pub fn load(path: &Path) -> Result<(Self, HashMap<String, String>)> {
         let ck = Checkpoint::open(path)?;
         let meta = ck.metadata()?;
-        let get = |k: &str| meta.get(k).with_context(|| format!("{}: metadata has no {k}", path.display()));
-        let num = |k: &str| -> Result<usize> { get(k)?.parse().with_context(|| format!("{}: bad {k}", path.display())) };
+        let get = |k: &str| {
+            meta.get(k)
+                .with_context(|| format!("{}: metadata has no {k}", path.display()))
+        };
+        let num = |k: &str| -> Result<usize> {
+            get(k)?
+                .parse()
+                .with_context(|| format!("{}: bad {k}", path.display()))
+        };
         let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
-        let mut agent = Agent::new(get("env")?, num("obs_dim")?, num("act_dim")?, num("hidden")?, false, &mut rng);
+        let mut agent = Agent::new(
+            get("env")?,
+            num("obs_dim")?,
+            num("act_dim")?,
+            num("hidden")?,
+            false,
+            &mut rng,
+        );
         agent.obs_rms = serde_json::from_str(get("obs_rms")?)?;
         let act_dim = agent.actor.act_dim();
         let mut targets = agent.actor.mean.named_mut("actor.mean");
-        targets.push(("actor.log_std".into(), vec![act_dim], &mut agent.actor.log_std));
+        targets.push((
+            "actor.log_std".into(),
+            vec![act_dim],
+            &mut agent.actor.log_std,
+        ));
         targets.extend(agent.critic.named_mut("critic"));
         ck.load_into(targets)?;
         Ok((agent, meta))
@@ -104,11 +139,15 @@ mod tests {
         let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(1);
         let mut a = Agent::new("Pendulum-v1", 3, 1, 16, true, &mut rng);
         a.actor.log_std[0] = -0.3;
-        a.obs_rms.as_mut().unwrap().update(&[1.0, 2.0, 3.0, 2.0, 1.0, 0.5]);
+        a.obs_rms
+            .as_mut()
+            .unwrap()
+            .update(&[1.0, 2.0, 3.0, 2.0, 1.0, 0.5]);
         let dir = std::env::temp_dir().join(format!("agent-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("agent.safetensors");
-        a.save(&p, HashMap::from([("step".into(), "7".into())])).unwrap();
+        a.save(&p, HashMap::from([("step".into(), "7".into())]))
+            .unwrap();
         let (b, meta) = Agent::load(&p).unwrap();
         assert_eq!(a, b);
         assert_eq!(meta["step"], "7");

@@ -13,7 +13,8 @@ pub struct PpoConfig {
     #[arg(long, default_value_t = 4)]
     pub num_envs: usize,
     /// Steps per environment copy in a rollout (the batch is num_envs × num_steps).
-    #[arg(long, default_value_t = 256)] // more, smaller updates learn Pendulum faster than 1024
+    #[arg(long, default_value_t = 256)]
+    // more, smaller updates learn Pendulum faster than 1024
     pub num_steps: usize,
     /// Adam learning rate (annealed linearly to 0 unless --no-anneal-lr).
     #[arg(long, default_value_t = 1e-3)] // rl-zoo Pendulum; CleanRL 3e-4
@@ -22,7 +23,8 @@ pub struct PpoConfig {
     #[arg(long)]
     pub no_anneal_lr: bool,
     /// Discount factor γ.
-    #[arg(long, default_value_t = 0.95)] // swing-ups need ~20 steps of foresight; rl-zoo 0.9, CleanRL 0.99
+    #[arg(long, default_value_t = 0.95)]
+    // swing-ups need ~20 steps of foresight; rl-zoo 0.9, CleanRL 0.99
     pub gamma: f64,
     /// GAE λ.
     #[arg(long, default_value_t = 0.95)]
@@ -106,11 +108,26 @@ impl PpoConfig {
         let checks: [(bool, &str); 8] = [
             (self.num_envs >= 1, "--num-envs must be at least 1"),
             (self.num_steps >= 1, "--num-steps must be at least 1"),
-            (self.minibatch_size >= 2, "--minibatch-size must be at least 2"),
-            (self.minibatch_size <= self.batch_size(), "--minibatch-size must not exceed num_envs × num_steps"),
-            (self.learning_rate > 0.0 && self.learning_rate.is_finite(), "--learning-rate must be positive"),
-            ((0.0..=1.0).contains(&self.gamma), "--gamma must be in [0, 1]"),
-            ((0.0..=1.0).contains(&self.gae_lambda), "--gae-lambda must be in [0, 1]"),
+            (
+                self.minibatch_size >= 2,
+                "--minibatch-size must be at least 2",
+            ),
+            (
+                self.minibatch_size <= self.batch_size(),
+                "--minibatch-size must not exceed num_envs × num_steps",
+            ),
+            (
+                self.learning_rate > 0.0 && self.learning_rate.is_finite(),
+                "--learning-rate must be positive",
+            ),
+            (
+                (0.0..=1.0).contains(&self.gamma),
+                "--gamma must be in [0, 1]",
+            ),
+            (
+                (0.0..=1.0).contains(&self.gae_lambda),
+                "--gae-lambda must be in [0, 1]",
+            ),
             (self.hidden >= 1, "--hidden must be at least 1"),
         ];
         match checks.iter().find(|(ok, _)| !ok) {

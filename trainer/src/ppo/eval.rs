@@ -40,5 +40,11 @@ pub fn evaluate(agent: &Agent, episodes: usize, seed: u64) -> Result<EvalResult,
     let n = returns.len().max(1) as f64;
     let mean = returns.iter().sum::<f64>() / n;
     let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
-    Ok(EvalResult { env: agent.env_id.clone(), episodes, mean_return: mean, std_return: std, returns })
+    Ok(EvalResult {
+        env: agent.env_id.clone(),
+        episodes,
+        mean_return: mean,
+        std_return: std,
+        returns,
+    })
 }

@@ -14,7 +14,11 @@ pub struct RunningMeanStd {
 
 impl RunningMeanStd {
     pub fn new(dim: usize) -> Self {
-        Self { mean: vec![0.0; dim], var: vec![1.0; dim], count: 1e-4 }
+        Self {
+            mean: vec![0.0; dim],
+            var: vec![1.0; dim],
+            count: 1e-4,
+        }
     }
 
     /// Folds in a batch of rows `(B, dim)`.
@@ -72,7 +76,11 @@ pub struct RewardScaler {
 
 impl RewardScaler {
     pub fn new(num_envs: usize, gamma: f64) -> Self {
-        Self { gamma, returns: vec![0.0; num_envs], rms: RunningMeanStd::new(1) }
+        Self {
+            gamma,
+            returns: vec![0.0; num_envs],
+            rms: RunningMeanStd::new(1),
+        }
     }
 
     /// Scales one vector step of rewards in place; `done[i]` restarts copy i's return.
@@ -107,8 +115,16 @@ mod tests {
             let col: Vec<f64> = data.iter().skip(j).step_by(2).map(|&x| x as f64).collect();
             let mean = col.iter().sum::<f64>() / col.len() as f64;
             let var = col.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / col.len() as f64;
-            assert!((rms.mean[j] - mean).abs() < 1e-4, "{} vs {mean}", rms.mean[j]);
-            assert!((rms.var[j] - var).abs() / var < 1e-3, "{} vs {var}", rms.var[j]);
+            assert!(
+                (rms.mean[j] - mean).abs() < 1e-4,
+                "{} vs {mean}",
+                rms.mean[j]
+            );
+            assert!(
+                (rms.var[j] - var).abs() / var < 1e-3,
+                "{} vs {var}",
+                rms.var[j]
+            );
         }
         let mut x = vec![rms.mean[0] as f32, 1e9];
         rms.normalize(&mut x, 10.0);
@@ -131,7 +147,11 @@ mod tests {
             let var = seen.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / seen.len() as f64;
             if t > 10 {
                 let want = (x / var.sqrt()).clamp(-10.0, 10.0);
-                assert!((r[0] - want).abs() / want < 1e-3, "t={t}: {} vs {want}", r[0]);
+                assert!(
+                    (r[0] - want).abs() / want < 1e-3,
+                    "t={t}: {} vs {want}",
+                    r[0]
+                );
             }
         }
         assert_eq!(s.returns[0], 0.0, "done restarts the discounted return");

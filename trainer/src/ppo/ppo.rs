@@ -60,8 +60,14 @@ impl UpdateMetrics {
         ];
         if !self.episode_returns.is_empty() {
             let n = self.episode_returns.len() as f64;
-            m.push(("charts/episodic_return", self.episode_returns.iter().sum::<f64>() / n));
-            m.push(("charts/episodic_length", self.episode_lengths.iter().sum::<usize>() as f64 / n));
+            m.push((
+                "charts/episodic_return",
+                self.episode_returns.iter().sum::<f64>() / n,
+            ));
+            m.push((
+                "charts/episodic_length",
+                self.episode_lengths.iter().sum::<usize>() as f64 / n,
+            ));
         }
         m
     }
@@ -100,15 +106,40 @@ struct Buffers {
 
 impl Ppo {
     /// A fresh agent for `envs`' spec, everything drawn from `seed`.
-    pub fn new(cfg: PpoConfig, env_id: &str, obs_dim: usize, act_dim: usize, seed: u64, total_steps: usize) -> Self {
+    pub fn new(
+        cfg: PpoConfig,
+        env_id: &str,
+        obs_dim: usize,
+        act_dim: usize,
+        seed: u64,
+        total_steps: usize,
+    ) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut agent = Agent::new(env_id, obs_dim, act_dim, cfg.hidden, !cfg.no_norm_obs, &mut rng);
+        let mut agent = Agent::new(
+            env_id,
+            obs_dim,
+            act_dim,
+            cfg.hidden,
+            !cfg.no_norm_obs,
+            &mut rng,
+        );
         agent.actor.log_std.fill(cfg.init_log_std);
         let lens: Vec<usize> = agent.params().iter().map(|p| p.len()).collect();
         let optimizer = Adam::new(&lens, cfg.learning_rate, 1e-5); // CleanRL: eps=1e-5
         let num_updates = total_steps.div_ceil(cfg.batch_size()).max(1);
-        let reward_scaler = (!cfg.no_norm_reward).then(|| RewardScaler::new(cfg.num_envs, cfg.gamma));
-        Self { cfg, agent, optimizer, rng, global_step: 0, update: 0, num_updates, reward_scaler, buf: Buffers::default() }
+        let reward_scaler =
+            (!cfg.no_norm_reward).then(|| RewardScaler::new(cfg.num_envs, cfg.gamma));
+        Self {
+            cfg,
+            agent,
+            optimizer,
+            rng,
+            global_step: 0,
+            update: 0,
+            num_updates,
+            reward_scaler,
+            buf: Buffers::default(),
+        }
     }
 
     /// One rollout of `num_steps` in every env copy, then one PPO update.
@@ -116,10 +147,17 @@ impl Ppo {
         let cfg = self.cfg.clone();
         let (n, t_max) = (cfg.num_envs, cfg.num_steps);
         let (obs_dim, act_dim) = (envs.spec().obs_dim, envs.spec().act_dim);
-        assert_eq!(envs.num_envs(), n, "VecEnv has a different number of copies than --num-envs");
+        assert_eq!(
+            envs.num_envs(),
+            n,
+            "VecEnv has a different number of copies than --num-envs"
+        );
         let batch = n * t_max;
         self.update += 1;
-        let mut m = UpdateMetrics { update: self.update, ..Default::default() };
+        let mut m = UpdateMetrics {
+            update: self.update,
+            ..Default::default()
+        };
 
         // Annealing the learning rate: linearly from lr to 0 over the run.
         let lr = if cfg.no_anneal_lr {
@@ -135,7 +173,13 @@ impl Ppo {
         let b = &mut self.buf;
         b.obs.resize(batch * obs_dim, 0.0); // (T, N, obs_dim)
         b.actions.resize(batch * act_dim, 0.0); // (T, N, act_dim)
-        for v in [&mut b.logprobs, &mut b.rewards, &mut b.values, &mut b.next_values, &mut b.continues] {
+        for v in [
+            &mut b.logprobs,
+            &mut b.rewards,
+            &mut b.values,
+            &mut b.next_values,
+            &mut b.continues,
+        ] {
             v.resize(batch, 0.0); // (T, N)
         }
         let mut raw = envs.obs().to_vec();
@@ -149,13 +193,18 @@ impl Ppo {
             let mut obs = raw.clone();
             self.agent.normalize(&mut obs); // (N, obs_dim)
             let mu = self.agent.actor.mean.forward(&obs, n); // (N, act_dim)
+            let log_std: Vec<f64> = self.agent.actor.log_std.iter().map(|&x| x as f64).collect();
             let v = self.agent.critic.forward(&obs, n); // (N, 1)
             let rows = t * n..(t + 1) * n;
             let act = &mut b.actions[rows.start * act_dim..rows.end * act_dim];
             self.agent.actor.sample(&mu, &mut self.rng, act);
             for i in 0..n {
                 let a = &act[i * act_dim..(i + 1) * act_dim];
-                b.logprobs[t * n + i] = log_prob(&mu[i * act_dim..(i + 1) * act_dim], &self.agent.actor.log_std, a);
+                let mu_i: Vec<f64> = mu[i * act_dim..(i + 1) * act_dim]
+                    .iter()
+                    .map(|&x| x as f64)
+                    .collect();
+                b.logprobs[t * n + i] = log_prob(&mu_i, &log_std, a);
                 b.values[t * n + i] = v[i] as f64;
             }
             b.obs[rows.start * obs_dim..rows.end * obs_dim].copy_from_slice(&obs);
@@ -172,7 +221,12 @@ impl Ppo {
             m.time_env += te.elapsed();
 
             let tp = Instant::now();
-            let done: Vec<bool> = step.terminated.iter().zip(&step.truncated).map(|(a, b)| *a || *b).collect();
+            let done: Vec<bool> = step
+                .terminated
+                .iter()
+                .zip(&step.truncated)
+                .map(|(a, b)| *a || *b)
+                .collect();
             if let Some(s) = &mut self.reward_scaler {
                 s.scale(&mut step.rewards, &done);
             }
@@ -208,7 +262,11 @@ impl Ppo {
             for i in 0..n {
                 let k = t * n + i;
                 if b.next_values[k].is_nan() {
-                    b.next_values[k] = if t + 1 < t_max { b.values[k + n] } else { last_v[i] as f64 };
+                    b.next_values[k] = if t + 1 < t_max {
+                        b.values[k + n]
+                    } else {
+                        last_v[i] as f64
+                    };
                 }
             }
         }
@@ -239,13 +297,18 @@ impl Ppo {
             for chunk in inds.chunks(mb) {
                 let len = chunk.len();
                 for (r, &k) in chunk.iter().enumerate() {
-                    mb_obs[r * obs_dim..(r + 1) * obs_dim].copy_from_slice(&b.obs[k * obs_dim..(k + 1) * obs_dim]);
-                    mb_act[r * act_dim..(r + 1) * act_dim].copy_from_slice(&b.actions[k * act_dim..(k + 1) * act_dim]);
+                    mb_obs[r * obs_dim..(r + 1) * obs_dim]
+                        .copy_from_slice(&b.obs[k * obs_dim..(k + 1) * obs_dim]);
+                    mb_act[r * act_dim..(r + 1) * act_dim]
+                        .copy_from_slice(&b.actions[k * act_dim..(k + 1) * act_dim]);
                 }
                 let s = minibatch_step(
                     &mut self.agent,
                     &mut self.optimizer,
-                    &mut MinibatchGrads { actor: &mut grads_actor, critic: &mut grads_critic },
+                    &mut MinibatchGrads {
+                        actor: &mut grads_actor,
+                        critic: &mut grads_critic,
+                    },
                     (&mut b.actor_cache, &mut b.critic_cache),
                     &Minibatch {
                         obs: &mb_obs[..len * obs_dim],
@@ -316,44 +379,60 @@ impl MinibatchStats {
     }
 }
 
-/// The PPO loss on one minibatch, its gradient by hand, clipping, and one Adam step.
-///
+/// The PPO loss of a minibatch as a function of the networks' outputs, and its gradient.
+#[derive(Clone, Debug, Default)]
+struct LossHead {
+    /// `pg_loss − ent_coef·entropy + vf_coef·v_loss`
+    loss: f64,
+    stats: MinibatchStats,
+    /// `∂loss/∂μ (B, act_dim)`, `∂loss/∂log σ (act_dim,)`, `∂loss/∂V (B,)`.
+    d_mu: Vec<f64>,
+    d_log_std: Vec<f64>,
+    d_v: Vec<f64>,
+}
+
 /// `loss = pg_loss − ent_coef·entropy + vf_coef·v_loss` with
 /// `pg_loss = mean(max(−A·ρ, −A·clip(ρ, 1±ε)))`, `ρ = exp(log π − log π_old)`, and
-/// `v_loss = ½·mean(max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²))`.
-fn minibatch_step(
-    agent: &mut Agent,
-    opt: &mut Adam,
-    grads: &mut MinibatchGrads<'_>,
-    caches: (&mut MlpCache, &mut MlpCache),
+/// `v_loss = ½·mean((V − R)²)`, or with value clipping
+/// `½·mean(max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²))`.
+fn loss_head(
+    mu: &[f64],
+    log_std: &[f64],
+    v: &[f64],
     mb: &Minibatch<'_>,
     cfg: &PpoConfig,
-) -> MinibatchStats {
+) -> LossHead {
     let len = mb.logprobs.len();
-    let act_dim = agent.actor.act_dim();
-    let (actor_cache, critic_cache) = caches;
-    let mu = agent.actor.mean.forward_cached(mb.obs, len, actor_cache).to_vec(); // (B, act_dim)
-    let v = agent.critic.forward_cached(mb.obs, len, critic_cache).to_vec(); // (B, 1)
-
+    let act_dim = log_std.len();
     // Advantage normalisation within the minibatch (torch's unbiased std).
     let adv: Vec<f64> = if cfg.no_norm_adv {
         mb.advantages.to_vec()
     } else {
         let mean = mb.advantages.iter().sum::<f64>() / len as f64;
-        let var = mb.advantages.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / (len as f64 - 1.0).max(1.0);
-        mb.advantages.iter().map(|a| (a - mean) / (var.sqrt() + 1e-8)).collect()
+        let var = mb
+            .advantages
+            .iter()
+            .map(|a| (a - mean).powi(2))
+            .sum::<f64>()
+            / (len as f64 - 1.0).max(1.0);
+        mb.advantages
+            .iter()
+            .map(|a| (a - mean) / (var.sqrt() + 1e-8))
+            .collect()
     };
-
-    let mut s = MinibatchStats::default();
-    let mut d_mu = vec![0.0f32; len * act_dim];
-    let mut d_log_std = vec![0.0f64; act_dim];
-    let mut d_v = vec![0.0f32; len];
+    let mut h = LossHead {
+        d_mu: vec![0.0; len * act_dim],
+        d_log_std: vec![0.0; act_dim],
+        d_v: vec![0.0; len],
+        ..Default::default()
+    };
+    let s = &mut h.stats;
     let inv = 1.0 / len as f64;
     let eps = cfg.clip_coef;
     for i in 0..len {
-        let mu_i = &mu[i * act_dim..(i + 1) * act_dim];
-        let a_i = &mb.actions[i * act_dim..(i + 1) * act_dim];
-        let newlogprob = log_prob(mu_i, &agent.actor.log_std, a_i);
+        let rows = i * act_dim..(i + 1) * act_dim;
+        let a_i = &mb.actions[rows.clone()];
+        let newlogprob = log_prob(&mu[rows.clone()], log_std, a_i);
         let logratio = newlogprob - mb.logprobs[i];
         let ratio = logratio.exp();
         s.old_approx_kl += -logratio * inv;
@@ -361,16 +440,24 @@ fn minibatch_step(
         if (ratio - 1.0).abs() > eps {
             s.clipfrac += inv;
         }
-        // Policy loss: the gradient flows through the unclipped branch where it is the max.
+        // Policy loss: the gradient flows through the unclipped branch where it is the max
+        // (where the clipped branch is larger, ρ is outside 1±ε and clip's gradient is 0).
         let pg1 = -adv[i] * ratio;
         let pg2 = -adv[i] * ratio.clamp(1.0 - eps, 1.0 + eps);
         s.policy_loss += pg1.max(pg2) * inv;
         if pg1 >= pg2 {
             // ∂pg1/∂log π = −A·ρ
-            log_prob_backward(mu_i, &agent.actor.log_std, a_i, -adv[i] * ratio * inv, &mut d_mu[i * act_dim..(i + 1) * act_dim], &mut d_log_std);
+            log_prob_backward(
+                &mu[rows.clone()],
+                log_std,
+                a_i,
+                -adv[i] * ratio * inv,
+                &mut h.d_mu[rows],
+                &mut h.d_log_std,
+            );
         }
         // Value loss.
-        let (vi, ret, old) = (v[i] as f64, mb.returns[i], mb.values[i]);
+        let (vi, ret, old) = (v[i], mb.returns[i], mb.values[i]);
         let unclipped = (vi - ret).powi(2);
         let dv = if !cfg.clip_vloss {
             s.value_loss += 0.5 * unclipped * inv;
@@ -387,26 +474,54 @@ fn minibatch_step(
                 0.0
             }
         };
-        d_v[i] = (cfg.vf_coef * dv * inv) as f32;
+        h.d_v[i] = cfg.vf_coef * dv * inv;
     }
-    s.entropy = agent.actor.entropy();
-    // Entropy bonus: ∂(−c·H)/∂log σⱼ = −c.
-    for d in &mut d_log_std {
+    // Entropy of the diagonal Gaussian, Σ log σⱼ + ½ log 2πe: ∂(−c·H)/∂log σⱼ = −c.
+    s.entropy = log_std
+        .iter()
+        .map(|l| l + 0.5 + 0.5 * (2.0 * std::f64::consts::PI).ln())
+        .sum();
+    for d in &mut h.d_log_std {
         *d -= cfg.ent_coef;
     }
+    h.loss = s.policy_loss - cfg.ent_coef * s.entropy + cfg.vf_coef * s.value_loss;
+    h
+}
 
+/// One minibatch: forward both networks, the loss head, backward, grad-norm clip, Adam.
+fn minibatch_step(
+    agent: &mut Agent,
+    opt: &mut Adam,
+    grads: &mut MinibatchGrads<'_>,
+    caches: (&mut MlpCache, &mut MlpCache),
+    mb: &Minibatch<'_>,
+    cfg: &PpoConfig,
+) -> MinibatchStats {
+    let len = mb.logprobs.len();
+    let (actor_cache, critic_cache) = caches;
+    let to64 = |x: &[f32]| x.iter().map(|&v| v as f64).collect::<Vec<f64>>();
+    let mu = to64(agent.actor.mean.forward_cached(mb.obs, len, actor_cache)); // (B, act_dim)
+    let v = to64(agent.critic.forward_cached(mb.obs, len, critic_cache)); // (B, 1)
+    let h = loss_head(&mu, &to64(&agent.actor.log_std), &v, mb, cfg);
+
+    let to32 = |x: &[f64]| x.iter().map(|&v| v as f32).collect::<Vec<f32>>();
     grads.actor.zero();
     grads.critic.zero();
-    agent.actor.mean.backward(actor_cache, &d_mu, grads.actor, None);
-    agent.critic.backward(critic_cache, &d_v, grads.critic, None);
-    let mut g_log_std: Vec<f32> = d_log_std.iter().map(|&x| x as f32).collect();
+    agent
+        .actor
+        .mean
+        .backward(actor_cache, &to32(&h.d_mu), grads.actor, None);
+    agent
+        .critic
+        .backward(critic_cache, &to32(&h.d_v), grads.critic, None);
+    let mut g_log_std = to32(&h.d_log_std);
     let mut g: Vec<&mut [f32]> = grads.actor.params_mut();
     g.push(&mut g_log_std);
     g.extend(grads.critic.params_mut());
     clip_grad_norm(&mut g, cfg.max_grad_norm);
     let g: Vec<&[f32]> = g.into_iter().map(|x| &*x).collect();
     opt.step(&mut agent.params_mut(), &g);
-    s
+    h.stats
 }
 
 /// `1 − Var(returns − values) / Var(returns)`, NaN when the returns are constant.
@@ -419,4 +534,125 @@ pub fn explained_variance(values: &[f64], returns: &[f64]) -> f64 {
     let md = mean(&mut diff.iter().copied());
     let vd = mean(&mut diff.iter().map(|d| (d - md).powi(2)));
     if vy == 0.0 { f64::NAN } else { 1.0 - vd / vy }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+
+    /// The loss head's gradient against central differences in f64, for both value-loss modes,
+    /// with advantages of both signs and ratios inside and outside the clip range.
+    #[test]
+    fn loss_head_gradient_matches_finite_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let (len, act_dim) = (12, 2);
+        let mu: Vec<f64> = (0..len * act_dim)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let log_std = vec![-0.3, 0.2];
+        let v: Vec<f64> = (0..len).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let actions: Vec<f32> = (0..len * act_dim)
+            .map(|_| rng.random_range(-2.0..2.0))
+            .collect();
+        // Old log-probs a little off the current ones, so some ratios leave 1 ± 0.2.
+        let logprobs: Vec<f64> = (0..len)
+            .map(|i| {
+                log_prob(
+                    &mu[i * act_dim..(i + 1) * act_dim],
+                    &log_std,
+                    &actions[i * act_dim..(i + 1) * act_dim],
+                ) + rng.random_range(-0.4..0.4)
+            })
+            .collect();
+        let advantages: Vec<f64> = (0..len).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let returns: Vec<f64> = (0..len).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let values: Vec<f64> = v.iter().map(|x| x + rng.random_range(-0.5..0.5)).collect();
+        let obs = vec![0.0f32; len];
+        let mb = Minibatch {
+            obs: &obs,
+            actions: &actions,
+            logprobs: &logprobs,
+            advantages: &advantages,
+            returns: &returns,
+            values: &values,
+        };
+        for clip_vloss in [false, true] {
+            let cfg = PpoConfig {
+                clip_vloss,
+                ent_coef: 0.05,
+                ..Default::default()
+            };
+            let h = loss_head(&mu, &log_std, &v, &mb, &cfg);
+            assert!(
+                h.stats.clipfrac > 0.0 && h.stats.clipfrac < 1.0,
+                "the test should cover both branches"
+            );
+            let step = 1e-6;
+            let fd = |f: &dyn Fn(f64) -> f64| (f(step) - f(-step)) / (2.0 * step);
+            for k in 0..mu.len() {
+                let num = fd(&|d| {
+                    let mut m = mu.clone();
+                    m[k] += d;
+                    loss_head(&m, &log_std, &v, &mb, &cfg).loss
+                });
+                assert!(
+                    (num - h.d_mu[k]).abs() < 1e-6,
+                    "d_mu[{k}] {} vs {num}",
+                    h.d_mu[k]
+                );
+            }
+            for k in 0..act_dim {
+                let num = fd(&|d| {
+                    let mut l = log_std.clone();
+                    l[k] += d;
+                    loss_head(&mu, &l, &v, &mb, &cfg).loss
+                });
+                assert!(
+                    (num - h.d_log_std[k]).abs() < 1e-6,
+                    "d_log_std[{k}] {} vs {num}",
+                    h.d_log_std[k]
+                );
+            }
+            for k in 0..len {
+                let num = fd(&|d| {
+                    let mut vv = v.clone();
+                    vv[k] += d;
+                    loss_head(&mu, &log_std, &vv, &mb, &cfg).loss
+                });
+                assert!(
+                    (num - h.d_v[k]).abs() < 1e-6,
+                    "clip_vloss {clip_vloss}: d_v[{k}] {} vs {num}",
+                    h.d_v[k]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn explained_variance_of_perfect_and_constant_predictions() {
+        assert_eq!(explained_variance(&[1.0, 2.0, 3.0], &[1.0, 2.0, 3.0]), 1.0);
+        assert_eq!(explained_variance(&[2.0, 2.0, 2.0], &[1.0, 2.0, 3.0]), 0.0);
+        assert!(explained_variance(&[0.0, 1.0], &[1.0, 1.0]).is_nan());
+    }
+
+    /// The same seed gives the same metrics, bit for bit; another seed does not.
+    #[test]
+    fn runs_are_reproducible_from_the_seed() {
+        let run = |seed| {
+            let cfg = PpoConfig {
+                num_steps: 64,
+                update_epochs: 2,
+                ..Default::default()
+            };
+            let mut envs = VecEnv::new("Pendulum-v1", cfg.num_envs).unwrap();
+            envs.reset(seed);
+            let mut ppo = Ppo::new(cfg, "Pendulum-v1", 3, 1, seed, 2048);
+            (0..3)
+                .map(|_| ppo.iterate(&mut envs).named())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(format!("{:?}", run(3)), format!("{:?}", run(3)));
+        assert_ne!(format!("{:?}", run(3)), format!("{:?}", run(4)));
+    }
 }
