@@ -1,1 +1,366 @@
-fn main() {}
+//! Load benchmark: a crowd of labellers against the real server on loopback.
+//!
+//! Starts the application on 127.0.0.1:0 with a fresh SQLite file, creates a run, N labellers
+//! and enough queries, then runs N concurrent labeller tasks (reqwest, keep-alive), each
+//! looping `GET /api/v1/queries/next` → `POST /api/v1/queries/{id}/answer` until the queries
+//! run out or the time is up. Prints answers/s and p50/p99 latencies, then stops the server
+//! and checks in the database that every answer that got a 201 is stored exactly once.
+//!
+//! ```text
+//! cargo bench -p server --bench load                       # 200 labellers, unpaced
+//! cargo bench -p server --bench load -- --rate 5000        # paced to 5000 answers/s in all
+//! cargo bench -p server --bench load -- --synchronous full # fsync every commit
+//! ```
+//!
+//! Unpaced, each labeller sends its next request as soon as the last one returns, so by
+//! Little's law the latency is (labellers in flight) / (requests/s): 200 labellers at 10,000
+//! requests/s wait 20 ms each whatever the server does. The paced mode offers a fixed load
+//! instead and measures the latency at that load, which is what a crowd of people (or bots
+//! that think) produces.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, ensure};
+use clap::Parser;
+use reqwest::StatusCode;
+use server::config::Settings;
+use server::db::{DatabaseSettings, Synchronous};
+use server::startup::Application;
+use tokio::sync::{Barrier, oneshot};
+use wire::{Choice, Clip, NewQueries, NewQuery};
+
+const ADMIN_TOKEN: &str = "adm_load-benchmark-admin-token";
+
+#[derive(Debug, Parser)]
+#[command(about = "Load benchmark of the labelling server (loopback only)")]
+struct Args {
+    /// Concurrent labeller tasks, each with its own token and connection.
+    #[arg(long, default_value_t = 200)]
+    labellers: usize,
+    /// Queries posted before the crowd starts (each answered at most once).
+    #[arg(long, default_value_t = 40_000)]
+    queries: usize,
+    /// The crowd stops after this many seconds even if queries remain.
+    #[arg(long, default_value_t = 10)]
+    seconds: u64,
+    /// Total answers per second to offer, spread over the labellers; 0 = as fast as possible.
+    #[arg(long, default_value_t = 0.0)]
+    rate: f64,
+    /// Steps per clip (Pendulum-v1: 3 observation values, 1 action value per step).
+    #[arg(long, default_value_t = 25)]
+    steps: usize,
+    #[arg(long, value_enum, default_value = "normal")]
+    synchronous: Synchronous,
+    /// Passed by `cargo bench`; ignored.
+    #[arg(long, hide = true)]
+    bench: bool,
+}
+
+/// One labeller task's record.
+#[derive(Default)]
+struct TaskLog {
+    labeller_id: i64,
+    /// (query id, choice) of every 201.
+    accepted: Vec<(i64, Choice)>,
+    next_latency: Vec<Duration>,
+    answer_latency: Vec<Duration>,
+    errors: usize,
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("building the runtime")?;
+    runtime.block_on(run(args))
+}
+
+async fn run(args: Args) -> anyhow::Result<()> {
+    let dir = tempfile::tempdir()?;
+    let db_url = format!("sqlite://{}", dir.path().join("load.db").display());
+    let settings = Settings {
+        bind: "127.0.0.1:0".parse()?,
+        database: DatabaseSettings {
+            url: db_url.clone(),
+            synchronous: args.synchronous,
+            readers: 4,
+        },
+        lease: Duration::from_secs(120),
+        admin_token: Some(ADMIN_TOKEN.to_owned()),
+        max_body_bytes: 4 * 1024 * 1024,
+        web_dir: std::env::temp_dir(),
+        request_timeout: Duration::from_secs(30),
+    };
+    let app = Application::build(settings).await?;
+    let base = format!("http://127.0.0.1:{}", app.port()?);
+    let (stop, stopped) = oneshot::channel::<()>();
+    let server = tokio::spawn(app.run_until(async {
+        let _ = stopped.await;
+    }));
+
+    let client = reqwest::Client::builder()
+        .pool_max_idle_per_host(args.labellers + 8)
+        .build()?;
+    let labellers = set_up(&client, &base, &args).await?;
+
+    println!(
+        "load: {} labellers, {} queries of 2×{} steps, {} s at most, {}, synchronous={:?}",
+        args.labellers,
+        args.queries,
+        args.steps,
+        args.seconds,
+        if args.rate > 0.0 {
+            format!("paced at {} answers/s", args.rate)
+        } else {
+            "unpaced".to_owned()
+        },
+        args.synchronous
+    );
+    let barrier = Arc::new(Barrier::new(labellers.len() + 1));
+    let deadline_after = Duration::from_secs(args.seconds);
+    let interval = (args.rate > 0.0).then(|| {
+        Duration::from_secs_f64(args.labellers as f64 / args.rate)
+    });
+    let mut tasks = tokio::task::JoinSet::new();
+    for (labeller_id, token) in labellers {
+        let client = client.clone();
+        let base = base.clone();
+        let barrier = barrier.clone();
+        tasks.spawn(async move {
+            barrier.wait().await;
+            label(client, base, labeller_id, token, deadline_after, interval).await
+        });
+    }
+    barrier.wait().await;
+    let started = Instant::now();
+    let logs = tasks.join_all().await;
+    let elapsed = started.elapsed();
+
+    let _ = stop.send(());
+    server.await??;
+    report(&logs, elapsed);
+    verify(&db_url, &logs).await
+}
+
+/// A run, the labellers (id, token) and the queries.
+async fn set_up(
+    client: &reqwest::Client,
+    base: &str,
+    args: &Args,
+) -> anyhow::Result<Vec<(i64, String)>> {
+    let run: wire::Run = client
+        .post(format!("{base}/api/v1/runs"))
+        .bearer_auth(ADMIN_TOKEN)
+        .json(&wire::NewRun {
+            name: "load".into(),
+            env: "Pendulum-v1".into(),
+            config: None,
+        })
+        .send()
+        .await?
+        .error_for_status()?
+        .json()
+        .await?;
+    let mut labellers = Vec::with_capacity(args.labellers);
+    for i in 0..args.labellers {
+        let created: wire::CreatedLabeller = client
+            .post(format!("{base}/api/v1/labellers"))
+            .bearer_auth(ADMIN_TOKEN)
+            .json(&wire::NewLabeller {
+                name: format!("bot {i}"),
+            })
+            .send()
+            .await?
+            .error_for_status()?
+            .json()
+            .await?;
+        labellers.push((created.id, created.token));
+    }
+    let setup = Instant::now();
+    for batch_start in (0..args.queries).step_by(500) {
+        let queries = (batch_start..(batch_start + 500).min(args.queries))
+            .map(|i| NewQuery {
+                client_id: format!("pair-{i}"),
+                left: clip(args.steps, i as f64),
+                right: clip(args.steps, i as f64 + 0.5),
+                labels_required: None,
+                priority: None,
+            })
+            .collect();
+        client
+            .post(format!("{base}/api/v1/runs/{}/queries", run.id))
+            .bearer_auth(ADMIN_TOKEN)
+            .json(&NewQueries { queries })
+            .send()
+            .await?
+            .error_for_status()?;
+    }
+    println!(
+        "set-up: {} queries posted in {:.1} s",
+        args.queries,
+        setup.elapsed().as_secs_f64()
+    );
+    Ok(labellers)
+}
+
+/// A Pendulum-v1 clip with realistic (full-precision) numbers.
+fn clip(steps: usize, phase: f64) -> Clip {
+    Clip {
+        env: "Pendulum-v1".into(),
+        fps: 30.0,
+        observations: (0..=steps)
+            .map(|t| {
+                let theta = phase + 0.1 * t as f64;
+                vec![theta.cos(), theta.sin(), 0.37 * (theta * 1.3).sin()]
+            })
+            .collect(),
+        actions: (0..steps)
+            .map(|t| vec![2.0 * (phase + 0.2 * t as f64).sin()])
+            .collect(),
+        render: None,
+    }
+}
+
+/// One labeller: next → answer until no query is left or the time is up.
+async fn label(
+    client: reqwest::Client,
+    base: String,
+    labeller_id: i64,
+    token: String,
+    run_for: Duration,
+    interval: Option<Duration>,
+) -> TaskLog {
+    let mut log = TaskLog {
+        labeller_id,
+        ..TaskLog::default()
+    };
+    let deadline = tokio::time::Instant::now() + run_for;
+    let mut ticker = interval.map(|every| {
+        // Spread the labellers' first ticks over one interval.
+        let offset = every.mul_f64((labeller_id % 97) as f64 / 97.0);
+        let mut ticker = tokio::time::interval_at(tokio::time::Instant::now() + offset, every);
+        ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        ticker
+    });
+    let next_url = format!("{base}/api/v1/queries/next");
+    let choices = Choice::ALL;
+    while tokio::time::Instant::now() < deadline {
+        if let Some(ticker) = ticker.as_mut() {
+            ticker.tick().await;
+        }
+        let t0 = Instant::now();
+        let Ok(response) = client.get(&next_url).bearer_auth(&token).send().await else {
+            log.errors += 1;
+            continue;
+        };
+        if response.status() == StatusCode::NO_CONTENT {
+            break;
+        }
+        let Ok(next) = response.json::<wire::NextQuery>().await else {
+            log.errors += 1;
+            continue;
+        };
+        log.next_latency.push(t0.elapsed());
+        let choice = choices[(next.query_id as usize) % choices.len()];
+        let t1 = Instant::now();
+        let sent = client
+            .post(format!("{base}/api/v1/queries/{}/answer", next.query_id))
+            .bearer_auth(&token)
+            .json(&wire::Answer { choice })
+            .send()
+            .await;
+        match sent {
+            Ok(response) if response.status() == StatusCode::CREATED => {
+                // The answer counts once its body has arrived, as a client would see it.
+                if response.bytes().await.is_ok() {
+                    log.answer_latency.push(t1.elapsed());
+                    log.accepted.push((next.query_id, choice));
+                } else {
+                    log.errors += 1;
+                }
+            }
+            _ => log.errors += 1,
+        }
+    }
+    log
+}
+
+fn percentile(sorted: &[Duration], p: f64) -> Duration {
+    if sorted.is_empty() {
+        return Duration::ZERO;
+    }
+    let rank = ((p / 100.0) * sorted.len() as f64).ceil() as usize;
+    sorted[rank.clamp(1, sorted.len()) - 1]
+}
+
+fn report(logs: &[TaskLog], elapsed: Duration) {
+    let answers: usize = logs.iter().map(|l| l.accepted.len()).sum();
+    let errors: usize = logs.iter().map(|l| l.errors).sum();
+    let ms = |d: Duration| d.as_secs_f64() * 1e3;
+    println!(
+        "answers: {answers} in {:.2} s = {:.0} answers/s ({errors} errors)",
+        elapsed.as_secs_f64(),
+        answers as f64 / elapsed.as_secs_f64()
+    );
+    for (name, pick) in [
+        ("GET next", (|l: &TaskLog| &l.next_latency) as fn(&TaskLog) -> &Vec<Duration>),
+        ("POST answer", |l: &TaskLog| &l.answer_latency),
+    ] {
+        let mut all: Vec<Duration> = logs.iter().flat_map(|l| pick(l).iter().copied()).collect();
+        all.sort_unstable();
+        println!(
+            "{name:<12} n={:<7} p50={:.2} ms  p99={:.2} ms  max={:.2} ms",
+            all.len(),
+            ms(percentile(&all, 50.0)),
+            ms(percentile(&all, 99.0)),
+            ms(all.last().copied().unwrap_or_default()),
+        );
+    }
+}
+
+/// Every accepted answer is in `labels` exactly once, with its choice, and nothing else is.
+async fn verify(db_url: &str, logs: &[TaskLog]) -> anyhow::Result<()> {
+    let pool = sqlx::SqlitePool::connect(db_url).await?;
+    let rows: Vec<(i64, i64, String)> =
+        sqlx::query_as("SELECT query_id, labeller_id, choice FROM labels")
+            .fetch_all(&pool)
+            .await?;
+    let mut stored: HashMap<(i64, i64), String> = HashMap::with_capacity(rows.len());
+    for (query_id, labeller_id, choice) in rows {
+        ensure!(
+            stored.insert((query_id, labeller_id), choice).is_none(),
+            "label ({query_id}, {labeller_id}) stored twice"
+        );
+    }
+    let mut accepted = 0usize;
+    for log in logs {
+        for (query_id, choice) in &log.accepted {
+            accepted += 1;
+            let found = stored.get(&(*query_id, log.labeller_id));
+            ensure!(
+                found.map(String::as_str) == Some(choice.as_str()),
+                "accepted answer ({query_id}, {}, {}) is stored as {found:?}",
+                log.labeller_id,
+                choice.as_str()
+            );
+        }
+    }
+    ensure!(
+        stored.len() == accepted,
+        "{} labels stored but {accepted} answers accepted",
+        stored.len()
+    );
+    let mismatched: i64 = sqlx::query_scalar(
+        "SELECT COUNT(*) FROM queries q WHERE n_left + n_right + n_equal + n_incomparable
+           != (SELECT COUNT(*) FROM labels l WHERE l.query_id = q.id)",
+    )
+    .fetch_one(&pool)
+    .await?;
+    ensure!(mismatched == 0, "{mismatched} queries' counts disagree with their labels");
+    pool.close().await;
+    println!("verified: {accepted} accepted answers, each stored exactly once");
+    Ok(())
+}
