@@ -8,9 +8,12 @@
 //!   Pendulum-v1 and MountainCarContinuous-v0, `make` by id, and the vectorised runner.
 //! - [`nn`]: dense layers, tanh MLPs, the Gaussian policy head, Adam, safetensors checkpoints.
 //! - [`ppo`]: the PPO config, agent, rollout and update, evaluation and checkpoints.
+//! - [`rlhf`]: learning the reward from preferences: segments, the reward model, teachers,
+//!   query schedules, the asynchronous refit, and the loop around PPO.
 //! - [`cli`]: the `trainer` binary's subcommands (`train`, `eval`, `replay`, `bench`).
 
 pub mod cli;
 pub mod env;
 pub mod nn;
 pub mod ppo;
+pub mod rlhf;

@@ -2,7 +2,9 @@
 
 pub mod bench;
 pub mod replay;
+pub mod plot;
 pub mod train;
+pub mod train_rlhf;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -25,6 +27,8 @@ pub enum Command {
     Eval(EvalArgs),
     /// Step an environment from a given state through given actions (JSON on stdin and stdout).
     Replay,
+    /// Draw PNG and SVG figures of run folders (runs differing only in seed: mean ± std).
+    Plot(plot::PlotArgs),
     /// Print speed figures: env steps/s, policy inference, PPO update, a short run.
     Bench(bench::BenchArgs),
 }
@@ -61,5 +65,6 @@ pub fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Bench(args) => bench::run(&args),
+        Command::Plot(args) => plot::run(&args),
     }
 }

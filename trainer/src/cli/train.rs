@@ -5,6 +5,9 @@
 //! - `checkpoints/agent_<step>.safetensors` — periodic checkpoints,
 //! - `agent.safetensors` — the final policy, found by `eval --checkpoint DIR`,
 //! - `summary.json` — the final deterministic evaluation and the wall-time split.
+//!
+//! With `--reward learned` the policy learns from preferences instead (see
+//! [`super::train_rlhf`] for the extra files: reward model, preference set, resume state).
 
 use crate::env::VecEnv;
 use crate::ppo::{Ppo, PpoConfig, evaluate};
@@ -23,6 +26,8 @@ pub enum RewardSource {
     /// The environment's own reward (plain PPO).
     #[value(name = "true")]
     True,
+    /// A reward model fitted to a teacher's preferences between segments (RLHF).
+    Learned,
 }
 
 #[derive(clap::Args, Clone, Debug, Serialize, Deserialize)]
@@ -57,8 +62,17 @@ pub struct TrainArgs {
     /// Save a checkpoint every this many env steps (0 = only the final one).
     #[arg(long, default_value_t = 100_000)]
     pub checkpoint_every: usize,
+    /// Continue the run in this folder from its latest checkpoint (its config.json is used;
+    /// --total-steps may extend it).
+    #[arg(long)]
+    #[serde(skip)]
+    pub resume: Option<PathBuf>,
     #[command(flatten)]
     pub ppo: PpoConfig,
+    /// RLHF settings (used with --reward learned).
+    #[command(flatten)]
+    #[serde(default)]
+    pub rlhf: crate::rlhf::RlhfConfig,
 }
 
 /// What `summary.json` holds.
@@ -81,7 +95,10 @@ pub fn resolve_checkpoint(path: &Path) -> Result<PathBuf> {
     if path.is_dir() {
         let p = path.join("agent.safetensors");
         if !p.exists() {
-            bail!("--checkpoint {}: the folder has no agent.safetensors (is the run finished?)", path.display());
+            bail!(
+                "--checkpoint {}: the folder has no agent.safetensors (is the run finished?)",
+                path.display()
+            );
         }
         Ok(p)
     } else if path.exists() {
@@ -92,29 +109,46 @@ pub fn resolve_checkpoint(path: &Path) -> Result<PathBuf> {
 }
 
 pub fn run(args: &TrainArgs) -> Result<()> {
+    if args.reward == RewardSource::Learned || args.resume.is_some() {
+        return super::train_rlhf::run(args);
+    }
     args.ppo.validate().map_err(anyhow::Error::msg)?;
     if args.total_steps == 0 {
         bail!("--total-steps must be positive");
     }
-    let mut envs = VecEnv::new(&args.env, args.ppo.num_envs).map_err(|e| anyhow::anyhow!("--env: {e}"))?;
+    let mut envs =
+        VecEnv::new(&args.env, args.ppo.num_envs).map_err(|e| anyhow::anyhow!("--env: {e}"))?;
     let out = args.out.clone().unwrap_or_else(|| {
-        let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+        let t = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs())
+            .unwrap_or(0);
         PathBuf::from(format!("runs/{}__s{}__{t}", args.env, args.seed))
     });
-    std::fs::create_dir_all(out.join("checkpoints")).with_context(|| format!("--out {}: cannot create", out.display()))?;
+    std::fs::create_dir_all(out.join("checkpoints"))
+        .with_context(|| format!("--out {}: cannot create", out.display()))?;
     std::fs::write(out.join("config.json"), serde_json::to_string_pretty(args)?)?;
     let mut metrics = std::io::BufWriter::new(std::fs::File::create(out.join("metrics.jsonl"))?);
 
     let spec = envs.spec().clone();
-    let mut ppo = Ppo::new(args.ppo.clone(), &spec.id.to_string(), spec.obs_dim, spec.act_dim, args.seed, args.total_steps);
+    let mut ppo = Ppo::new(
+        args.ppo.clone(),
+        spec.id,
+        spec.obs_dim,
+        spec.act_dim,
+        args.seed,
+        args.total_steps,
+    );
     envs.reset(args.seed);
     tracing::info!(env = %args.env, seed = args.seed, total_steps = args.total_steps, out = %out.display(), "training");
 
     let bar = ProgressBar::new(args.total_steps as u64);
     bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps {per_sec} {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} steps {per_sec} {msg}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
     );
     let start = Instant::now();
     let (mut t_env, mut t_policy, mut t_update) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);
@@ -125,10 +159,16 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         t_env += m.time_env;
         t_policy += m.time_policy;
         t_update += m.time_update;
-        let mut line: serde_json::Map<String, serde_json::Value> =
-            m.named().into_iter().map(|(k, v)| (k.to_string(), serde_json::json!(v))).collect();
+        let mut line: serde_json::Map<String, serde_json::Value> = m
+            .named()
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), serde_json::json!(v)))
+            .collect();
         let elapsed = start.elapsed().as_secs_f64();
-        line.insert("charts/SPS".into(), serde_json::json!(ppo.global_step as f64 / elapsed));
+        line.insert(
+            "charts/SPS".into(),
+            serde_json::json!(ppo.global_step as f64 / elapsed),
+        );
         line.insert("time/wall_seconds".into(), serde_json::json!(elapsed));
         if args.eval_every > 0 && ppo.global_step >= next_eval {
             next_eval += args.eval_every;
@@ -145,22 +185,32 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         }
         if args.checkpoint_every > 0 && ppo.global_step >= next_ckpt {
             next_ckpt += args.checkpoint_every;
-            let p = out.join("checkpoints").join(format!("agent_{}.safetensors", ppo.global_step));
-            ppo.agent.save(&p, checkpoint_meta(ppo.global_step, args.seed))?;
+            let p = out
+                .join("checkpoints")
+                .join(format!("agent_{}.safetensors", ppo.global_step));
+            ppo.agent
+                .save(&p, checkpoint_meta(ppo.global_step, args.seed))?;
         }
         bar.set_position(ppo.global_step.min(args.total_steps) as u64);
         if !recent.is_empty() {
             let mean = recent.iter().sum::<f64>() / recent.len() as f64;
             bar.set_message(format!("return {mean:.1}"));
-            if bar.is_hidden() && m.update % 10 == 0 {
-                tracing::info!(step = ppo.global_step, recent_return = format!("{mean:.1}"), "progress");
+            if bar.is_hidden() && m.update.is_multiple_of(10) {
+                tracing::info!(
+                    step = ppo.global_step,
+                    recent_return = format!("{mean:.1}"),
+                    "progress"
+                );
             }
         }
     }
     bar.finish_and_clear();
     metrics.flush()?;
     let wall = start.elapsed().as_secs_f64();
-    ppo.agent.save(&out.join("agent.safetensors"), checkpoint_meta(ppo.global_step, args.seed))?;
+    ppo.agent.save(
+        &out.join("agent.safetensors"),
+        checkpoint_meta(ppo.global_step, args.seed),
+    )?;
     let r = evaluate(&ppo.agent, args.final_eval_episodes, args.eval_seed)?;
     let summary = Summary {
         env: args.env.clone(),
@@ -174,7 +224,10 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         policy_seconds: t_policy.as_secs_f64(),
         update_seconds: t_update.as_secs_f64(),
     };
-    std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+    std::fs::write(
+        out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
     tracing::info!(
         mean_return = format!("{:.1}", r.mean_return),
         episodes = r.episodes,
@@ -186,6 +239,9 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     Ok(())
 }
 
-fn checkpoint_meta(step: usize, seed: u64) -> HashMap<String, String> {
-    HashMap::from([("global_step".into(), step.to_string()), ("seed".into(), seed.to_string())])
+pub(crate) fn checkpoint_meta(step: usize, seed: u64) -> HashMap<String, String> {
+    HashMap::from([
+        ("global_step".into(), step.to_string()),
+        ("seed".into(), seed.to_string()),
+    ])
 }

@@ -1,0 +1,308 @@
+//! Fitting the reward predictor to the growing preference set (paper §2.2.3, seed §4.3.2).
+//!
+//! One [`RewardLearner::update`] is, for every ensemble member, `minibatches` Adam steps on
+//! `batch_size` pairs drawn uniformly (with replacement) from that member's training data. The
+//! loop calls it once per `reward_updates_every` env steps — the seed's key finding is that
+//! refitting too often (1 per 100 steps) overfits the few labels and the r̂-vs-r correlation
+//! decays, while 1 per 1000 keeps it above 0.5.
+//!
+//! - **Bootstrap** (ensemble only): each arriving pair enters member k's data Poisson(1) times,
+//!   the online form of a bootstrap resample, so members see different data.
+//! - **Held-out data / adaptive L2** (`--adaptive-l2`): a pair goes to the validation set with
+//!   probability 1/e; after each update the L2 penalty (Adam's weight decay) is raised ×1.05
+//!   while validation loss > 1.5× training loss and lowered ÷1.05 while it is < 1.1×.
+//! - **Validation metrics without a held-out set**: each new pair is scored before it is
+//!   trained on (a prequential estimate); `val_loss`/`val_accuracy` average the last 128.
+//!
+//! The same learner runs inline (`--sync-reward`) or on its own thread ([`super::refit`]).
+
+use super::reward_model::{BatchLoss, Pair, RewardModel, TrainScratch, loss_and_grad};
+use crate::nn::{Adam, Mlp, clip_grad_norm};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+/// The learner's settings (a subset of [`super::RlhfConfig`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FitConfig {
+    pub lr: f32,
+    pub batch_size: usize,
+    pub minibatches: usize,
+    pub l2: f32,
+    pub adaptive_l2: bool,
+    pub random_rate: f64,
+}
+
+impl FitConfig {
+    pub fn from_config(cfg: &super::RlhfConfig) -> Self {
+        Self {
+            lr: cfg.reward_lr,
+            batch_size: cfg.reward_batch_size,
+            minibatches: cfg.reward_minibatches,
+            l2: cfg.reward_l2,
+            adaptive_l2: cfg.adaptive_l2,
+            random_rate: cfg.random_rate(),
+        }
+    }
+}
+
+/// Grad-norm clip of the reward model's steps (as PPO's; it only matters on outliers).
+const MAX_GRAD_NORM: f32 = 1.0;
+/// Adaptive L2: the validation/training loss band and the multiplicative step.
+const L2_BAND: (f64, f64) = (1.1, 1.5);
+const L2_STEP: f32 = 1.05;
+const L2_START: f32 = 1e-3;
+/// Validation pairs scored per update under --adaptive-l2, and the recent-pairs window otherwise.
+const VAL_SAMPLE: usize = 64;
+const RECENT_WINDOW: usize = 128;
+/// Momentum of the loss averages that drive the L2 adaptation.
+const LOSS_EMA: f64 = 0.1;
+
+/// The learner's state of fit, published with each model.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct FitStats {
+    /// Updates done so far.
+    pub updates: usize,
+    /// Pairs in the training and validation sets.
+    pub train_pairs: usize,
+    pub val_pairs: usize,
+    /// Mean minibatch loss and accuracy (pairs with a strict preference whose sign is right)
+    /// of the last update, averaged over members.
+    pub train_loss: f64,
+    pub train_accuracy: f64,
+    /// Validation loss and accuracy: held-out pairs (--adaptive-l2) or new pairs scored before
+    /// they were trained on.
+    pub val_loss: f64,
+    pub val_accuracy: f64,
+    /// The current L2 penalty.
+    pub l2: f32,
+    /// Seconds spent in updates so far.
+    pub train_seconds: f64,
+}
+
+/// The reward model, its optimisers and the data it is fitted to.
+pub struct RewardLearner {
+    pub model: RewardModel,
+    cfg: FitConfig,
+    adams: Vec<Adam>,
+    grads: Vec<Mlp>,
+    scratch: TrainScratch,
+    /// Every labelled pair (training and validation).
+    pairs: Vec<Pair>,
+    /// Per member: indices into `pairs` (repeated by the bootstrap).
+    train: Vec<Vec<usize>>,
+    val: Vec<usize>,
+    /// Prequential scores of the last new pairs: (loss, decided, correct).
+    recent: VecDeque<(f64, usize, usize)>,
+    train_ema: Option<f64>,
+    val_ema: Option<f64>,
+    rng: ChaCha8Rng,
+    pub stats: FitStats,
+    time: Duration,
+}
+
+impl RewardLearner {
+    pub fn new(model: RewardModel, cfg: FitConfig, seed: u64) -> Self {
+        let k = model.members.len();
+        let adams = model
+            .members
+            .iter()
+            .map(|m| {
+                Adam::new(
+                    &m.net.params().iter().map(|p| p.len()).collect::<Vec<_>>(),
+                    cfg.lr,
+                    1e-8,
+                )
+            })
+            .collect();
+        let grads = model.members.iter().map(|m| m.net.zeros_like()).collect();
+        let l2 = if cfg.adaptive_l2 && cfg.l2 == 0.0 {
+            L2_START
+        } else {
+            cfg.l2
+        };
+        Self {
+            model,
+            cfg,
+            adams,
+            grads,
+            scratch: TrainScratch::default(),
+            pairs: Vec::new(),
+            train: vec![Vec::new(); k],
+            val: Vec::new(),
+            recent: VecDeque::new(),
+            train_ema: None,
+            val_ema: None,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            stats: FitStats {
+                l2,
+                ..Default::default()
+            },
+            time: Duration::ZERO,
+        }
+    }
+
+    /// The labelled pairs so far.
+    pub fn pairs(&self) -> &[Pair] {
+        &self.pairs
+    }
+
+    /// Adds newly labelled pairs: scored first (prequential validation), then split into
+    /// held-out or training data and resampled per member.
+    pub fn add(&mut self, new: Vec<Pair>) {
+        let k = self.model.members.len();
+        for p in new {
+            let refs = [&p];
+            let mut s = BatchLoss::default();
+            for m in 0..k {
+                let l = self.model.member_loss(m, &refs, self.cfg.random_rate);
+                s.loss += l.loss / k as f64;
+                s.decided += l.decided;
+                s.correct += l.correct;
+            }
+            self.recent.push_back((s.loss, s.decided, s.correct));
+            if self.recent.len() > RECENT_WINDOW {
+                self.recent.pop_front();
+            }
+            let i = self.pairs.len();
+            self.pairs.push(p);
+            if self.cfg.adaptive_l2 && self.rng.random_bool((-1.0f64).exp()) {
+                self.val.push(i);
+                continue;
+            }
+            for idx in &mut self.train {
+                let copies = if k == 1 { 1 } else { poisson1(&mut self.rng) };
+                idx.extend(std::iter::repeat_n(i, copies));
+            }
+        }
+        self.stats.train_pairs = self.pairs.len() - self.val.len();
+        self.stats.val_pairs = self.val.len();
+        if !self.cfg.adaptive_l2 && !self.recent.is_empty() {
+            let n = self.recent.len() as f64;
+            self.stats.val_loss = self.recent.iter().map(|r| r.0).sum::<f64>() / n;
+            let (dec, cor) = self
+                .recent
+                .iter()
+                .fold((0, 0), |a, r| (a.0 + r.1, a.1 + r.2));
+            self.stats.val_accuracy = if dec > 0 {
+                cor as f64 / dec as f64
+            } else {
+                f64::NAN
+            };
+        }
+    }
+
+    /// One update: `minibatches` Adam steps per member, then the L2 adaptation.
+    pub fn update(&mut self) {
+        let start = Instant::now();
+        let k = self.model.members.len();
+        let (mut loss, mut dec, mut cor, mut steps) = (0.0, 0, 0, 0);
+        for m in 0..k {
+            if self.train[m].is_empty() {
+                continue;
+            }
+            self.adams[m].weight_decay = self.stats.l2;
+            for _ in 0..self.cfg.minibatches {
+                let idx = &self.train[m];
+                let batch: Vec<&Pair> = (0..self.cfg.batch_size)
+                    .map(|_| &self.pairs[idx[self.rng.random_range(0..idx.len())]])
+                    .collect();
+                let grads = &mut self.grads[m];
+                grads.zero();
+                let member = &mut self.model.members[m];
+                let (l, raw) = loss_and_grad(
+                    &member.net,
+                    &batch,
+                    self.cfg.random_rate,
+                    grads,
+                    &mut self.scratch,
+                );
+                member.observe(raw);
+                let mut g = grads.params_mut();
+                clip_grad_norm(&mut g, MAX_GRAD_NORM);
+                let g: Vec<&[f32]> = g.into_iter().map(|x| &*x).collect();
+                self.adams[m].step(&mut member.net.params_mut(), &g);
+                loss += l.loss;
+                dec += l.decided;
+                cor += l.correct;
+                steps += 1;
+            }
+        }
+        if steps > 0 {
+            self.stats.updates += 1;
+            self.stats.train_loss = loss / steps as f64;
+            self.stats.train_accuracy = if dec > 0 {
+                cor as f64 / dec as f64
+            } else {
+                f64::NAN
+            };
+            if self.cfg.adaptive_l2 && !self.val.is_empty() {
+                self.adapt_l2();
+            }
+        }
+        self.time += start.elapsed();
+        self.stats.train_seconds = self.time.as_secs_f64();
+    }
+
+    /// Scores a sample of the held-out pairs and moves the L2 penalty towards the band.
+    fn adapt_l2(&mut self) {
+        let sample: Vec<&Pair> = (0..VAL_SAMPLE.min(self.val.len()))
+            .map(|_| &self.pairs[self.val[self.rng.random_range(0..self.val.len())]])
+            .collect();
+        let k = self.model.members.len();
+        let (mut loss, mut dec, mut cor) = (0.0, 0, 0);
+        for m in 0..k {
+            let l = self.model.member_loss(m, &sample, self.cfg.random_rate);
+            loss += l.loss / k as f64;
+            dec += l.decided;
+            cor += l.correct;
+        }
+        self.stats.val_loss = loss;
+        self.stats.val_accuracy = if dec > 0 {
+            cor as f64 / dec as f64
+        } else {
+            f64::NAN
+        };
+        let ema = |old: Option<f64>, x: f64| Some(old.map_or(x, |o| o + LOSS_EMA * (x - o)));
+        self.train_ema = ema(self.train_ema, self.stats.train_loss);
+        self.val_ema = ema(self.val_ema, loss);
+        let ratio = self.val_ema.unwrap_or(0.0) / self.train_ema.unwrap_or(1.0).max(1e-12);
+        if ratio > L2_BAND.1 {
+            self.stats.l2 = (self.stats.l2 * L2_STEP).min(1.0);
+        } else if ratio < L2_BAND.0 {
+            self.stats.l2 = (self.stats.l2 / L2_STEP).max(1e-6);
+        }
+    }
+}
+
+/// A Poisson(1) draw (Knuth's method): how many times a pair enters a bootstrap resample.
+fn poisson1(rng: &mut ChaCha8Rng) -> usize {
+    let limit = (-1.0f64).exp();
+    let (mut k, mut p) = (0, rng.random::<f64>());
+    while p > limit {
+        k += 1;
+        p *= rng.random::<f64>();
+    }
+    k
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn poisson_one_has_mean_and_variance_one() {
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let xs: Vec<f64> = (0..100_000).map(|_| poisson1(&mut rng) as f64).collect();
+        let m = xs.iter().sum::<f64>() / xs.len() as f64;
+        let v = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / xs.len() as f64;
+        assert!(
+            (m - 1.0).abs() < 0.02 && (v - 1.0).abs() < 0.03,
+            "mean {m} var {v}"
+        );
+        let zeros = xs.iter().filter(|&&x| x == 0.0).count() as f64 / xs.len() as f64;
+        assert!((zeros - (-1.0f64).exp()).abs() < 0.01, "P(0) = {zeros}");
+    }
+}

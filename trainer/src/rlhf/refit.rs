@@ -1,0 +1,193 @@
+//! Publishing the reward model, and refitting it inline or on its own thread (paper §2: "the
+//! reward predictor is trained asynchronously"; seed Figure 1).
+//!
+//! The policy's envs read r̂ through a [`Snapshot`]: an `Arc` of the latest published model
+//! behind a lock that is only held to clone or swap that `Arc`, plus a version counter the
+//! wrappers poll (one atomic load per env step) so they re-read only when a new model appears.
+//! No lock is ever held across an env step or a training step.
+//!
+//! - [`Refit::Sync`] (`--sync-reward`): updates run inline when the loop asks for them, so a
+//!   run is a pure function of its seed.
+//! - [`Refit::Async`] (the default): a thread owns the [`RewardLearner`]; the loop sends it new
+//!   pairs and "n updates are due"; it trains while PPO collects and publishes after each
+//!   update. A slow learner makes the policy see an older model, never a blocked env.
+
+use super::fit::{FitStats, RewardLearner};
+use super::reward_model::{Pair, RewardModel};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::{Arc, RwLock};
+use std::thread::JoinHandle;
+
+/// A published model and the learner's statistics at the time.
+#[derive(Clone, Debug)]
+pub struct Published {
+    pub model: RewardModel,
+    pub stats: FitStats,
+    pub version: u64,
+}
+
+/// The latest published model, shared by the learner and every reward wrapper.
+#[derive(Debug)]
+pub struct Snapshot {
+    current: RwLock<Arc<Published>>,
+    version: AtomicU64,
+}
+
+impl Snapshot {
+    pub fn new(model: RewardModel) -> Arc<Self> {
+        Arc::new(Self {
+            current: RwLock::new(Arc::new(Published {
+                model,
+                stats: FitStats::default(),
+                version: 0,
+            })),
+            version: AtomicU64::new(0),
+        })
+    }
+
+    /// The version of the latest model: a cheap check before [`Snapshot::load`].
+    pub fn version(&self) -> u64 {
+        self.version.load(Ordering::Acquire)
+    }
+
+    /// The latest model (an `Arc` clone under a momentary read lock).
+    pub fn load(&self) -> Arc<Published> {
+        self.current.read().expect("snapshot lock poisoned").clone()
+    }
+
+    /// Publishes a copy of the learner's model.
+    pub fn publish(&self, learner: &RewardLearner) {
+        let version = self.version() + 1;
+        let p = Arc::new(Published {
+            model: learner.model.clone(),
+            stats: learner.stats,
+            version,
+        });
+        *self.current.write().expect("snapshot lock poisoned") = p;
+        self.version.store(version, Ordering::Release);
+    }
+}
+
+/// What the loop tells the training thread.
+pub enum Msg {
+    Add(Vec<Pair>),
+    Update(usize),
+    Stop,
+}
+
+/// Where the reward model is trained.
+pub enum Refit {
+    Sync {
+        learner: Box<RewardLearner>,
+        snapshot: Arc<Snapshot>,
+    },
+    Async {
+        tx: Sender<Msg>,
+        handle: Option<JoinHandle<RewardLearner>>,
+        snapshot: Arc<Snapshot>,
+    },
+}
+
+impl Refit {
+    /// Publishes the learner's initial model and, unless `sync`, starts the training thread.
+    pub fn start(learner: RewardLearner, sync: bool) -> Self {
+        let snapshot = Snapshot::new(learner.model.clone());
+        if sync {
+            return Refit::Sync {
+                learner: Box::new(learner),
+                snapshot,
+            };
+        }
+        let (tx, rx) = channel();
+        let snap = snapshot.clone();
+        let handle = std::thread::Builder::new()
+            .name("reward-refit".into())
+            .spawn(move || refit_thread(learner, rx, snap))
+            .expect("spawning the reward-model thread");
+        Refit::Async {
+            tx,
+            handle: Some(handle),
+            snapshot,
+        }
+    }
+
+    pub fn snapshot(&self) -> &Arc<Snapshot> {
+        match self {
+            Refit::Sync { snapshot, .. } | Refit::Async { snapshot, .. } => snapshot,
+        }
+    }
+
+    /// Hands newly labelled pairs to the learner.
+    pub fn add(&mut self, pairs: Vec<Pair>) {
+        if pairs.is_empty() {
+            return;
+        }
+        match self {
+            Refit::Sync { learner, .. } => learner.add(pairs),
+            Refit::Async { tx, .. } => tx
+                .send(Msg::Add(pairs))
+                .expect("the reward-model thread stopped"),
+        }
+    }
+
+    /// Asks for `n` updates: done now (sync) or queued for the thread (async).
+    pub fn update(&mut self, n: usize) {
+        if n == 0 {
+            return;
+        }
+        match self {
+            Refit::Sync { learner, snapshot } => {
+                for _ in 0..n {
+                    learner.update();
+                }
+                snapshot.publish(learner);
+            }
+            Refit::Async { tx, .. } => tx
+                .send(Msg::Update(n))
+                .expect("the reward-model thread stopped"),
+        }
+    }
+
+    /// Stops the thread (dropping updates still queued) and returns the learner.
+    pub fn finish(self) -> RewardLearner {
+        match self {
+            Refit::Sync { learner, .. } => *learner,
+            Refit::Async { tx, mut handle, .. } => {
+                let _ = tx.send(Msg::Stop);
+                handle
+                    .take()
+                    .expect("joined once")
+                    .join()
+                    .expect("the reward-model thread panicked")
+            }
+        }
+    }
+}
+
+fn refit_thread(
+    mut learner: RewardLearner,
+    rx: Receiver<Msg>,
+    snapshot: Arc<Snapshot>,
+) -> RewardLearner {
+    let mut due = 0usize;
+    loop {
+        // Block for work when idle; between updates take whatever has arrived.
+        let msg = if due == 0 {
+            rx.recv().ok()
+        } else {
+            rx.try_recv().ok()
+        };
+        match msg {
+            Some(Msg::Add(p)) => learner.add(p),
+            Some(Msg::Update(n)) => due += n,
+            Some(Msg::Stop) => return learner,
+            None if due == 0 => return learner, // the loop is gone
+            None => {
+                learner.update();
+                snapshot.publish(&learner);
+                due -= 1;
+            }
+        }
+    }
+}

@@ -1,0 +1,75 @@
+//! Where answers come from: the one seam between the RLHF loop and its labellers (DESIGN:
+//! "one `PreferenceSource`"). The loop asks about pairs of clips and later receives answered
+//! pairs; it never waits for an answer. Two implementations are planned: [`TeacherSource`]
+//! here (a synthetic teacher answering in-process, for fast experiments), and the labelling
+//! server's HTTP client (issue 5: post the queries, poll `preferences` with a cursor).
+
+use super::teacher::Teacher;
+use super::true_reward::NoRewardFunction;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use wire::{Choice, Clip};
+
+/// A query: two clips to compare, with the loop's id for it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Query {
+    pub id: u64,
+    pub left: Clip,
+    pub right: Clip,
+}
+
+/// A query with its answer.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Answered {
+    pub query: Query,
+    pub choice: Choice,
+}
+
+/// Ask about pairs; collect answered pairs.
+pub trait PreferenceSource: Send {
+    /// Hands new queries to the labellers. Never blocks on their answers.
+    fn ask(&mut self, queries: Vec<Query>) -> anyhow::Result<()>;
+    /// Answers that arrived since the last call (incomparable ones included: the loop
+    /// discards them and counts them).
+    fn poll(&mut self) -> anyhow::Result<Vec<Answered>>;
+    /// Queries asked and not yet answered.
+    fn pending(&self) -> usize;
+}
+
+/// A synthetic teacher answering each query at once, with its own seeded generator.
+pub struct TeacherSource {
+    teacher: Teacher,
+    rng: ChaCha8Rng,
+    answered: Vec<Answered>,
+}
+
+impl TeacherSource {
+    pub fn new(teacher: Teacher, seed: u64) -> Self {
+        Self {
+            teacher,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            answered: Vec::new(),
+        }
+    }
+}
+
+impl PreferenceSource for TeacherSource {
+    fn ask(&mut self, queries: Vec<Query>) -> anyhow::Result<()> {
+        for q in queries {
+            let choice = self
+                .teacher
+                .judge(&q.left, &q.right, &mut self.rng)
+                .map_err(|e: NoRewardFunction| anyhow::anyhow!("teacher: {e}"))?;
+            self.answered.push(Answered { query: q, choice });
+        }
+        Ok(())
+    }
+
+    fn poll(&mut self) -> anyhow::Result<Vec<Answered>> {
+        Ok(std::mem::take(&mut self.answered))
+    }
+
+    fn pending(&self) -> usize {
+        0
+    }
+}

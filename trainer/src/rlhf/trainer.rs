@@ -1,0 +1,425 @@
+//! The RLHF loop, top to bottom (paper §2, Figure 1; seed §3.2, Figure 2). One
+//! [`Rlhf::iterate`] is one PPO batch plus everything the preference pipeline does around it:
+//!
+//! 1. PPO collects a rollout on envs wrapped by [`RewardWrapper`] — it sees only r̂ — and updates
+//!    the policy ([`Ppo::iterate`], untouched);
+//! 2. the wrappers' transitions are cut into segments ([`SegmentCollector`]), and r̂ is compared
+//!    with the true r over the batch's steps (Spearman, Pearson);
+//! 3. the query schedule says how many queries are due; pairs are selected from the recent
+//!    segments (random or by ensemble disagreement) and sent to the [`PreferenceSource`];
+//! 4. answered pairs (μ from the seed's table; incomparable discarded) go to the reward model;
+//! 5. the reward-model updates due (one per `reward_updates_every` env steps) run inline
+//!    (`--sync-reward`) or on the refit thread, which publishes each new model to the wrappers.
+//!
+//! The caller owns the outer loop (logging, evaluation, checkpoints), as with [`Ppo`].
+
+use super::config::RlhfConfig;
+use super::correlation::{pearson, spearman};
+use super::fit::{FitConfig, FitStats, RewardLearner};
+use super::refit::{Refit, Snapshot};
+use super::reward_model::{Pair, RewardModel};
+use super::schedule::QuerySchedule;
+use super::segment::{Segment, SegmentCollector, Transition, clip_features};
+use super::select::{PairIndex, disagreement_pairs, random_pairs};
+use super::source::{Answered, PreferenceSource, Query};
+use super::wrapper::RewardWrapper;
+use crate::env::{Env, VecEnv, make};
+use crate::ppo::{Ppo, PpoConfig, UpdateMetrics};
+use anyhow::Result;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, channel};
+use std::time::{Duration, Instant};
+
+/// Offsets of the run's seed for each generator, so every one is seeded from it and none
+/// shares a stream with another.
+pub mod seeds {
+    pub const REWARD_INIT: u64 = 0x5EED_0001;
+    pub const REWARD_FIT: u64 = 0x5EED_0002;
+    pub const QUERIES: u64 = 0x5EED_0003;
+    pub const TEACHER: u64 = 0x5EED_0004;
+    pub const RANDOM_POLICY: u64 = 0x5EED_0005;
+}
+
+/// Query counts so far.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct QueryCounts {
+    /// Queries sent to the preference source.
+    pub asked: usize,
+    /// Answers with a μ (left, right or equal), now in the preference set.
+    pub labelled: usize,
+    /// Incomparable answers, discarded.
+    pub discarded: usize,
+}
+
+/// What one [`Rlhf::iterate`] did.
+#[derive(Clone, Debug, Default)]
+pub struct IterationMetrics {
+    pub ppo: UpdateMetrics,
+    /// True and predicted (Σ r̂) returns of the training episodes that ended in the batch.
+    pub true_returns: Vec<f64>,
+    pub predicted_returns: Vec<f64>,
+    /// Correlation of r̂ with r over the batch's steps.
+    pub spearman: f64,
+    pub pearson: f64,
+    pub queries: QueryCounts,
+    /// The reward model the wrappers use now, and its learner's statistics.
+    pub model_version: u64,
+    pub fit: FitStats,
+    /// Answers received in this iteration (the caller persists them).
+    pub answers: Vec<Answered>,
+    /// Wall time of r̂ inference in the wrappers and of the loop's own work (draining,
+    /// segmenting, selecting, asking, and inline refits in sync mode).
+    pub time_predict: Duration,
+    pub time_rlhf: Duration,
+}
+
+impl IterationMetrics {
+    /// The metrics under namespaced names (see docs/RLHF.md for each).
+    pub fn named(&self) -> Vec<(String, f64)> {
+        let mut m: Vec<(String, f64)> = self
+            .ppo
+            .named()
+            .into_iter()
+            .filter(|(k, _)| !k.starts_with("charts/episodic"))
+            .map(|(k, v)| (k.to_string(), v))
+            .collect();
+        let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len() as f64;
+        if !self.true_returns.is_empty() {
+            m.push(("charts/episodic_return".into(), mean(&self.true_returns)));
+            m.push((
+                "charts/predicted_return".into(),
+                mean(&self.predicted_returns),
+            ));
+            m.push((
+                "charts/episodic_length".into(),
+                mean(
+                    &self
+                        .ppo
+                        .episode_lengths
+                        .iter()
+                        .map(|&l| l as f64)
+                        .collect::<Vec<_>>(),
+                ),
+            ));
+        }
+        m.extend([
+            ("reward/spearman".to_string(), self.spearman),
+            ("reward/pearson".into(), self.pearson),
+            ("reward/train_loss".into(), self.fit.train_loss),
+            ("reward/train_accuracy".into(), self.fit.train_accuracy),
+            ("reward/val_loss".into(), self.fit.val_loss),
+            ("reward/val_accuracy".into(), self.fit.val_accuracy),
+            ("reward/l2".into(), self.fit.l2 as f64),
+            ("reward/updates".into(), self.fit.updates as f64),
+            ("reward/model_version".into(), self.model_version as f64),
+            ("queries/asked".into(), self.queries.asked as f64),
+            ("queries/labelled".into(), self.queries.labelled as f64),
+            ("queries/discarded".into(), self.queries.discarded as f64),
+        ]);
+        m
+    }
+}
+
+/// The RLHF loop's state: PPO on wrapped envs, the preference pipeline, the reward learner.
+pub struct Rlhf {
+    pub cfg: RlhfConfig,
+    pub ppo: Ppo,
+    pub envs: VecEnv,
+    env_id: String,
+    fps: f64,
+    transitions: Receiver<Transition>,
+    collector: SegmentCollector,
+    /// The most recent segments, the pool queries are drawn from.
+    pool: VecDeque<Segment>,
+    schedule: QuerySchedule,
+    source: Box<dyn PreferenceSource>,
+    refit: Option<Refit>,
+    rng: ChaCha8Rng,
+    pub queries: QueryCounts,
+    reward_updates_asked: usize,
+    /// Per env copy: the running true and predicted returns of the current episode.
+    episode_true: Vec<f64>,
+    episode_pred: Vec<f64>,
+    predict_nanos: Arc<AtomicU64>,
+}
+
+impl Rlhf {
+    /// Wraps `num_envs` copies of `env_id`, builds PPO, the reward model and its learner,
+    /// everything seeded from `seed`.
+    pub fn new(
+        cfg: RlhfConfig,
+        ppo_cfg: PpoConfig,
+        env_id: &str,
+        seed: u64,
+        total_steps: usize,
+        source: Box<dyn PreferenceSource>,
+    ) -> Result<Self> {
+        cfg.validate().map_err(anyhow::Error::msg)?;
+        let spec = crate::env::spec(env_id)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ seeds::REWARD_INIT);
+        let model = RewardModel::new(
+            spec.obs_dim,
+            spec.act_dim,
+            cfg.reward_hidden,
+            cfg.ensemble,
+            &mut rng,
+        );
+        let learner = RewardLearner::new(
+            model,
+            FitConfig::from_config(&cfg),
+            seed ^ seeds::REWARD_FIT,
+        );
+        Self::with_learner(cfg, ppo_cfg, env_id, seed, total_steps, source, learner)
+    }
+
+    /// As [`Rlhf::new`] with a given learner (e.g. one restored from a run folder).
+    pub fn with_learner(
+        cfg: RlhfConfig,
+        ppo_cfg: PpoConfig,
+        env_id: &str,
+        seed: u64,
+        total_steps: usize,
+        source: Box<dyn PreferenceSource>,
+        learner: RewardLearner,
+    ) -> Result<Self> {
+        let spec = crate::env::spec(env_id)?;
+        let refit = Refit::start(learner, cfg.sync_reward);
+        let (tx, transitions) = channel();
+        let predict_nanos = Arc::new(AtomicU64::new(0));
+        let envs = (0..ppo_cfg.num_envs)
+            .map(|i| -> Result<Box<dyn Env>> {
+                Ok(Box::new(RewardWrapper::new(
+                    make(env_id)?,
+                    i,
+                    refit.snapshot().clone(),
+                    tx.clone(),
+                    predict_nanos.clone(),
+                )))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let mut envs = VecEnv::from_envs(envs);
+        envs.reset(seed);
+        let ppo = Ppo::new(
+            ppo_cfg.clone(),
+            spec.id,
+            spec.obs_dim,
+            spec.act_dim,
+            seed,
+            total_steps,
+        );
+        Ok(Self {
+            collector: SegmentCollector::new(
+                ppo_cfg.num_envs,
+                cfg.segment_len,
+                spec.obs_dim,
+                spec.act_dim,
+            ),
+            pool: VecDeque::new(),
+            schedule: QuerySchedule::from_config(&cfg),
+            source,
+            refit: Some(refit),
+            rng: ChaCha8Rng::seed_from_u64(seed ^ seeds::QUERIES),
+            queries: QueryCounts::default(),
+            reward_updates_asked: 0,
+            episode_true: vec![0.0; ppo_cfg.num_envs],
+            episode_pred: vec![0.0; ppo_cfg.num_envs],
+            predict_nanos,
+            env_id: spec.id.to_string(),
+            fps: spec.fps,
+            transitions,
+            cfg,
+            ppo,
+            envs,
+        })
+    }
+
+    fn refit(&mut self) -> &mut Refit {
+        self.refit
+            .as_mut()
+            .expect("the learner is only taken by finish")
+    }
+
+    /// The shared snapshot of the latest reward model.
+    pub fn snapshot(&self) -> &Arc<Snapshot> {
+        self.refit
+            .as_ref()
+            .expect("the learner is only taken by finish")
+            .snapshot()
+    }
+
+    /// Continues counting from a restored run: PPO's counters and the queries already asked.
+    pub fn restore_counters(&mut self, global_step: usize, update: usize, queries: QueryCounts) {
+        self.ppo.global_step = global_step;
+        self.ppo.update = update;
+        self.queries = queries;
+        self.reward_updates_asked = global_step / self.cfg.reward_updates_every;
+    }
+
+    /// Before PPO starts: segments of a uniformly random policy, `initial_queries` about them,
+    /// and one reward-model update per answered query. Returns the answers.
+    pub fn initial_queries(&mut self) -> Result<Vec<Answered>> {
+        let n = self.cfg.initial_queries.saturating_sub(self.queries.asked);
+        if n == 0 {
+            return Ok(Vec::new());
+        }
+        let spec = self.envs.spec().clone();
+        let mut rng = ChaCha8Rng::seed_from_u64(self.ppo.global_step as u64 ^ seeds::RANDOM_POLICY);
+        let wanted = (2 * n).min(self.cfg.query_pool).max(2);
+        let mut action = vec![0.0f32; self.envs.num_envs() * spec.act_dim];
+        while self.pool.len() < wanted {
+            for (j, a) in action.iter_mut().enumerate() {
+                let d = j % spec.act_dim;
+                *a = rng.random_range(spec.action_low[d]..=spec.action_high[d]);
+            }
+            self.envs.step(&action);
+            let (mut corr_r, mut corr_t) = (Vec::new(), Vec::new());
+            self.drain(&mut corr_r, &mut corr_t, &mut Vec::new(), &mut Vec::new());
+        }
+        self.ask(n)?;
+        let answers = self.receive()?;
+        let updates = self.queries.labelled;
+        self.refit().update(updates);
+        Ok(answers)
+    }
+
+    /// One PPO batch and the preference pipeline around it.
+    pub fn iterate(&mut self) -> Result<IterationMetrics> {
+        let nanos_before = self.predict_nanos.load(Ordering::Relaxed);
+        // 1. PPO on r̂.
+        let ppo = self.ppo.iterate(&mut self.envs);
+        let start = Instant::now();
+        let mut m = IterationMetrics {
+            ppo,
+            ..Default::default()
+        };
+
+        // 2. Segments, episode returns and the r̂-vs-r correlation over the batch's steps.
+        let (mut pred, mut truth) = (Vec::new(), Vec::new());
+        self.drain(
+            &mut pred,
+            &mut truth,
+            &mut m.true_returns,
+            &mut m.predicted_returns,
+        );
+        m.spearman = spearman(&pred, &truth);
+        m.pearson = pearson(&pred, &truth);
+
+        // 3. Queries due by the schedule, 4. answers into the preference set.
+        let due = self
+            .schedule
+            .due(self.ppo.global_step)
+            .saturating_sub(self.queries.asked);
+        if due > 0 && self.pool.len() >= 2 {
+            self.ask(due)?;
+        }
+        m.answers = self.receive()?;
+
+        // 5. Reward-model updates due.
+        let target = self.ppo.global_step / self.cfg.reward_updates_every;
+        let n = target.saturating_sub(self.reward_updates_asked);
+        self.reward_updates_asked = target;
+        self.refit().update(n);
+
+        let p = self.snapshot().load();
+        m.model_version = p.version;
+        m.fit = p.stats;
+        m.queries = self.queries;
+        m.time_predict =
+            Duration::from_nanos(self.predict_nanos.load(Ordering::Relaxed) - nanos_before);
+        m.time_rlhf = start.elapsed();
+        Ok(m)
+    }
+
+    /// Takes every transition the wrappers sent: into segments, episode sums and the
+    /// correlation inputs.
+    fn drain(
+        &mut self,
+        pred: &mut Vec<f64>,
+        truth: &mut Vec<f64>,
+        true_returns: &mut Vec<f64>,
+        pred_returns: &mut Vec<f64>,
+    ) {
+        while let Ok(tr) = self.transitions.try_recv() {
+            pred.push(tr.predicted_reward);
+            truth.push(tr.true_reward);
+            let i = tr.env_index;
+            self.episode_true[i] += tr.true_reward;
+            self.episode_pred[i] += tr.predicted_reward;
+            if tr.done {
+                true_returns.push(std::mem::take(&mut self.episode_true[i]));
+                pred_returns.push(std::mem::take(&mut self.episode_pred[i]));
+            }
+            if let Some(seg) = self.collector.push(&tr) {
+                self.pool.push_back(seg);
+                if self.pool.len() > self.cfg.query_pool {
+                    self.pool.pop_front();
+                }
+            }
+        }
+    }
+
+    /// Selects `n` pairs from the pool and asks the source about them.
+    fn ask(&mut self, n: usize) -> Result<()> {
+        let pairs: Vec<PairIndex> = if self.cfg.disagreement {
+            let features: Vec<Vec<f32>> = self.pool.iter().map(Segment::features).collect();
+            let model = self.snapshot().load();
+            disagreement_pairs(
+                &features,
+                n,
+                self.cfg.candidates_per_query,
+                &model.model,
+                &mut self.rng,
+            )
+        } else {
+            random_pairs(self.pool.len(), n, &mut self.rng)
+        };
+        let queries = pairs
+            .into_iter()
+            .map(|p| {
+                self.queries.asked += 1;
+                Query {
+                    id: self.queries.asked as u64,
+                    left: self.pool[p.left].to_clip(&self.env_id, self.fps),
+                    right: self.pool[p.right].to_clip(&self.env_id, self.fps),
+                }
+            })
+            .collect();
+        self.source.ask(queries)
+    }
+
+    /// Collects answers: μ from the seed's table into the learner; incomparable discarded.
+    fn receive(&mut self) -> Result<Vec<Answered>> {
+        let answers = self.source.poll()?;
+        let pairs = self.pairs_from(&answers);
+        self.refit().add(pairs);
+        Ok(answers)
+    }
+
+    /// The training pairs of answers, counting labelled and discarded ones.
+    pub fn pairs_from(&mut self, answers: &[Answered]) -> Vec<Pair> {
+        let mut pairs = Vec::new();
+        for a in answers {
+            match a.choice.mu() {
+                Some(mu) => {
+                    self.queries.labelled += 1;
+                    pairs.push(Pair {
+                        left: clip_features(&a.query.left),
+                        right: clip_features(&a.query.right),
+                        mu,
+                    });
+                }
+                None => self.queries.discarded += 1,
+            }
+        }
+        pairs
+    }
+
+    /// Stops the refit thread and returns the learner (for the final checkpoint).
+    pub fn finish(&mut self) -> RewardLearner {
+        self.refit.take().expect("finish is called once").finish()
+    }
+}
