@@ -11,11 +11,14 @@
 //! - [`mountain_car`]: `MountainCarContinuous-v0`, an exact port of
 //!   `classic_control/continuous_mountain_car.py`.
 //! - [`vec_env`]: N copies stepped together with auto-reset.
+//! - `mujoco` (feature `mujoco`): Gymnasium's MuJoCo v5 tasks on MuJoCo 3.17.0 (docs/MUJOCO.md).
 //!
 //! "Exact" includes the arithmetic types: under numpy 2 a float32 array times a Python float
 //! stays float32, and both ports reproduce which intermediate values are float32 (see each file).
 
 pub mod mountain_car;
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
 pub mod pendulum;
 pub mod vec_env;
 
@@ -98,6 +101,11 @@ pub trait Env: Send {
     fn state(&self) -> Vec<f64>;
     /// Puts the simulator in `state` (and, for a [`TimeLimit`], its step counter at 0).
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError>;
+    /// The last observation (of `reset`, `step` or `set_state`) unrounded, for environments
+    /// whose Gymnasium observation is float64 (the MuJoCo tasks); `None` for float32 ones.
+    fn obs_f64(&self) -> Option<Vec<f64>> {
+        None
+    }
 }
 
 /// Gymnasium's `TimeLimit`: reports `truncated` once `max_episode_steps` steps have elapsed.
@@ -144,16 +152,37 @@ impl Env for TimeLimit {
         self.elapsed = 0;
         self.inner.set_state(state)
     }
+
+    fn obs_f64(&self) -> Option<Vec<f64>> {
+        self.inner.obs_f64()
+    }
 }
 
 /// Every environment id [`make`] knows.
+#[cfg(not(feature = "mujoco"))]
 pub const KNOWN_IDS: &[&str] = &[pendulum::ID, mountain_car::ID];
+/// Every environment id [`make`] knows.
+#[cfg(feature = "mujoco")]
+pub const KNOWN_IDS: &[&str] = &[
+    pendulum::ID,
+    mountain_car::ID,
+    mujoco::inverted_pendulum::ID,
+    mujoco::inverted_double_pendulum::ID,
+    mujoco::reacher::ID,
+    mujoco::swimmer::ID,
+    mujoco::half_cheetah::ID,
+    mujoco::hopper::ID,
+    mujoco::walker2d::ID,
+    mujoco::ant::ID,
+];
 
 /// Makes an environment by its Gymnasium id, with its registered time limit, as `gym.make`.
 pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
     let raw: Box<dyn Env> = match id {
         pendulum::ID => Box::new(pendulum::Pendulum::new()),
         mountain_car::ID => Box::new(mountain_car::MountainCarContinuous::new()),
+        #[cfg(feature = "mujoco")]
+        other if mujoco::IDS.contains(&other) => mujoco::make_raw(other).expect("a MuJoCo id"),
         _ => return Err(EnvError::UnknownId(id.to_string())),
     };
     Ok(match raw.spec().max_episode_steps {

@@ -1,0 +1,135 @@
+//! `Ant-v5`: an exact port of Gymnasium 1.4.0's `gymnasium/envs/mujoco/ant_v5.py` (default
+//! arguments) on its `ant.xml`.
+//!
+//! - qpos (15) = `[free joint x, y, z, qw, qx, qy, qz, 8 leg joints]`, qvel (14).
+//!   Observation (105, float64): `qpos[2:] ++ qvel ++ clip(cfrc_ext[1:], −1, 1).flatten()`
+//!   (`include_cfrc_ext_in_observation=True`; `cfrc_ext` is filled by `mj_rnePostConstraint`
+//!   after the step, 13 bodies × 6).
+//! - frame skip 5 (dt 0.05 s, 20 fps); actions in [-1, 1]⁸, clamped by MuJoCo.
+//! - reward = `vx + 1.0 · is_healthy − (ctrl_cost + contact_cost)`, with vx from the torso's
+//!   (body 1's) `xpos` before and after, `ctrl_cost = 0.5 · Σ a²` in float32 and
+//!   `contact_cost = 5e-4 · Σ clip(cfrc_ext, −1, 1)²` over all bodies (float64; both sums in
+//!   numpy's pairwise order, see [`np_sum_f64`]).
+//! - `is_healthy`: `qpos ++ qvel` all finite and `0.2 <= z <= 1.0` (inclusive);
+//!   `terminated = not is_healthy`.
+//! - reset: `init_qpos + U(−0.1, 0.1)`, `init_qvel + 0.1 · N(0, 1)`.
+//!
+//! `render_state()`: `[torso x, torso y, then per body except the world: x, y, z, qw, qx,
+//! qy, qz]` (13 bodies, 7 numbers each: body positions and orientations).
+
+use super::model::{Sim, ctrl_cost_f32, np_sum_f64};
+use super::{MujocoEnv, clip, common_env_methods, spec_of};
+use crate::env::{Env, EnvSpec, Step};
+
+pub const ID: &str = "Ant-v5";
+const XML: &str = include_str!("../../../assets/mujoco/ant.xml");
+const FRAME_SKIP: usize = 5;
+const FORWARD_REWARD_WEIGHT: f64 = 1.0;
+const CTRL_COST_WEIGHT: f64 = 0.5;
+const CONTACT_COST_WEIGHT: f64 = 5e-4;
+const HEALTHY_REWARD: f64 = 1.0;
+const MAIN_BODY: usize = 1;
+const HEALTHY_Z_RANGE: (f64, f64) = (0.2, 1.0);
+const CONTACT_FORCE_RANGE: (f64, f64) = (-1.0, 1.0);
+const RESET_NOISE_SCALE: f64 = 0.1;
+
+pub struct Ant {
+    spec: EnvSpec,
+    sim: Sim,
+    obs: Vec<f64>,
+}
+
+impl Default for Ant {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Ant {
+    pub fn new() -> Self {
+        let sim = Sim::load(XML, FRAME_SKIP);
+        let nbody = sim.data().xpos().len();
+        let spec = spec_of(ID, &sim, sim.nq() + sim.nv() - 2 + 6 * (nbody - 1), 1000);
+        let mut env = Self {
+            spec,
+            sim,
+            obs: Vec::new(),
+        };
+        env.obs = env.get_obs();
+        env
+    }
+
+    /// `clip(cfrc_ext, −1, 1)`, all bodies, row-major.
+    fn contact_forces(&self) -> Vec<f64> {
+        let (lo, hi) = CONTACT_FORCE_RANGE;
+        self.sim
+            .data()
+            .cfrc_ext()
+            .iter()
+            .flatten()
+            .map(|&f| clip(f, lo, hi))
+            .collect()
+    }
+
+    fn get_obs(&self) -> Vec<f64> {
+        let d = self.sim.data();
+        let mut o = d.qpos()[2..].to_vec();
+        o.extend_from_slice(d.qvel());
+        o.extend_from_slice(&self.contact_forces()[6..]);
+        o
+    }
+
+    pub fn is_healthy(&self) -> bool {
+        let s = self.sim.state_vector();
+        s.iter().all(|x| x.is_finite()) && HEALTHY_Z_RANGE.0 <= s[2] && s[2] <= HEALTHY_Z_RANGE.1
+    }
+}
+
+impl MujocoEnv for Ant {
+    fn sim(&self) -> &Sim {
+        &self.sim
+    }
+
+    fn render_state(&self) -> Vec<f64> {
+        let d = self.sim.data();
+        let (xpos, xquat) = (d.xpos(), d.xquat());
+        let mut out = vec![xpos[MAIN_BODY][0], xpos[MAIN_BODY][1]];
+        for b in 1..xpos.len() {
+            out.extend_from_slice(&xpos[b]);
+            out.extend_from_slice(&xquat[b]);
+        }
+        out
+    }
+}
+
+impl Env for Ant {
+    common_env_methods!();
+
+    fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
+        self.sim.reset_data(seed);
+        self.sim.reset_noisy(RESET_NOISE_SCALE, true);
+        self.obs = self.get_obs();
+        super::to_f32(&self.obs)
+    }
+
+    fn step(&mut self, action: &[f32]) -> Step {
+        let before = self.sim.data().xpos()[MAIN_BODY];
+        self.sim.do_simulation(action);
+        let after = self.sim.data().xpos()[MAIN_BODY];
+        let x_velocity = (after[0] - before[0]) / self.sim.dt;
+        self.obs = self.get_obs();
+        let healthy = self.is_healthy();
+        let forward = x_velocity * FORWARD_REWARD_WEIGHT;
+        let healthy_reward = if healthy { HEALTHY_REWARD } else { 0.0 };
+        let rewards = forward + healthy_reward;
+        let ctrl_cost = f64::from(ctrl_cost_f32(CTRL_COST_WEIGHT, action));
+        let sq: Vec<f64> = self.contact_forces().iter().map(|f| f * f).collect();
+        let contact_cost = CONTACT_COST_WEIGHT * np_sum_f64(&sq);
+        Step {
+            obs: super::to_f32(&self.obs),
+            reward: rewards - (ctrl_cost + contact_cost),
+            terminated: !healthy,
+            truncated: false,
+        }
+    }
+}
