@@ -1,0 +1,84 @@
+//! The RLHF loop end to end on Pendulum-v1, kept short: query counts follow the schedule,
+//! `--sync-reward` runs are reproducible, the asynchronous refit publishes models the
+//! wrappers pick up, and a brief run already learns a reward that tracks the true one.
+
+use std::time::{Duration, Instant};
+use trainer::ppo::PpoConfig;
+use trainer::rlhf::trainer::seeds;
+use trainer::rlhf::{Rlhf, RlhfConfig, Teacher, TeacherSource};
+
+fn small(sync: bool) -> (RlhfConfig, PpoConfig) {
+    let cfg = RlhfConfig { steps_per_query: 100, reward_updates_every: 200, initial_queries: 10, max_queries: 10_000, sync_reward: sync, ..Default::default() };
+    let ppo = PpoConfig { ent_coef: 0.01, ..Default::default() };
+    (cfg, ppo)
+}
+
+fn make(cfg: RlhfConfig, ppo: PpoConfig, seed: u64, total: usize) -> Rlhf {
+    let teacher = TeacherSource::new(Teacher::from_config(&cfg), seed ^ seeds::TEACHER);
+    Rlhf::new(cfg, ppo, "Pendulum-v1", seed, total, Box::new(teacher)).unwrap()
+}
+
+#[test]
+fn sync_runs_repeat_exactly_and_follow_the_schedule() {
+    let run = || {
+        let (cfg, ppo) = small(true);
+        let mut r = make(cfg, ppo, 7, 8192);
+        let initial = r.initial_queries().unwrap();
+        assert_eq!(initial.len(), 10);
+        let mut out = Vec::new();
+        for _ in 0..4 {
+            let m = r.iterate().unwrap();
+            // 10 initial + one per 100 env steps, counted at the batch boundary.
+            assert_eq!(m.queries.asked, 10 + r.ppo.global_step / 100);
+            assert_eq!(m.queries.labelled + m.queries.discarded, m.queries.asked);
+            assert_eq!(m.fit.updates, 10 + r.ppo.global_step / 200, "one update per answered initial query, then one per 200 steps");
+            out.push(m.named());
+        }
+        r.finish();
+        out
+    };
+    let (a, b) = (run(), run());
+    for (x, y) in a.iter().zip(&b) {
+        for ((k, v), (k2, w)) in x.iter().zip(y) {
+            assert_eq!(k, k2);
+            if !k.starts_with("time/") {
+                assert!(v == w || (v.is_nan() && w.is_nan()), "{k}: {v} vs {w}");
+            }
+        }
+    }
+}
+
+#[test]
+fn async_refit_publishes_models_that_the_wrappers_use() {
+    let (cfg, ppo) = small(false);
+    let mut r = make(cfg, ppo, 3, 8192);
+    r.initial_queries().unwrap();
+    let mut last = 0;
+    for _ in 0..3 {
+        last = r.iterate().unwrap().model_version;
+    }
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while r.snapshot().version() == 0 && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert!(r.snapshot().version() > 0, "the refit thread never published");
+    let m = r.iterate().unwrap();
+    assert!(m.model_version >= last);
+    let learner = r.finish();
+    assert!(learner.stats.updates > 0);
+    assert_eq!(learner.pairs().len(), m.queries.labelled);
+}
+
+#[test]
+fn a_short_run_learns_a_reward_that_tracks_the_true_one() {
+    let (cfg, ppo) = small(true);
+    let mut r = make(cfg, ppo, 1, 40_960);
+    r.initial_queries().unwrap();
+    let mut sp = Vec::new();
+    while r.ppo.global_step < 40_960 {
+        sp.push(r.iterate().unwrap().spearman);
+    }
+    r.finish();
+    let late: f64 = sp[sp.len() - 10..].iter().sum::<f64>() / 10.0;
+    assert!(late > 0.5, "late Spearman {late} (all: {sp:?})");
+}
