@@ -1,8 +1,8 @@
-//! The `trainer` command line: `train`, `eval`, `replay`, `bench`.
+//! The `trainer` command line: `train`, `eval`, `replay`, `plot`, `bench`, `bench-rlhf`.
 
 pub mod bench;
-pub mod replay;
 pub mod plot;
+pub mod replay;
 pub mod train;
 pub mod train_rlhf;
 
@@ -29,6 +29,9 @@ pub enum Command {
     Replay,
     /// Draw PNG and SVG figures of run folders (runs differing only in seed: mean ± std).
     Plot(plot::PlotArgs),
+    /// Print the RLHF pipeline's speed figures: r̂ inference, reward-model update, and the
+    /// wall-time split of a whole run (async and --sync-reward).
+    BenchRlhf(BenchRlhfArgs),
     /// Print speed figures: env steps/s, policy inference, PPO update, a short run.
     Bench(bench::BenchArgs),
 }
@@ -44,6 +47,13 @@ pub struct EvalArgs {
     /// Seed of the first episode's reset (episode k uses seed + k).
     #[arg(long, default_value_t = 10_000)]
     pub seed: u64,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct BenchRlhfArgs {
+    /// Env steps of the whole-run benchmark (the figure is 1,000,000; 0 = skip it).
+    #[arg(long, default_value_t = 1_000_000)]
+    pub run_steps: usize,
 }
 
 /// Runs the parsed command.
@@ -66,5 +76,6 @@ pub fn run(cli: Cli) -> Result<()> {
         }
         Command::Bench(args) => bench::run(&args),
         Command::Plot(args) => plot::run(&args),
+        Command::BenchRlhf(args) => crate::rlhf::bench::run(args.run_steps),
     }
 }
