@@ -191,3 +191,154 @@ pub(crate) fn clip(x: f64, lo: f64, hi: f64) -> f64 {
         x
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::make;
+
+    #[test]
+    fn specs_match_gymnasium_v5() {
+        // (id, obs_dim, act_dim, state_dim = nq + nv, time limit, fps) of Gymnasium 1.4.0.
+        let want = [
+            (inverted_pendulum::ID, 4, 1, 4, 1000, 25.0),
+            (inverted_double_pendulum::ID, 9, 1, 6, 1000, 20.0),
+            (reacher::ID, 10, 2, 8, 50, 50.0),
+            (swimmer::ID, 8, 2, 10, 1000, 25.0),
+            (half_cheetah::ID, 17, 6, 18, 1000, 20.0),
+            (hopper::ID, 11, 3, 12, 1000, 125.0),
+            (walker2d::ID, 17, 6, 18, 1000, 125.0),
+            (ant::ID, 105, 8, 29, 1000, 20.0),
+        ];
+        assert_eq!(want.len(), IDS.len());
+        for (id, obs, act, state, steps, fps) in want {
+            let mut env = make(id).unwrap();
+            let s = env.spec().clone();
+            assert_eq!(
+                (
+                    s.obs_dim,
+                    s.act_dim,
+                    s.state_dim,
+                    s.max_episode_steps,
+                    s.fps
+                ),
+                (obs, act, state, Some(steps), fps),
+                "{id}"
+            );
+            assert_eq!(env.reset(Some(3)).len(), obs, "{id}");
+            assert_eq!(env.state().len(), state, "{id}");
+            assert_eq!(env.obs_f64().unwrap().len(), obs, "{id}");
+            let high = if id == inverted_pendulum::ID {
+                3.0
+            } else {
+                1.0
+            };
+            assert_eq!(s.action_high, vec![high; act], "{id}");
+            assert_eq!(s.action_low, vec![-high; act], "{id}");
+        }
+    }
+
+    #[test]
+    fn seeded_resets_repeat_and_stay_within_the_noise() {
+        for &id in IDS {
+            let mut a = make(id).unwrap();
+            let mut b = make(id).unwrap();
+            assert_eq!(a.reset(Some(7)), b.reset(Some(7)), "{id}");
+            assert_eq!(a.state(), b.state(), "{id}");
+            assert_ne!(a.reset(Some(7)), a.reset(Some(8)), "{id}");
+        }
+        // Uniform noise: every coordinate within the scale of the initial state.
+        let mut env = hopper::Hopper::new();
+        let init: Vec<f64> = env
+            .sim()
+            .init_qpos
+            .iter()
+            .chain(&env.sim().init_qvel)
+            .copied()
+            .collect();
+        for seed in 0..20 {
+            env.reset(Some(seed));
+            for (s, i) in env.state().iter().zip(&init) {
+                assert!((s - i).abs() <= 0.005, "seed {seed}");
+            }
+        }
+    }
+
+    #[test]
+    fn set_state_is_checked_and_round_trips() {
+        let mut env = make(hopper::ID).unwrap();
+        env.reset(Some(0));
+        let s = env.state();
+        let err = env.set_state(&s[1..]).unwrap_err();
+        assert!(matches!(
+            err,
+            EnvError::StateLength {
+                expected: 12,
+                got: 11,
+                ..
+            }
+        ));
+        let mut bad = s.clone();
+        bad[3] = f64::NAN;
+        assert!(env.set_state(&bad).is_err());
+        env.set_state(&s).unwrap();
+        assert_eq!(env.state(), s);
+        // Stepping from the same state with the same actions repeats exactly.
+        let a = [0.3f32, -0.7, 0.9];
+        let first: Vec<_> = (0..20).map(|_| env.step(&a)).collect();
+        env.set_state(&s).unwrap();
+        let second: Vec<_> = (0..20).map(|_| env.step(&a)).collect();
+        assert_eq!(first, second);
+    }
+
+    #[test]
+    fn hopper_falls_and_terminates_and_cheetah_runs_to_the_time_limit() {
+        let mut env = make(hopper::ID).unwrap();
+        env.reset(Some(0));
+        let fell = (0..1000).any(|_| env.step(&[-1.0, 1.0, -1.0]).terminated);
+        assert!(fell);
+        let mut env = make(half_cheetah::ID).unwrap();
+        env.reset(Some(0));
+        let steps: Vec<_> = (0..1000).map(|_| env.step(&[0.5; 6])).collect();
+        assert!(steps.iter().all(|s| !s.terminated));
+        assert!(steps[..999].iter().all(|s| !s.truncated) && steps[999].truncated);
+    }
+
+    #[test]
+    fn render_states_have_a_fixed_layout() {
+        for &id in IDS {
+            let mut env = make_mujoco(id).unwrap();
+            env.reset(Some(0));
+            let n = env.render_state().len();
+            let act = vec![0.1f32; env.spec().act_dim];
+            env.step(&act);
+            let r = env.render_state();
+            assert_eq!(r.len(), n, "{id}");
+            assert!(r.iter().all(|x| x.is_finite()), "{id}");
+        }
+        // InvertedPendulum: [x, θ] then rail, cart and pole as 5 numbers each.
+        let mut ip = inverted_pendulum::InvertedPendulum::new();
+        ip.reset(Some(0));
+        let r = ip.render_state();
+        assert_eq!(r.len(), 2 + 3 * 5);
+        assert_eq!(&r[..2], &ip.state()[..2]);
+        // Ant: torso x, y, then 13 bodies × (position, quaternion).
+        let mut ant = ant::Ant::new();
+        ant.reset(Some(0));
+        assert_eq!(ant.render_state().len(), 2 + 13 * 7);
+    }
+
+    #[test]
+    fn ctrl_is_not_clipped_by_the_env_but_by_mujoco() {
+        // An action beyond ctrlrange acts as the bound (MuJoCo clamps), so both give the
+        // same dynamics; the control cost still sees the raw action, as in Gymnasium.
+        let mut a = make(half_cheetah::ID).unwrap();
+        let mut b = make(half_cheetah::ID).unwrap();
+        a.reset(Some(1));
+        b.reset(Some(1));
+        let sa = a.step(&[5.0; 6]);
+        let sb = b.step(&[1.0; 6]);
+        assert_eq!(sa.obs, sb.obs);
+        assert!(sa.reward < sb.reward);
+    }
+}
