@@ -8,8 +8,18 @@ use trainer::rlhf::trainer::seeds;
 use trainer::rlhf::{Rlhf, RlhfConfig, Teacher, TeacherSource};
 
 fn small(sync: bool) -> (RlhfConfig, PpoConfig) {
-    let cfg = RlhfConfig { steps_per_query: 100, reward_updates_every: 200, initial_queries: 10, max_queries: 10_000, sync_reward: sync, ..Default::default() };
-    let ppo = PpoConfig { ent_coef: 0.01, ..Default::default() };
+    let cfg = RlhfConfig {
+        steps_per_query: 100,
+        reward_updates_every: 200,
+        initial_queries: 10,
+        max_queries: 10_000,
+        sync_reward: sync,
+        ..Default::default()
+    };
+    let ppo = PpoConfig {
+        ent_coef: 0.01,
+        ..Default::default()
+    };
     (cfg, ppo)
 }
 
@@ -31,7 +41,11 @@ fn sync_runs_repeat_exactly_and_follow_the_schedule() {
             // 10 initial + one per 100 env steps, counted at the batch boundary.
             assert_eq!(m.queries.asked, 10 + r.ppo.global_step / 100);
             assert_eq!(m.queries.labelled + m.queries.discarded, m.queries.asked);
-            assert_eq!(m.fit.updates, 10 + r.ppo.global_step / 200, "one update per answered initial query, then one per 200 steps");
+            assert_eq!(
+                m.fit.updates,
+                10 + r.ppo.global_step / 200,
+                "one update per answered initial query, then one per 200 steps"
+            );
             out.push(m.named());
         }
         r.finish();
@@ -61,7 +75,10 @@ fn async_refit_publishes_models_that_the_wrappers_use() {
     while r.snapshot().version() == 0 && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(5));
     }
-    assert!(r.snapshot().version() > 0, "the refit thread never published");
+    assert!(
+        r.snapshot().version() > 0,
+        "the refit thread never published"
+    );
     let m = r.iterate().unwrap();
     assert!(m.model_version >= last);
     let learner = r.finish();

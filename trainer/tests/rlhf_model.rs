@@ -18,22 +18,40 @@ fn close(a: f64, b: f64, tol: f64) -> bool {
 fn pair_loss_matches_hand_computed_values() {
     // S¹ − S² = 1: P̂ = sigmoid(1) = 0.7310585786300049.
     let l = pair_loss(1.0, 0.0, [1.0, 0.0], 0.0);
-    assert!(close(l.loss, 0.3132616875182228, 1e-12) && close(l.d_s1, -0.2689414213699951, 1e-12), "{l:?}");
+    assert!(
+        close(l.loss, 0.3132616875182228, 1e-12) && close(l.d_s1, -0.2689414213699951, 1e-12),
+        "{l:?}"
+    );
     assert!(close(l.p_left, 0.7310585786300049, 1e-12));
     let l = pair_loss(1.0, 0.0, [0.0, 1.0], 0.0);
-    assert!(close(l.loss, 1.3132616875182228, 1e-12) && close(l.d_s1, 0.7310585786300049, 1e-12), "{l:?}");
+    assert!(
+        close(l.loss, 1.3132616875182228, 1e-12) && close(l.d_s1, 0.7310585786300049, 1e-12),
+        "{l:?}"
+    );
     // Equal: μ = (0.5, 0.5) pulls the two sums together.
     let l = pair_loss(1.0, 0.0, [0.5, 0.5], 0.0);
-    assert!(close(l.loss, 0.8132616875182228, 1e-12) && close(l.d_s1, 0.2310585786300049, 1e-12), "{l:?}");
+    assert!(
+        close(l.loss, 0.8132616875182228, 1e-12) && close(l.d_s1, 0.2310585786300049, 1e-12),
+        "{l:?}"
+    );
     assert!(close(pair_loss(0.3, 0.3, [0.5, 0.5], 0.0).d_s1, 0.0, 1e-15));
     // The random-labeller mix: P = 0.05 + 0.9·sigmoid(1) = 0.7079527207670044.
     let l = pair_loss(1.0, 0.0, [1.0, 0.0], 0.1);
-    assert!(close(l.loss, 0.3453779660958831, 1e-12) && close(l.d_s1, -0.24994711472486905, 1e-12), "{l:?}");
+    assert!(
+        close(l.loss, 0.3453779660958831, 1e-12) && close(l.d_s1, -0.24994711472486905, 1e-12),
+        "{l:?}"
+    );
     let l = pair_loss(1.0, 0.0, [0.5, 0.5], 0.1);
-    assert!(close(l.loss, 0.7881087703675475, 1e-12) && close(l.d_s1, 0.17797523295340031, 1e-12), "{l:?}");
+    assert!(
+        close(l.loss, 0.7881087703675475, 1e-12) && close(l.d_s1, 0.17797523295340031, 1e-12),
+        "{l:?}"
+    );
     // Stable far out: no NaN or infinity for a confident wrong prediction.
     let l = pair_loss(-800.0, 0.0, [1.0, 0.0], 0.0);
-    assert!(close(l.loss, 800.0, 1e-9) && close(l.d_s1, -1.0, 1e-12), "{l:?}");
+    assert!(
+        close(l.loss, 800.0, 1e-9) && close(l.d_s1, -1.0, 1e-12),
+        "{l:?}"
+    );
     // The mix bounds the loss: at most −ln(0.05).
     assert!(pair_loss(-800.0, 0.0, [1.0, 0.0], 0.1).loss <= -(0.05f64.ln()) + 1e-9);
 }
@@ -46,9 +64,17 @@ fn batch_loss_and_gradient_of_a_linear_model_by_hand() {
     net.layers[0].weight = vec![0.5, -0.25];
     net.layers[0].bias = vec![0.1];
     // Pair A: σ¹ = [[1,0],[0,1]] (S¹ = 0.6 − 0.15 = 0.45), σ² = [[0,0],[0,0]] (S² = 0.2), σ¹ preferred.
-    let a = Pair { left: vec![1.0, 0.0, 0.0, 1.0], right: vec![0.0; 4], mu: [1.0, 0.0] };
+    let a = Pair {
+        left: vec![1.0, 0.0, 0.0, 1.0],
+        right: vec![0.0; 4],
+        mu: [1.0, 0.0],
+    };
     // Pair B: σ¹ = [[2,0]] (S¹ = 1.1), σ² = [[0,0]] (S² = 0.1), judged equal.
-    let b = Pair { left: vec![2.0, 0.0], right: vec![0.0, 0.0], mu: [0.5, 0.5] };
+    let b = Pair {
+        left: vec![2.0, 0.0],
+        right: vec![0.0, 0.0],
+        mu: [0.5, 0.5],
+    };
     let mut grads = net.zeros_like();
     let mut scratch = TrainScratch::default();
     let (l, raw) = loss_and_grad(&net, &[&a, &b], 0.0, &mut grads, &mut scratch);
@@ -56,8 +82,17 @@ fn batch_loss_and_gradient_of_a_linear_model_by_hand() {
     let sig = 1.0 / (1.0 + (-0.25f64).exp()); // sigmoid(S¹ − S²) of pair A
     let loss_a = (1.0 + (-0.25f64).exp()).ln();
     let (loss_b, d_b) = (0.8132616875182228, 0.2310585786300049);
-    assert!(close(l.loss, (loss_a + loss_b) / 2.0, 1e-6), "{} vs {}", l.loss, (loss_a + loss_b) / 2.0);
-    assert_eq!((l.decided, l.correct), (1, 1), "equal pairs do not count towards accuracy");
+    assert!(
+        close(l.loss, (loss_a + loss_b) / 2.0, 1e-6),
+        "{} vs {}",
+        l.loss,
+        (loss_a + loss_b) / 2.0
+    );
+    assert_eq!(
+        (l.decided, l.correct),
+        (1, 1),
+        "equal pairs do not count towards accuracy"
+    );
     // ∂/∂w = mean over pairs of ∂loss/∂S¹·(Σx¹ − Σx²); ∂/∂b = 0 (equal lengths cancel).
     let gw = [0.5 * ((sig - 1.0) + d_b * 2.0), 0.5 * (sig - 1.0)];
     for (g, want) in grads.layers[0].weight.iter().zip(gw) {
@@ -84,14 +119,26 @@ fn forward_f64(layers: &[(Vec<f64>, Vec<f64>, usize, usize)], x: &[f64]) -> Vec<
 }
 
 fn loss_f64(layers: &[(Vec<f64>, Vec<f64>, usize, usize)], pairs: &[Pair], rho: f64) -> f64 {
-    let sum = |rows: &[f32]| forward_f64(layers, &rows.iter().map(|&v| v as f64).collect::<Vec<_>>()).iter().sum::<f64>();
-    pairs.iter().map(|p| pair_loss(sum(&p.left), sum(&p.right), p.mu, rho).loss).sum::<f64>() / pairs.len() as f64
+    let sum = |rows: &[f32]| {
+        forward_f64(layers, &rows.iter().map(|&v| v as f64).collect::<Vec<_>>())
+            .iter()
+            .sum::<f64>()
+    };
+    pairs
+        .iter()
+        .map(|p| pair_loss(sum(&p.left), sum(&p.right), p.mu, rho).loss)
+        .sum::<f64>()
+        / pairs.len() as f64
 }
 
 type Layers = Vec<(Vec<f64>, Vec<f64>, usize, usize)>;
 
 fn param(ls: &mut Layers, li: usize, which: usize, k: usize) -> &mut f64 {
-    if which == 0 { &mut ls[li].0[k] } else { &mut ls[li].1[k] }
+    if which == 0 {
+        &mut ls[li].0[k]
+    } else {
+        &mut ls[li].1[k]
+    }
 }
 
 #[test]
@@ -116,13 +163,28 @@ fn gradient_matches_f64_finite_differences() {
         let mut grads = net.zeros_like();
         let mut scratch = TrainScratch::default();
         let (l, _) = loss_and_grad(&net, &refs, rho, &mut grads, &mut scratch);
-        let mut layers: Vec<_> = net.layers.iter().map(|l| (l.weight.iter().map(|&v| v as f64).collect::<Vec<_>>(), l.bias.iter().map(|&v| v as f64).collect::<Vec<_>>(), l.in_dim, l.out_dim)).collect();
+        let mut layers: Vec<_> = net
+            .layers
+            .iter()
+            .map(|l| {
+                (
+                    l.weight.iter().map(|&v| v as f64).collect::<Vec<_>>(),
+                    l.bias.iter().map(|&v| v as f64).collect::<Vec<_>>(),
+                    l.in_dim,
+                    l.out_dim,
+                )
+            })
+            .collect();
         assert!(close(l.loss, loss_f64(&layers, &pairs, rho), 1e-5));
         let h = 1e-6;
         let mut worst = 0.0f64;
         for li in 0..layers.len() {
             for which in 0..2 {
-                let n = if which == 0 { layers[li].0.len() } else { layers[li].1.len() };
+                let n = if which == 0 {
+                    layers[li].0.len()
+                } else {
+                    layers[li].1.len()
+                };
                 for k in 0..n {
                     let orig = *param(&mut layers, li, which, k);
                     *param(&mut layers, li, which, k) = orig + h;
@@ -131,30 +193,73 @@ fn gradient_matches_f64_finite_differences() {
                     let lm = loss_f64(&layers, &pairs, rho);
                     *param(&mut layers, li, which, k) = orig;
                     let num = (lp - lm) / (2.0 * h);
-                    let ana = if which == 0 { grads.layers[li].weight[k] } else { grads.layers[li].bias[k] } as f64;
+                    let ana = if which == 0 {
+                        grads.layers[li].weight[k]
+                    } else {
+                        grads.layers[li].bias[k]
+                    } as f64;
                     worst = worst.max((num - ana).abs() / num.abs().max(ana.abs()).max(1e-2));
                 }
             }
         }
-        assert!(worst < 1e-3, "rho {rho}: worst relative gradient error {worst}");
+        assert!(
+            worst < 1e-3,
+            "rho {rho}: worst relative gradient error {worst}"
+        );
     }
 }
 
 #[test]
 fn incomparable_answers_are_discarded_and_counted() {
-    let cfg = RlhfConfig { sync_reward: true, ..Default::default() };
+    let cfg = RlhfConfig {
+        sync_reward: true,
+        ..Default::default()
+    };
     let ppo = trainer::ppo::PpoConfig::default();
-    let mut rlhf = Rlhf::new(cfg, ppo, "Pendulum-v1", 0, 10_000, Box::new(TeacherSource::new(Teacher::oracle(), 0))).unwrap();
-    let clip = |th: f64| wire::Clip { env: "Pendulum-v1".into(), fps: 30.0, observations: vec![vec![th.cos(), th.sin(), 0.0]; 3], actions: vec![vec![0.0]; 2], render: None };
-    let q = |id| Query { id, left: clip(0.1), right: clip(0.2) };
+    let mut rlhf = Rlhf::new(
+        cfg,
+        ppo,
+        "Pendulum-v1",
+        0,
+        10_000,
+        Box::new(TeacherSource::new(Teacher::oracle(), 0)),
+    )
+    .unwrap();
+    let clip = |th: f64| wire::Clip {
+        env: "Pendulum-v1".into(),
+        fps: 30.0,
+        observations: vec![vec![th.cos(), th.sin(), 0.0]; 3],
+        actions: vec![vec![0.0]; 2],
+        render: None,
+    };
+    let q = |id| Query {
+        id,
+        left: clip(0.1),
+        right: clip(0.2),
+    };
     let answers = vec![
-        Answered { query: q(1), choice: Choice::Left },
-        Answered { query: q(2), choice: Choice::Incomparable },
-        Answered { query: q(3), choice: Choice::Equal },
-        Answered { query: q(4), choice: Choice::Right },
+        Answered {
+            query: q(1),
+            choice: Choice::Left,
+        },
+        Answered {
+            query: q(2),
+            choice: Choice::Incomparable,
+        },
+        Answered {
+            query: q(3),
+            choice: Choice::Equal,
+        },
+        Answered {
+            query: q(4),
+            choice: Choice::Right,
+        },
     ];
     let pairs = rlhf.pairs_from(&answers);
-    assert_eq!(pairs.iter().map(|p| p.mu).collect::<Vec<_>>(), vec![[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]]);
+    assert_eq!(
+        pairs.iter().map(|p| p.mu).collect::<Vec<_>>(),
+        vec![[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]]
+    );
     assert_eq!((rlhf.queries.labelled, rlhf.queries.discarded), (3, 1));
     assert_eq!(pairs[0].left.len(), 2 * 4, "T rows of [o, a]");
     rlhf.finish();
@@ -164,16 +269,34 @@ fn incomparable_answers_are_discarded_and_counted() {
 fn published_rewards_are_normalised_on_the_labelled_data() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let model = RewardModel::new(3, 1, 16, 2, &mut rng);
-    let cfg = FitConfig { lr: 1e-7, batch_size: 64, minibatches: 1, l2: 0.0, adaptive_l2: false, random_rate: 0.0 };
+    let cfg = FitConfig {
+        lr: 1e-7,
+        batch_size: 64,
+        minibatches: 1,
+        l2: 0.0,
+        adaptive_l2: false,
+        random_rate: 0.0,
+    };
     let mut learner = RewardLearner::new(model, cfg, 1);
-    let seg = |rng: &mut ChaCha8Rng| -> Vec<f32> { (0..10 * 4).map(|_| rng.random_range(-3.0..3.0)).collect() };
-    let pairs: Vec<Pair> = (0..300).map(|_| Pair { left: seg(&mut rng), right: seg(&mut rng), mu: [1.0, 0.0] }).collect();
+    let seg = |rng: &mut ChaCha8Rng| -> Vec<f32> {
+        (0..10 * 4).map(|_| rng.random_range(-3.0..3.0)).collect()
+    };
+    let pairs: Vec<Pair> = (0..300)
+        .map(|_| Pair {
+            left: seg(&mut rng),
+            right: seg(&mut rng),
+            mu: [1.0, 0.0],
+        })
+        .collect();
     learner.add(pairs.clone());
     // Before any training the members' outputs are raw (mean 0, var 1 assumed).
     for _ in 0..200 {
         learner.update();
     }
-    let rows: Vec<f32> = pairs.iter().flat_map(|p| p.left.iter().chain(&p.right).copied()).collect();
+    let rows: Vec<f32> = pairs
+        .iter()
+        .flat_map(|p| p.left.iter().chain(&p.right).copied())
+        .collect();
     let r = learner.model.predict_batch(&rows);
     let n = r.len() as f64;
     let mean = r.iter().sum::<f64>() / n;
@@ -181,11 +304,17 @@ fn published_rewards_are_normalised_on_the_labelled_data() {
     // check each member alone.
     assert!(mean.abs() < 0.1, "ensemble mean {mean}");
     for k in 0..2 {
-        let single = RewardModel { members: vec![learner.model.members[k].clone()], ..learner.model.clone() };
+        let single = RewardModel {
+            members: vec![learner.model.members[k].clone()],
+            ..learner.model.clone()
+        };
         let r = single.predict_batch(&rows);
         let m = r.iter().sum::<f64>() / n;
         let s = (r.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt();
-        assert!(m.abs() < 0.1 && (s - 1.0).abs() < 0.1, "member {k}: mean {m} std {s}");
+        assert!(
+            m.abs() < 0.1 && (s - 1.0).abs() < 0.1,
+            "member {k}: mean {m} std {s}"
+        );
         // The one-step path gives the same numbers.
         let one = single.predict(&rows[..3], &rows[3..4]);
         assert!(close(one, r[0], 1e-5), "{one} vs {}", r[0]);

@@ -8,9 +8,18 @@ use wire::{Choice, Clip};
 
 /// T steps of the pendulum at the given angles (θ̇ = 0, u = 0): rewards −θ_t².
 fn clip(angles: &[f64]) -> Clip {
-    let mut observations: Vec<Vec<f64>> = angles.iter().map(|th| vec![th.cos(), th.sin(), 0.0]).collect();
+    let mut observations: Vec<Vec<f64>> = angles
+        .iter()
+        .map(|th| vec![th.cos(), th.sin(), 0.0])
+        .collect();
     observations.push(vec![1.0, 0.0, 0.0]);
-    Clip { env: "Pendulum-v1".into(), fps: 30.0, observations, actions: vec![vec![0.0]; angles.len()], render: None }
+    Clip {
+        env: "Pendulum-v1".into(),
+        fps: 30.0,
+        observations,
+        actions: vec![vec![0.0]; angles.len()],
+        render: None,
+    }
 }
 
 fn ret(angles: &[f64]) -> f64 {
@@ -18,7 +27,10 @@ fn ret(angles: &[f64]) -> f64 {
 }
 
 fn teacher(kind: TeacherKind) -> Teacher {
-    Teacher { kind, ..Teacher::oracle() }
+    Teacher {
+        kind,
+        ..Teacher::oracle()
+    }
 }
 
 /// Random pairs of 5-step clips, with their true returns.
@@ -47,9 +59,15 @@ fn oracle_prefers_the_higher_return_and_calls_exact_ties_equal() {
 #[test]
 fn mistake_flips_about_epsilon_of_the_answers() {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let t = Teacher { epsilon: 0.1, ..teacher(TeacherKind::Mistake) };
+    let t = Teacher {
+        epsilon: 0.1,
+        ..teacher(TeacherKind::Mistake)
+    };
     let pairs = random_pairs(20_000, &mut rng);
-    let flipped = pairs.iter().filter(|(l, r, rl, rr)| (t.judge(l, r, &mut rng).unwrap() == Choice::Left) != (rl > rr)).count();
+    let flipped = pairs
+        .iter()
+        .filter(|(l, r, rl, rr)| (t.judge(l, r, &mut rng).unwrap() == Choice::Left) != (rl > rr))
+        .count();
     let rate = flipped as f64 / pairs.len() as f64;
     // Binomial std at n = 20000, p = 0.1 is 0.0021.
     assert!((rate - 0.1).abs() < 0.01, "flip rate {rate}");
@@ -61,11 +79,20 @@ fn stochastic_follows_bradley_terry_with_rationality_beta() {
     // Returns −0.25 vs −1.0: R¹ − R² = 0.75.
     let (l, r) = (clip(&[0.5]), clip(&[1.0]));
     for beta in [0.5, 2.0] {
-        let t = Teacher { beta, ..teacher(TeacherKind::Stochastic) };
+        let t = Teacher {
+            beta,
+            ..teacher(TeacherKind::Stochastic)
+        };
         let n = 20_000;
-        let left = (0..n).filter(|_| t.judge(&l, &r, &mut rng).unwrap() == Choice::Left).count() as f64 / n as f64;
+        let left = (0..n)
+            .filter(|_| t.judge(&l, &r, &mut rng).unwrap() == Choice::Left)
+            .count() as f64
+            / n as f64;
         let want = 1.0 / (1.0 + (-beta * 0.75f64).exp());
-        assert!((left - want).abs() < 0.012, "β {beta}: P(left) {left} vs {want}");
+        assert!(
+            (left - want).abs() < 0.012,
+            "β {beta}: P(left) {left} vs {want}"
+        );
     }
 }
 
@@ -74,12 +101,21 @@ fn myopic_weighs_the_end_of_the_segment_more() {
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     // Left: bad start, good end; right: the reverse. Same undiscounted return.
     let (l, r) = (clip(&[1.0, 1.0, 0.0, 0.0]), clip(&[0.0, 0.0, 1.0, 1.0]));
-    assert_eq!(Teacher::oracle().judge(&l, &r, &mut rng).unwrap(), Choice::Equal);
-    let t = Teacher { gamma: 0.9, ..teacher(TeacherKind::Myopic) };
+    assert_eq!(
+        Teacher::oracle().judge(&l, &r, &mut rng).unwrap(),
+        Choice::Equal
+    );
+    let t = Teacher {
+        gamma: 0.9,
+        ..teacher(TeacherKind::Myopic)
+    };
     assert_eq!(t.judge(&l, &r, &mut rng).unwrap(), Choice::Left);
     assert_eq!(t.judge(&r, &l, &mut rng).unwrap(), Choice::Right);
     // γ = 1 is the oracle: over many random pairs they agree.
-    let t1 = Teacher { gamma: 1.0, ..teacher(TeacherKind::Myopic) };
+    let t1 = Teacher {
+        gamma: 1.0,
+        ..teacher(TeacherKind::Myopic)
+    };
     for (a, b, ra, rb) in random_pairs(500, &mut rng) {
         assert_eq!(t1.judge(&a, &b, &mut rng).unwrap() == Choice::Left, ra > rb);
     }
@@ -88,7 +124,10 @@ fn myopic_weighs_the_end_of_the_segment_more() {
 #[test]
 fn skip_answers_incomparable_exactly_when_both_returns_are_below_the_threshold() {
     let mut rng = ChaCha8Rng::seed_from_u64(4);
-    let t = Teacher { skip_threshold: -6.0, ..teacher(TeacherKind::Skip) };
+    let t = Teacher {
+        skip_threshold: -6.0,
+        ..teacher(TeacherKind::Skip)
+    };
     let pairs = random_pairs(5000, &mut rng);
     let mut skipped = 0;
     for (l, r, rl, rr) in &pairs {
@@ -100,13 +139,19 @@ fn skip_answers_incomparable_exactly_when_both_returns_are_below_the_threshold()
         }
         skipped += both_bad as usize;
     }
-    assert!(skipped > 500 && skipped < 4500, "the test should exercise both branches: {skipped}");
+    assert!(
+        skipped > 500 && skipped < 4500,
+        "the test should exercise both branches: {skipped}"
+    );
 }
 
 #[test]
 fn equal_answers_equal_when_returns_are_close() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let t = Teacher { equal_threshold: 1.0, ..teacher(TeacherKind::Equal) };
+    let t = Teacher {
+        equal_threshold: 1.0,
+        ..teacher(TeacherKind::Equal)
+    };
     let pairs = random_pairs(5000, &mut rng);
     let mut equal = 0;
     for (l, r, rl, rr) in &pairs {
