@@ -273,7 +273,8 @@ impl Timings {
 
 /// The first multiple of `every` above `step` (`usize::MAX` when `every` is 0: never).
 fn next_multiple(step: usize, every: usize) -> usize {
-    step.checked_div(every).map_or(usize::MAX, |k| (k + 1) * every)
+    step.checked_div(every)
+        .map_or(usize::MAX, |k| (k + 1) * every)
 }
 
 /// Mean (Spearman, Pearson) over the last 10% of batches (NaN batches skipped).
