@@ -8,7 +8,7 @@
 //! - frame skip 5 (dt 0.05 s, 20 fps); action in [-1, 1], clamped by MuJoCo.
 //! - `(x, _, y) = site_xpos[0]` (the tip); `terminated = y <= 1`; reward =
 //!   `10 · (not terminated) − (0.01 x² + (y − 2)²) − (0.001 v1² + 0.005 v2²)`,
-//!   `(v1, v2) = qvel[1:3]`.
+//!   `(v1, v2) = qvel[1:3]`; the squares are libm `pow`, as numpy's scalar `**`.
 //! - reset: `init_qpos + U(−0.1, 0.1)`, `init_qvel + 0.1 · N(0, 1)`.
 //!
 //! `render_state()`: `[cart x, tip x, tip y, then the geoms' segments in the x–z plane]`
@@ -93,8 +93,11 @@ impl Env for InvertedDoublePendulum {
         let (v1, v2) = (d.qvel()[1], d.qvel()[2]);
         self.obs = self.get_obs();
         let terminated = y <= 1.0;
-        let dist_penalty = 0.01 * (x * x) + (y - 2.0) * (y - 2.0);
-        let vel_penalty = 0.001 * (v1 * v1) + 0.005 * (v2 * v2);
+        // numpy's `**` on float64 scalars is libm's pow, not always the rounded x*x;
+        // black_box keeps LLVM from rewriting pow(x, 2) into x*x.
+        let two = std::hint::black_box(2.0f64);
+        let dist_penalty = 0.01 * x.powf(two) + (y - 2.0).powf(two);
+        let vel_penalty = 0.001 * v1.powf(two) + 0.005 * v2.powf(two);
         let alive_bonus = if terminated { 0.0 } else { HEALTHY_REWARD };
         Step {
             obs: super::to_f32(&self.obs),

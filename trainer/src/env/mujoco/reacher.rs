@@ -6,7 +6,8 @@
 //!   (body positions `xpos`).
 //! - frame skip 2 (dt 0.02 s, 50 fps); actions in [-1, 1]², clamped by MuJoCo. Time limit 50.
 //! - reward (after the step) = `−‖fingertip − target‖ · 1 − Σ a² · 1` (the control term in
-//!   float32: numpy's types); never terminates.
+//!   float32: numpy's types; the norm as numpy's OpenBLAS `ddot` computes it, a chain of fused
+//!   multiply-adds); never terminates.
 //! - reset: `qpos = U(−0.1, 0.1) + init_qpos`, then the goal `U(−0.2, 0.2)²` redrawn until its
 //!   norm is < 0.2 goes in `qpos[-2:]`; `qvel = init_qvel + U(−0.005, 0.005)`, `qvel[-2:] = 0`.
 //!
@@ -121,7 +122,10 @@ impl Env for Reacher {
     fn step(&mut self, action: &[f32]) -> Step {
         self.sim.do_simulation(action);
         let v = self.vec();
-        let reward_dist = -((v[0] * v[0] + v[1] * v[1]) + v[2] * v[2]).sqrt() * REWARD_DIST_WEIGHT;
+        // np.linalg.norm = sqrt(x.dot(x)); numpy's OpenBLAS ddot sums a 3-vector as a chain of
+        // fused multiply-adds on x86-64 with FMA.
+        let sq = v[2].mul_add(v[2], v[1].mul_add(v[1], v[0] * v[0]));
+        let reward_dist = -sq.sqrt() * REWARD_DIST_WEIGHT;
         let sq: Vec<f32> = action.iter().map(|a| a * a).collect();
         let reward_ctrl = -np_sum_f32(&sq) * REWARD_CONTROL_WEIGHT as f32;
         self.obs = self.get_obs();
