@@ -1,0 +1,147 @@
+//! `train --reward learned` end to end through the binary: the run folder, `--resume DIR`
+//! continuing from the latest checkpoint, and `plot` drawing PNG and SVG figures of it.
+
+use std::path::Path;
+use std::process::Command;
+
+fn lines(p: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(p)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+#[test]
+fn learned_run_resumes_and_plots() {
+    let dir = std::env::temp_dir().join(format!("rlhf-cli-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let exe = env!("CARGO_BIN_EXE_trainer");
+    let run = dir.join("run");
+    let common = [
+        "--reward",
+        "learned",
+        "--teacher",
+        "mistake",
+        "--steps-per-query",
+        "200",
+        "--reward-updates-every",
+        "200",
+        "--initial-queries",
+        "5",
+        "--eval-every",
+        "4096",
+        "--eval-episodes",
+        "2",
+        "--final-eval-episodes",
+        "2",
+        "--checkpoint-every",
+        "4096",
+        "--sync-reward",
+    ];
+    let out = Command::new(exe)
+        .args([
+            "train",
+            "--total-steps",
+            "8192",
+            "--seed",
+            "4",
+            "--out",
+            run.to_str().unwrap(),
+        ])
+        .args(common)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in [
+        "config.json",
+        "metrics.jsonl",
+        "preferences.jsonl",
+        "agent.safetensors",
+        "reward_model.safetensors",
+        "summary.json",
+        "checkpoints/state.json",
+        "checkpoints/agent_latest.safetensors",
+        "checkpoints/reward_model_latest.safetensors",
+    ] {
+        assert!(run.join(f).exists(), "missing {f}");
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    let asked = summary["queries"]["asked"].as_u64().unwrap();
+    assert_eq!(asked, 5 + 8192 / 200);
+    assert_eq!(lines(&run.join("preferences.jsonl")).len() as u64, asked);
+    let m = lines(&run.join("metrics.jsonl"));
+    assert_eq!(m.len(), 8);
+    for key in [
+        "reward/spearman",
+        "reward/pearson",
+        "reward/train_loss",
+        "queries/labelled",
+        "charts/episodic_return",
+        "charts/predicted_return",
+    ] {
+        assert!(m.last().unwrap().get(key).is_some(), "metrics lack {key}");
+    }
+
+    // Resume from the checkpoint at 8192 steps and extend the run to 12288.
+    let out = Command::new(exe)
+        .args([
+            "train",
+            "--resume",
+            run.to_str().unwrap(),
+            "--total-steps",
+            "12288",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let m = lines(&run.join("metrics.jsonl"));
+    let steps: Vec<u64> = m
+        .iter()
+        .map(|l| l["global_step"].as_f64().unwrap() as u64)
+        .collect();
+    assert_eq!(steps.len(), 12, "{steps:?}");
+    assert!(
+        steps.windows(2).all(|w| w[0] < w[1]),
+        "steps continue: {steps:?}"
+    );
+    assert_eq!(*steps.last().unwrap(), 12288);
+    let prefs = lines(&run.join("preferences.jsonl"));
+    assert_eq!(
+        prefs.len() as u64,
+        5 + 12288 / 200,
+        "the schedule continues where it stopped"
+    );
+
+    let figs = dir.join("figs");
+    let out = Command::new(exe)
+        .args([
+            "plot",
+            run.to_str().unwrap(),
+            "--out",
+            figs.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in ["return", "correlation", "reward_model"] {
+        let png = std::fs::read(figs.join(format!("{f}.png"))).unwrap();
+        assert_eq!(&png[1..4], b"PNG");
+        assert!(png.len() > 10_000, "{f}.png is suspiciously small");
+        let svg = std::fs::read_to_string(figs.join(format!("{f}.svg"))).unwrap();
+        assert!(svg.contains("<svg") && svg.contains("Spearman") == (f == "correlation"));
+    }
+}
