@@ -121,9 +121,8 @@ async fn run(args: Args) -> anyhow::Result<()> {
     );
     let barrier = Arc::new(Barrier::new(labellers.len() + 1));
     let deadline_after = Duration::from_secs(args.seconds);
-    let interval = (args.rate > 0.0).then(|| {
-        Duration::from_secs_f64(args.labellers as f64 / args.rate)
-    });
+    let interval =
+        (args.rate > 0.0).then(|| Duration::from_secs_f64(args.labellers as f64 / args.rate));
     let mut tasks = tokio::task::JoinSet::new();
     for (labeller_id, token) in labellers {
         let client = client.clone();
@@ -306,7 +305,10 @@ fn report(logs: &[TaskLog], elapsed: Duration) {
         answers as f64 / elapsed.as_secs_f64()
     );
     for (name, pick) in [
-        ("GET next", (|l: &TaskLog| &l.next_latency) as fn(&TaskLog) -> &Vec<Duration>),
+        (
+            "GET next",
+            (|l: &TaskLog| &l.next_latency) as fn(&TaskLog) -> &Vec<Duration>,
+        ),
         ("POST answer", |l: &TaskLog| &l.answer_latency),
     ] {
         let mut all: Vec<Duration> = logs.iter().flat_map(|l| pick(l).iter().copied()).collect();
@@ -359,7 +361,10 @@ async fn verify(db_url: &str, logs: &[TaskLog]) -> anyhow::Result<()> {
     )
     .fetch_one(&pool)
     .await?;
-    ensure!(mismatched == 0, "{mismatched} queries' counts disagree with their labels");
+    ensure!(
+        mismatched == 0,
+        "{mismatched} queries' counts disagree with their labels"
+    );
     pool.close().await;
     println!("verified: {accepted} accepted answers, each stored exactly once");
     Ok(())

@@ -12,7 +12,9 @@
 //! adds a second source there, an HttpOnly SameSite=Strict cookie, together with a CSRF check
 //! for the state-changing calls.
 
+use std::collections::HashMap;
 use std::fmt;
+use std::sync::{Arc, PoisonError, RwLock};
 
 use anyhow::Context;
 use axum::extract::FromRequestParts;
@@ -129,7 +131,11 @@ impl FromRequestParts<AppState> for Labeller {
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
         let token = presented_token(parts).ok_or(ApiError::Unauthorized)?;
         let hash = TokenHash::of(token);
+        if let Some(id) = state.known_labellers.get(&hash) {
+            return Ok(Labeller { id });
+        }
         if let Some(id) = find_labeller(&state.db.reader, &hash).await? {
+            state.known_labellers.insert(hash, id);
             return Ok(Labeller { id });
         }
         if hash.matches(&state.admin) {
@@ -137,6 +143,24 @@ impl FromRequestParts<AppState> for Labeller {
         } else {
             Err(ApiError::Unauthorized)
         }
+    }
+}
+
+/// Labellers already authenticated, by token hash, so that the hot path (`next`, `answer`)
+/// does not read the database to authenticate. Labellers are never deleted, so an entry
+/// cannot go stale; an endpoint that revokes a labeller must remove its entry here.
+#[derive(Debug, Clone, Default)]
+pub struct KnownLabellers(Arc<RwLock<HashMap<TokenHash, i64>>>);
+
+impl KnownLabellers {
+    fn get(&self, hash: &TokenHash) -> Option<i64> {
+        let map = self.0.read().unwrap_or_else(PoisonError::into_inner);
+        map.get(hash).copied()
+    }
+
+    fn insert(&self, hash: TokenHash, id: i64) {
+        let mut map = self.0.write().unwrap_or_else(PoisonError::into_inner);
+        map.insert(hash, id);
     }
 }
 

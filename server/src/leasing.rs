@@ -10,9 +10,14 @@
 //! - Answering is idempotent: the same answer again is `AlreadyStored`; a different one is a
 //!   conflict. An answer to a complete query is refused.
 //!
-//! Both operations run as one `BEGIN IMMEDIATE` transaction on the writer, so no two
-//! labellers can see the same free slot, whatever the pool sizes or other processes do. The
-//! answer's transaction commits before the handler replies.
+//! Each operation is one SQL statement on the writer connection, and a statement in SQLite is
+//! an atomic, serialisable transaction: no two labellers can take the same free slot, whatever
+//! the pool sizes or other processes do, and an answer is committed (in the WAL) before the
+//! handler replies. The bookkeeping after a lease or a label (counts, completion number,
+//! releasing leases, `available_at`) is done by the triggers of
+//! `migrations/20261213000002_lease_and_label_triggers.sql` inside the same statement. One
+//! statement instead of a five-statement transaction matters: every statement is a round trip
+//! to the connection's thread, and the writer is the one thing all labellers share.
 
 use std::time::Duration;
 
@@ -36,81 +41,44 @@ pub async fn lease_next(
     lease: Duration,
 ) -> Result<Option<Lease>, sqlx::Error> {
     let expires_at = now.plus(lease);
-    let mut tx = writer.begin_with("BEGIN IMMEDIATE").await?;
-
-    // A live lease this labeller has not answered yet: hand it back, renewed.
-    let held: Option<i64> = sqlx::query_scalar(
-        "SELECT s.query_id FROM leases s JOIN queries q ON q.id = s.query_id
-         WHERE s.labeller_id = ?1 AND s.expires_at > ?2 AND q.completed_seq IS NULL
-         ORDER BY q.priority DESC, q.id LIMIT 1",
+    // The query is, in this order of preference:
+    // 1. one this labeller holds a live lease on and has not answered: handed back, renewed;
+    // 2. the first open query, by priority then age, with a free slot (k minus answers minus
+    //    live leases) that this labeller has not answered. The scan walks the partial index
+    //    `queries_open` (named, because the planner would otherwise pick the index on
+    //    `completed_seq` and sort every open query); `available_at`, kept in that index, skips
+    //    queries whose slots are all leased without reading their rows.
+    // An expired lease of this labeller on the chosen query is replaced (the ON CONFLICT).
+    let leased: Option<i64> = sqlx::query_scalar(
+        "INSERT INTO leases (query_id, labeller_id, leased_at, expires_at)
+         SELECT chosen, ?1, ?2, ?3 FROM (SELECT COALESCE(
+           (SELECT s.query_id
+            FROM leases s INDEXED BY leases_by_labeller
+            CROSS JOIN queries q ON q.id = s.query_id
+            WHERE s.labeller_id = ?1 AND s.expires_at > ?2 AND q.completed_seq IS NULL
+            ORDER BY q.priority DESC, q.id LIMIT 1),
+           (SELECT q.id FROM queries q INDEXED BY queries_open
+            WHERE q.completed_seq IS NULL AND q.available_at <= ?2
+              AND q.labels_required - (q.n_left + q.n_right + q.n_equal + q.n_incomparable)
+                  - (SELECT COUNT(*) FROM leases s
+                     WHERE s.query_id = q.id AND s.expires_at > ?2) > 0
+              AND NOT EXISTS (SELECT 1 FROM labels l
+                              WHERE l.query_id = q.id AND l.labeller_id = ?1)
+            ORDER BY q.priority DESC, q.id LIMIT 1)
+         ) AS chosen)
+         WHERE chosen IS NOT NULL
+         ON CONFLICT (query_id, labeller_id) DO UPDATE SET
+           leased_at = CASE WHEN leases.expires_at > excluded.leased_at
+                            THEN leases.leased_at ELSE excluded.leased_at END,
+           expires_at = excluded.expires_at
+         RETURNING query_id",
     )
-    .bind(labeller)
-    .bind(now.0)
-    .fetch_optional(&mut *tx)
-    .await?;
-    if let Some(query_id) = held {
-        sqlx::query("UPDATE leases SET expires_at = ?3 WHERE query_id = ?1 AND labeller_id = ?2")
-            .bind(query_id)
-            .bind(labeller)
-            .bind(expires_at.0)
-            .execute(&mut *tx)
-            .await?;
-        tx.commit().await?;
-        return Ok(Some(Lease {
-            query_id,
-            expires_at,
-        }));
-    }
-
-    // The first open query with a free slot that this labeller has not answered.
-    // `available_at` lets the index skip queries whose slots are all leased.
-    let candidate: Option<(i64, i64)> = sqlx::query_as(
-        "SELECT q.id,
-                q.labels_required - (q.n_left + q.n_right + q.n_equal + q.n_incomparable)
-                  - (SELECT COUNT(*) FROM leases s WHERE s.query_id = q.id AND s.expires_at > ?2)
-                  AS free
-         FROM queries q
-         WHERE q.completed_seq IS NULL AND q.available_at <= ?2
-           AND free > 0
-           AND NOT EXISTS (SELECT 1 FROM labels l WHERE l.query_id = q.id AND l.labeller_id = ?1)
-         ORDER BY q.priority DESC, q.id
-         LIMIT 1",
-    )
-    .bind(labeller)
-    .bind(now.0)
-    .fetch_optional(&mut *tx)
-    .await?;
-    let Some((query_id, free)) = candidate else {
-        tx.rollback().await?;
-        return Ok(None);
-    };
-
-    // An expired lease of this labeller on the same query is replaced.
-    sqlx::query(
-        "INSERT INTO leases (query_id, labeller_id, leased_at, expires_at) VALUES (?1, ?2, ?3, ?4)
-         ON CONFLICT (query_id, labeller_id)
-         DO UPDATE SET leased_at = excluded.leased_at, expires_at = excluded.expires_at",
-    )
-    .bind(query_id)
     .bind(labeller)
     .bind(now.0)
     .bind(expires_at.0)
-    .execute(&mut *tx)
+    .fetch_optional(writer)
     .await?;
-    if free == 1 {
-        // That was the last slot: no lease frees before the earliest live one expires.
-        sqlx::query(
-            "UPDATE queries SET available_at =
-               (SELECT MIN(expires_at) FROM leases WHERE query_id = ?1 AND expires_at > ?2)
-             WHERE id = ?1",
-        )
-        .bind(query_id)
-        .bind(now.0)
-        .execute(&mut *tx)
-        .await?;
-    }
-    tx.commit().await?;
-    Ok(Some(Lease {
+    Ok(leased.map(|query_id| Lease {
         query_id,
         expires_at,
     }))
@@ -141,21 +109,49 @@ pub async fn answer(
     choice: Choice,
     now: UnixMillis,
 ) -> Result<AnswerOutcome, sqlx::Error> {
-    let mut tx = writer.begin_with("BEGIN IMMEDIATE").await?;
+    // The label is stored only if this labeller holds (or held) a lease on the query, the
+    // query still needs labels, and the labeller has not answered it; the trigger
+    // `label_counted` then counts it and, for the last label, completes the query.
+    let stored: Option<bool> = sqlx::query_scalar(
+        "INSERT INTO labels (query_id, labeller_id, choice, leased_at, answered_at, completes)
+         SELECT q.id, ?2, ?3, s.leased_at, ?4,
+                q.n_left + q.n_right + q.n_equal + q.n_incomparable + 1 >= q.labels_required
+         FROM queries q JOIN leases s ON s.query_id = q.id AND s.labeller_id = ?2
+         WHERE q.id = ?1 AND q.completed_seq IS NULL
+         ON CONFLICT (query_id, labeller_id) DO NOTHING
+         RETURNING completes",
+    )
+    .bind(query_id)
+    .bind(labeller)
+    .bind(choice.as_str())
+    .bind(now.0)
+    .fetch_optional(writer)
+    .await?;
+    if let Some(complete) = stored {
+        return Ok(AnswerOutcome::Stored { complete });
+    }
+    refusal(writer, labeller, query_id, choice).await
+}
+
+/// Why an answer was not stored (the rare path: retries, conflicts, unknown ids).
+async fn refusal(
+    writer: &SqlitePool,
+    labeller: i64,
+    query_id: i64,
+    choice: Choice,
+) -> Result<AnswerOutcome, sqlx::Error> {
     let row: Option<AnswerContext> = sqlx::query_as(
-        "SELECT q.labels_required AS required,
-                q.n_left + q.n_right + q.n_equal + q.n_incomparable AS answers,
-                q.completed_seq IS NOT NULL AS complete,
+        "SELECT q.completed_seq IS NOT NULL AS complete,
                 (SELECT choice FROM labels WHERE query_id = q.id AND labeller_id = ?2) AS stored,
-                (SELECT leased_at FROM leases WHERE query_id = q.id AND labeller_id = ?2)
-                  AS leased_at
+                EXISTS (SELECT 1 FROM leases WHERE query_id = q.id AND labeller_id = ?2)
+                  AS leased
          FROM queries q WHERE q.id = ?1",
     )
     .bind(query_id)
     .bind(labeller)
-    .fetch_optional(&mut *tx)
+    .fetch_optional(writer)
     .await?;
-    let outcome = match row {
+    Ok(match row {
         None => AnswerOutcome::UnknownQuery,
         Some(AnswerContext {
             complete,
@@ -171,98 +167,17 @@ pub async fn answer(
             }
         },
         Some(AnswerContext { complete: true, .. }) => AnswerOutcome::AlreadyComplete,
-        Some(AnswerContext {
-            leased_at: None, ..
-        }) => AnswerOutcome::NotLeased,
-        Some(AnswerContext {
-            required,
-            answers,
-            leased_at: Some(leased_at),
-            ..
-        }) => {
-            let complete = answers + 1 >= required;
-            let label = NewLabel {
-                query_id,
-                labeller,
-                choice,
-                leased_at,
-                answered_at: now,
-                completes: complete,
-            };
-            store_answer(&mut tx, &label).await?;
-            tx.commit().await?;
-            return Ok(AnswerOutcome::Stored { complete });
-        }
-    };
-    tx.rollback().await?;
-    Ok(outcome)
+        Some(AnswerContext { leased: false, .. }) => AnswerOutcome::NotLeased,
+        // Leased after the insert looked (a concurrent `next` of the same labeller): when the
+        // answer arrived, the query was not leased to it.
+        Some(AnswerContext { leased: true, .. }) => AnswerOutcome::NotLeased,
+    })
 }
 
-/// What an answer is checked against: the query and this labeller's label and lease on it.
+/// What a refused answer is checked against: the query and this labeller's label and lease.
 #[derive(sqlx::FromRow)]
 struct AnswerContext {
-    required: i64,
-    answers: i64,
     complete: bool,
     stored: Option<String>,
-    leased_at: Option<i64>,
-}
-
-/// A label about to be stored.
-struct NewLabel {
-    query_id: i64,
-    labeller: i64,
-    choice: Choice,
-    leased_at: i64,
-    answered_at: UnixMillis,
-    /// Whether this is the query's last missing label.
-    completes: bool,
-}
-
-async fn store_answer(
-    tx: &mut sqlx::SqliteConnection,
-    label: &NewLabel,
-) -> Result<(), sqlx::Error> {
-    sqlx::query(
-        "INSERT INTO labels (query_id, labeller_id, choice, leased_at, answered_at)
-         VALUES (?1, ?2, ?3, ?4, ?5)",
-    )
-    .bind(label.query_id)
-    .bind(label.labeller)
-    .bind(label.choice.as_str())
-    .bind(label.leased_at)
-    .bind(label.answered_at.0)
-    .execute(&mut *tx)
-    .await?;
-    // Count the label; the last one gives the query its place in the completion order.
-    sqlx::query(
-        "UPDATE queries SET
-           n_left = n_left + (?2 = 'left'),
-           n_right = n_right + (?2 = 'right'),
-           n_equal = n_equal + (?2 = 'equal'),
-           n_incomparable = n_incomparable + (?2 = 'incomparable'),
-           completed_seq = CASE WHEN ?3
-             THEN (SELECT COALESCE(MAX(completed_seq), 0) + 1 FROM queries) END,
-           completed_at = CASE WHEN ?3 THEN ?4 END
-         WHERE id = ?1",
-    )
-    .bind(label.query_id)
-    .bind(label.choice.as_str())
-    .bind(label.completes)
-    .bind(label.answered_at.0)
-    .execute(&mut *tx)
-    .await?;
-    if label.completes {
-        sqlx::query("DELETE FROM leases WHERE query_id = ?1")
-            .bind(label.query_id)
-            .execute(&mut *tx)
-            .await?;
-    } else {
-        sqlx::query("DELETE FROM leases WHERE query_id = ?1 AND labeller_id = ?2")
-            .bind(label.query_id)
-            .bind(label.labeller)
-            .execute(&mut *tx)
-            .await?;
-    }
-    Ok(())
+    leased: bool,
 }

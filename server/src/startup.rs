@@ -18,7 +18,7 @@ use tower_http::services::ServeDir;
 use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::TraceLayer;
 
-use crate::auth::{self, Token, TokenHash};
+use crate::auth::{self, KnownLabellers, Token, TokenHash};
 use crate::config::Settings;
 use crate::db::Db;
 use crate::error::ApiError;
@@ -32,6 +32,8 @@ pub struct AppState {
     pub admin: TokenHash,
     /// How long a lease lasts.
     pub lease: Duration,
+    /// Labeller tokens already checked against the store.
+    pub known_labellers: KnownLabellers,
 }
 
 /// The router with its layers, static files and fallbacks.
@@ -73,6 +75,7 @@ impl Application {
             db: db.clone(),
             admin,
             lease: settings.lease,
+            known_labellers: KnownLabellers::default(),
         };
         Ok(Application {
             listener,
