@@ -143,6 +143,8 @@ impl Ppo {
     }
 
     /// One rollout of `num_steps` in every env copy, then one PPO update.
+    // The loops index `[t * n + i]` as CleanRL indexes its `[t, i]` tensors; iterators would hide that.
+    #[allow(clippy::needless_range_loop)]
     pub fn iterate(&mut self, envs: &mut VecEnv) -> UpdateMetrics {
         let cfg = self.cfg.clone();
         let (n, t_max) = (cfg.num_envs, cfg.num_steps);
