@@ -4,6 +4,7 @@
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use trainer::nn::Mlp;
+use trainer::ppo::normalize::RunningMeanStd;
 use trainer::rlhf::fit::{FitConfig, RewardLearner};
 use trainer::rlhf::reward_model::{Pair, RewardModel, TrainScratch, loss_and_grad, pair_loss};
 use trainer::rlhf::source::{Answered, Query};
@@ -77,7 +78,14 @@ fn batch_loss_and_gradient_of_a_linear_model_by_hand() {
     };
     let mut grads = net.zeros_like();
     let mut scratch = TrainScratch::default();
-    let (l, raw) = loss_and_grad(&net, &[&a, &b], 0.0, &mut grads, &mut scratch);
+    let (l, raw) = loss_and_grad(
+        &net,
+        &RunningMeanStd::new(net.in_dim()),
+        &[&a, &b],
+        0.0,
+        &mut grads,
+        &mut scratch,
+    );
     assert_eq!(raw.len(), 6, "one raw output per step");
     let sig = 1.0 / (1.0 + (-0.25f64).exp()); // sigmoid(S¹ − S²) of pair A
     let loss_a = (1.0 + (-0.25f64).exp()).ln();
@@ -162,7 +170,14 @@ fn gradient_matches_f64_finite_differences() {
     for rho in [0.0, 0.1] {
         let mut grads = net.zeros_like();
         let mut scratch = TrainScratch::default();
-        let (l, _) = loss_and_grad(&net, &refs, rho, &mut grads, &mut scratch);
+        let (l, _) = loss_and_grad(
+            &net,
+            &RunningMeanStd::new(net.in_dim()),
+            &refs,
+            rho,
+            &mut grads,
+            &mut scratch,
+        );
         let mut layers: Vec<_> = net
             .layers
             .iter()
@@ -276,6 +291,7 @@ fn published_rewards_are_normalised_on_the_labelled_data() {
         l2: 0.0,
         adaptive_l2: false,
         random_rate: 0.0,
+        normalize_inputs: true,
     };
     let mut learner = RewardLearner::new(model, cfg, 1);
     let seg = |rng: &mut ChaCha8Rng| -> Vec<f32> {

@@ -102,6 +102,7 @@ pub fn run(run_steps: usize) -> Result<()> {
             l2: 0.0,
             adaptive_l2: false,
             random_rate: 0.0,
+            normalize_inputs: true,
         };
         let mut learner = RewardLearner::new(model, cfg, 0);
         let seg = |rng: &mut ChaCha8Rng| -> Vec<f32> {

@@ -33,6 +33,8 @@ pub struct FitConfig {
     pub l2: f32,
     pub adaptive_l2: bool,
     pub random_rate: f64,
+    /// Normalise the inputs by running statistics of the labelled steps.
+    pub normalize_inputs: bool,
 }
 
 impl FitConfig {
@@ -44,6 +46,7 @@ impl FitConfig {
             l2: cfg.reward_l2,
             adaptive_l2: cfg.adaptive_l2,
             random_rate: cfg.random_rate(),
+            normalize_inputs: !cfg.no_reward_input_norm,
         }
     }
 }
@@ -166,6 +169,10 @@ impl RewardLearner {
             if self.recent.len() > RECENT_WINDOW {
                 self.recent.pop_front();
             }
+            if self.cfg.normalize_inputs {
+                self.model.input_norm.update(&p.left);
+                self.model.input_norm.update(&p.right);
+            }
             let i = self.pairs.len();
             self.pairs.push(p);
             if self.cfg.adaptive_l2 && self.rng.random_bool((-1.0f64).exp()) {
@@ -214,6 +221,7 @@ impl RewardLearner {
                 let member = &mut self.model.members[m];
                 let (l, raw) = loss_and_grad(
                     &member.net,
+                    &self.model.input_norm,
                     &batch,
                     self.cfg.random_rate,
                     grads,

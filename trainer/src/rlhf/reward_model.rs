@@ -21,10 +21,14 @@
 
 use crate::nn::io::{self, Checkpoint};
 use crate::nn::{Mlp, MlpCache};
+use crate::ppo::normalize::RunningMeanStd;
 use anyhow::{Context, Result};
 use rand::Rng;
 use std::collections::HashMap;
 use std::path::Path;
+
+/// Normalised inputs are clipped to ±this (as the policy's observations are).
+pub const INPUT_CLIP: f32 = 10.0;
 
 /// Momentum of a member's running output statistics.
 pub const STATS_MOMENTUM: f64 = 0.1;
@@ -119,6 +123,9 @@ pub struct RewardModel {
     pub obs_dim: usize,
     pub act_dim: usize,
     pub members: Vec<Member>,
+    /// Running statistics of the inputs [o, a] over the labelled segments' steps; every
+    /// member sees (x − mean)/std. Starts as the identity (mean 0, variance 1).
+    pub input_norm: RunningMeanStd,
 }
 
 /// The summed predictions of each side of a batch of pairs, from one forward pass.
@@ -165,6 +172,7 @@ impl RewardModel {
             obs_dim,
             act_dim,
             members,
+            input_norm: RunningMeanStd::new(obs_dim + act_dim),
         }
     }
 
@@ -177,6 +185,7 @@ impl RewardModel {
         let mut x = Vec::with_capacity(self.in_dim());
         x.extend_from_slice(obs);
         x.extend_from_slice(action);
+        self.input_norm.normalize(&mut x, INPUT_CLIP);
         let mut out = [0.0f32];
         let mut sum = 0.0;
         for m in &self.members {
@@ -189,9 +198,11 @@ impl RewardModel {
     /// Normalised ensemble-mean predictions for rows `(B, in_dim)`.
     pub fn predict_batch(&self, x: &[f32]) -> Vec<f64> {
         let b = x.len() / self.in_dim();
+        let mut x = x.to_vec();
+        self.input_norm.normalize(&mut x, INPUT_CLIP);
         let mut acc = vec![0.0f64; b];
         for m in &self.members {
-            for (a, &raw) in acc.iter_mut().zip(&m.net.forward(x, b)) {
+            for (a, &raw) in acc.iter_mut().zip(&m.net.forward(&x, b)) {
                 *a += m.normalize(raw);
             }
         }
@@ -202,7 +213,8 @@ impl RewardModel {
     /// Member `k`'s raw summed predictions Σ r̂ over each segment `(T, in_dim)` in `segments`.
     pub fn raw_sums(&self, k: usize, segments: &[&[f32]]) -> Vec<f64> {
         let d = self.in_dim();
-        let x: Vec<f32> = segments.iter().flat_map(|s| s.iter().copied()).collect();
+        let mut x: Vec<f32> = segments.iter().flat_map(|s| s.iter().copied()).collect();
+        self.input_norm.normalize(&mut x, INPUT_CLIP);
         let raw = self.members[k].net.forward(&x, x.len() / d);
         let mut out = Vec::with_capacity(segments.len());
         let mut at = 0;
@@ -248,6 +260,10 @@ impl RewardModel {
             .map(|m| (m.mean, m.var, m.stats_seen))
             .collect();
         meta.insert("stats".into(), serde_json::to_string(&stats)?);
+        meta.insert(
+            "input_norm".into(),
+            serde_json::to_string(&self.input_norm)?,
+        );
         io::save(path, &tensors, meta)
     }
 
@@ -271,6 +287,9 @@ impl RewardModel {
         );
         let stats: Vec<(f64, f64, bool)> =
             serde_json::from_str(meta.get("stats").context("metadata has no stats")?)?;
+        if let Some(n) = meta.get("input_norm") {
+            model.input_norm = serde_json::from_str(n)?;
+        }
         let mut targets = Vec::new();
         for (k, m) in model.members.iter_mut().enumerate() {
             (m.mean, m.var, m.stats_seen) = stats[k];
@@ -301,10 +320,12 @@ pub struct TrainScratch {
     dy: Vec<f32>,
 }
 
-/// The mean loss of `pairs` under `net` and its gradient, accumulated into `grads`
-/// (which the caller zeroes). Returns the loss and the raw outputs of every step `(rows,)`.
+/// The mean loss of `pairs` under `net` (fed inputs normalised by `input_norm`) and its
+/// gradient, accumulated into `grads` (which the caller zeroes). Returns the loss and the raw
+/// outputs of every step `(rows,)`.
 pub fn loss_and_grad<'s>(
     net: &Mlp,
+    input_norm: &RunningMeanStd,
     pairs: &[&Pair],
     random_rate: f64,
     grads: &mut Mlp,
@@ -317,6 +338,7 @@ pub fn loss_and_grad<'s>(
         scratch.x.extend_from_slice(&p.left);
         scratch.x.extend_from_slice(&p.right);
     }
+    input_norm.normalize(&mut scratch.x, INPUT_CLIP);
     let rows = scratch.x.len() / d;
     let raw = net.forward_cached(&scratch.x, rows, &mut scratch.cache); // (rows, 1)
     scratch.raw.clear();
