@@ -6,6 +6,12 @@
 //! writer nor wait for it. Every write transaction still starts with `BEGIN IMMEDIATE`, so the
 //! store stays correct when another process (`server labeller add`) writes at the same time.
 //!
+//! Checkpoints (copying the WAL back into the database file, with an fsync) would by default
+//! run inside whichever commit crosses 1000 WAL pages, stalling every queued writer for as long
+//! as the fsync takes (a few hundred ms on a busy disk). The writer therefore never
+//! checkpoints; [`Db::spawn_checkpointer`] runs a passive checkpoint once a second from a read
+//! connection, which never blocks the writer.
+//!
 //! Durability: WAL with `synchronous = NORMAL` (the default here) makes a transaction durable
 //! against a crash of the process as soon as `COMMIT` returns — the WAL is written before the
 //! commit returns — but the last transactions may roll back on power loss or an OS crash,
@@ -79,7 +85,7 @@ impl Db {
             .max_connections(1)
             .min_connections(1)
             .acquire_timeout(Duration::from_secs(30))
-            .connect_with(options.clone())
+            .connect_with(options.clone().pragma("wal_autocheckpoint", "0"))
             .await
             .with_context(|| format!("opening {}", file.display()))?;
         sqlx::migrate!("../migrations")
@@ -95,7 +101,25 @@ impl Db {
         Ok(Db { writer, reader })
     }
 
-    /// Close both pools, checkpointing the WAL into the main file.
+    /// Checkpoint the WAL every `every` until the returned task is aborted (see the module doc).
+    pub fn spawn_checkpointer(&self, every: Duration) -> tokio::task::JoinHandle<()> {
+        let reader = self.reader.clone();
+        tokio::spawn(async move {
+            let mut ticks = tokio::time::interval(every);
+            ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            loop {
+                ticks.tick().await;
+                if let Err(err) = sqlx::query("PRAGMA wal_checkpoint(PASSIVE)")
+                    .execute(&reader)
+                    .await
+                {
+                    tracing::warn!(%err, "WAL checkpoint failed; will retry");
+                }
+            }
+        })
+    }
+
+    /// Close both pools; the last connection to close checkpoints the WAL into the main file.
     pub async fn close(&self) {
         self.reader.close().await;
         self.writer.close().await;

@@ -105,10 +105,12 @@ impl Application {
     where
         F: Future<Output = ()> + Send + 'static,
     {
+        let checkpointer = self.db.spawn_checkpointer(Duration::from_secs(1));
         let served = axum::serve(self.listener, self.router)
             .with_graceful_shutdown(shutdown)
             .await
             .context("serving");
+        checkpointer.abort();
         self.db.close().await;
         served
     }
