@@ -87,10 +87,10 @@ pub struct RlhfConfig {
     /// L2 penalty on the reward model's weights (the starting value with --adaptive-l2).
     #[arg(long, default_value_t = 0.0)]
     pub reward_l2: f32,
-    /// Feed the reward model raw [o, a] instead of inputs normalised by running statistics of
-    /// the labelled steps (Pendulum's θ̇ spans ±8 and saturates tanh units unnormalised).
+    /// Normalise the reward model's inputs [o, a] by running statistics of the labelled steps
+    /// (off by default: on Pendulum-v1 it did not help, 3 seeds each, docs/RLHF.md).
     #[arg(long)]
-    pub no_reward_input_norm: bool,
+    pub reward_input_norm: bool,
     /// Assume the labeller answers uniformly at random 10% of the time:
     /// P = 0.1·0.5 + 0.9·P̂ in the loss (paper §2.2.3).
     #[arg(long)]
@@ -126,7 +126,7 @@ impl Default for RlhfConfig {
             candidates_per_query: 10,
             adaptive_l2: false,
             reward_l2: 0.0,
-            no_reward_input_norm: false,
+            reward_input_norm: false,
             assume_random_labeller: false,
             sync_reward: false,
         }

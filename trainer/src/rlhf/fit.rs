@@ -46,7 +46,7 @@ impl FitConfig {
             l2: cfg.reward_l2,
             adaptive_l2: cfg.adaptive_l2,
             random_rate: cfg.random_rate(),
-            normalize_inputs: !cfg.no_reward_input_norm,
+            normalize_inputs: cfg.reward_input_norm,
         }
     }
 }

@@ -124,7 +124,8 @@ pub struct RewardModel {
     pub act_dim: usize,
     pub members: Vec<Member>,
     /// Running statistics of the inputs [o, a] over the labelled segments' steps; every
-    /// member sees (x − mean)/std. Starts as the identity (mean 0, variance 1).
+    /// member sees (x − mean)/std. The identity (mean 0, variance 1) unless the learner
+    /// updates it (`--reward-input-norm`).
     pub input_norm: RunningMeanStd,
 }
 
