@@ -106,6 +106,12 @@ pub trait Env: Send {
     fn obs_f64(&self) -> Option<Vec<f64>> {
         None
     }
+    /// What the browser draws for the current state (a clip's `render` row), for environments
+    /// whose observation alone cannot be drawn (the MuJoCo tasks; layouts in docs/MUJOCO.md);
+    /// `None` otherwise.
+    fn render_state(&self) -> Option<Vec<f64>> {
+        None
+    }
 }
 
 /// Gymnasium's `TimeLimit`: reports `truncated` once `max_episode_steps` steps have elapsed.
@@ -155,6 +161,10 @@ impl Env for TimeLimit {
 
     fn obs_f64(&self) -> Option<Vec<f64>> {
         self.inner.obs_f64()
+    }
+
+    fn render_state(&self) -> Option<Vec<f64>> {
+        self.inner.render_state()
     }
 }
 

@@ -89,8 +89,12 @@ impl MujocoEnv for Ant {
     fn sim(&self) -> &Sim {
         &self.sim
     }
+}
 
-    fn render_state(&self) -> Vec<f64> {
+impl Env for Ant {
+    common_env_methods!();
+
+    fn render_state(&self) -> Option<Vec<f64>> {
         let d = self.sim.data();
         let (xpos, xquat) = (d.xpos(), d.xquat());
         let mut out = vec![xpos[MAIN_BODY][0], xpos[MAIN_BODY][1]];
@@ -98,12 +102,8 @@ impl MujocoEnv for Ant {
             out.extend_from_slice(&xpos[b]);
             out.extend_from_slice(&xquat[b]);
         }
-        out
+        Some(out)
     }
-}
-
-impl Env for Ant {
-    common_env_methods!();
 
     fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
         self.sim.reset_data(seed);

@@ -11,7 +11,7 @@
 //!   `(v1, v2) = qvel[1:3]`; the squares are libm `pow`, as numpy's scalar `**`.
 //! - reset: `init_qpos + U(−0.1, 0.1)`, `init_qvel + 0.1 · N(0, 1)`.
 //!
-//! `render_state()`: `[cart x, tip x, tip y, then the geoms' segments in the x–z plane]`
+//! `render_state()`: `[cart x, tip x, tip z (the source's y), then the geoms' segments in the x–z plane]`
 //! (tip x and y give the reward's distance term, see [`Sim::segments`]).
 
 use super::model::Sim;
@@ -65,18 +65,18 @@ impl MujocoEnv for InvertedDoublePendulum {
     fn sim(&self) -> &Sim {
         &self.sim
     }
-
-    fn render_state(&self) -> Vec<f64> {
-        let d = self.sim.data();
-        let tip = d.site_xpos()[0];
-        let mut out = vec![d.qpos()[0], tip[0], tip[2]];
-        out.extend(self.sim.segments(0, 2));
-        out
-    }
 }
 
 impl Env for InvertedDoublePendulum {
     common_env_methods!();
+
+    fn render_state(&self) -> Option<Vec<f64>> {
+        let d = self.sim.data();
+        let tip = d.site_xpos()[0];
+        let mut out = vec![d.qpos()[0], tip[0], tip[2]];
+        out.extend(self.sim.segments(0, 2));
+        Some(out)
+    }
 
     fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
         self.sim.reset_data(seed);

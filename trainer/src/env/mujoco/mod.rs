@@ -14,7 +14,7 @@
 //!   then Gymnasium's `set_state` (`mj_forward`), so a replay from a recorded start state
 //!   steps exactly as the first steps after Gymnasium's `reset`.
 //! - Resets draw the same distributions as Gymnasium from our own seeded generator.
-//! - [`MujocoEnv::render_state`]: what the browser draws (documented per task).
+//! - [`Env::render_state`]: what the browser draws (documented per task).
 
 pub mod ant;
 pub mod half_cheetah;
@@ -41,11 +41,10 @@ pub const IDS: &[&str] = &[
     ant::ID,
 ];
 
-/// What the MuJoCo tasks have beyond [`Env`].
+/// What the MuJoCo tasks have beyond [`Env`] (whose `render_state` they all implement: layout
+/// in each task's docs and in docs/MUJOCO.md).
 pub trait MujocoEnv: Env {
     fn sim(&self) -> &Sim;
-    /// The state the browser renders (layout in each task's docs).
-    fn render_state(&self) -> Vec<f64>;
 }
 
 /// A task by id, without the time limit (`env::make` adds it).
@@ -65,7 +64,7 @@ pub fn make_raw(id: &str) -> Option<Box<dyn Env>> {
     })
 }
 
-/// A task by id as its concrete type behind [`MujocoEnv`] (for `render_state`), no time limit.
+/// A task by id behind [`MujocoEnv`] (for its [`Sim`]), no time limit.
 pub fn make_mujoco(id: &str) -> Option<Box<dyn MujocoEnv>> {
     Some(match id {
         inverted_pendulum::ID => Box::new(inverted_pendulum::InvertedPendulum::new()),
@@ -309,23 +308,25 @@ mod tests {
         for &id in IDS {
             let mut env = make_mujoco(id).unwrap();
             env.reset(Some(0));
-            let n = env.render_state().len();
+            let n = env.render_state().unwrap().len();
             let act = vec![0.1f32; env.spec().act_dim];
             env.step(&act);
-            let r = env.render_state();
+            let r = make(id).unwrap().render_state();
+            assert!(r.is_some(), "{id}");
+            let r = env.render_state().unwrap();
             assert_eq!(r.len(), n, "{id}");
             assert!(r.iter().all(|x| x.is_finite()), "{id}");
         }
         // InvertedPendulum: [x, θ] then rail, cart and pole as 5 numbers each.
         let mut ip = inverted_pendulum::InvertedPendulum::new();
         ip.reset(Some(0));
-        let r = ip.render_state();
+        let r = ip.render_state().unwrap();
         assert_eq!(r.len(), 2 + 3 * 5);
         assert_eq!(&r[..2], &ip.state()[..2]);
         // Ant: torso x, y, then 13 bodies × (position, quaternion).
         let mut ant = ant::Ant::new();
         ant.reset(Some(0));
-        assert_eq!(ant.render_state().len(), 2 + 13 * 7);
+        assert_eq!(ant.render_state().unwrap().len(), 2 + 13 * 7);
     }
 
     #[test]

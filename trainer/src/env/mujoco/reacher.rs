@@ -76,18 +76,18 @@ impl MujocoEnv for Reacher {
     fn sim(&self) -> &Sim {
         &self.sim
     }
-
-    fn render_state(&self) -> Vec<f64> {
-        let x = self.sim.data().xpos();
-        let (f, t) = (x[self.fingertip], x[self.target]);
-        let mut out = vec![f[0], f[1], t[0], t[1]];
-        out.extend(self.sim.segments(0, 1));
-        out
-    }
 }
 
 impl Env for Reacher {
     common_env_methods!();
+
+    fn render_state(&self) -> Option<Vec<f64>> {
+        let x = self.sim.data().xpos();
+        let (f, t) = (x[self.fingertip], x[self.target]);
+        let mut out = vec![f[0], f[1], t[0], t[1]];
+        out.extend(self.sim.segments(0, 1));
+        Some(out)
+    }
 
     fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
         self.sim.reset_data(seed);

@@ -73,17 +73,17 @@ impl MujocoEnv for Walker2d {
     fn sim(&self) -> &Sim {
         &self.sim
     }
-
-    fn render_state(&self) -> Vec<f64> {
-        let q = self.sim.data().qpos();
-        let mut out = vec![q[0], q[1], q[2]];
-        out.extend(self.sim.segments(0, 2));
-        out
-    }
 }
 
 impl Env for Walker2d {
     common_env_methods!();
+
+    fn render_state(&self) -> Option<Vec<f64>> {
+        let q = self.sim.data().qpos();
+        let mut out = vec![q[0], q[1], q[2]];
+        out.extend(self.sim.segments(0, 2));
+        Some(out)
+    }
 
     fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
         self.sim.reset_data(seed);
