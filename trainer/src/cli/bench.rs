@@ -38,7 +38,7 @@ fn median_us(reps: usize, mut f: impl FnMut()) -> f64 {
 
 pub fn run(args: &BenchArgs) -> Result<()> {
     println!("# trainer bench (median over repetitions; one core)");
-    for id in crate::env::KNOWN_IDS {
+    for id in [crate::env::pendulum::ID, crate::env::mountain_car::ID] {
         let mut env = make(id)?;
         env.reset(Some(0));
         let n = 1_000_000;
@@ -65,6 +65,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             sps, vsps
         );
     }
+
+    #[cfg(feature = "mujoco")]
+    crate::env::mujoco::bench();
 
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let mut mlp = Mlp::new(&[3, 64, 64, 1], 2f32.sqrt(), 1.0, &mut rng);
