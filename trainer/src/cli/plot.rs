@@ -318,13 +318,13 @@ pub fn run(args: &PlotArgs) -> Result<()> {
             "correlation",
             vec![
                 Panel {
-                    title: "Spearman ρ of r̂ vs r per batch".into(),
+                    title: "Spearman ρ, learned vs true reward, per batch".into(),
                     x_desc: "env steps",
                     y_desc: "Spearman",
                     curves: curves("global_step", "reward/spearman", s),
                 },
                 Panel {
-                    title: "Pearson r of r̂ vs r per batch".into(),
+                    title: "Pearson r, learned vs true reward, per batch".into(),
                     x_desc: "env steps",
                     y_desc: "Pearson",
                     curves: curves("global_step", "reward/pearson", s),
