@@ -10,10 +10,10 @@
 //! - Answering is idempotent: the same answer again is `AlreadyStored`; a different one is a
 //!   conflict. An answer to a complete query is refused.
 //!
-//! Each operation is one SQL statement on the writer connection, and a statement in SQLite is
-//! an atomic, serialisable transaction: no two labellers can take the same free slot, whatever
-//! the pool sizes or other processes do, and an answer is committed (in the WAL) before the
-//! handler replies. The bookkeeping after a lease or a label (counts, completion number,
+//! Each operation is one SQL statement, run by [`crate::writer`] inside a `BEGIN IMMEDIATE`
+//! transaction with the other operations of its batch: operations are applied one after the
+//! other, each seeing the ones before, so no two labellers can take the same free slot, and a
+//! handler replies only after the batch has committed. The bookkeeping after a lease or a label (counts, completion number,
 //! releasing leases, `available_at`) is done by the triggers of
 //! `migrations/20261213000002_lease_and_label_triggers.sql` inside the same statement. One
 //! statement instead of a five-statement transaction matters: every statement is a round trip
@@ -21,7 +21,7 @@
 
 use std::time::Duration;
 
-use sqlx::SqlitePool;
+use sqlx::SqliteConnection;
 use wire::Choice;
 
 use crate::clock::UnixMillis;
@@ -35,14 +35,16 @@ pub struct Lease {
 
 /// Lease the next query to `labeller`, or `None` when nothing is waiting for it.
 pub async fn lease_next(
-    writer: &SqlitePool,
+    conn: &mut SqliteConnection,
     labeller: i64,
     now: UnixMillis,
     lease: Duration,
 ) -> Result<Option<Lease>, sqlx::Error> {
     let expires_at = now.plus(lease);
     // The query is, in this order of preference:
-    // 1. one this labeller holds a live lease on and has not answered: handed back, renewed;
+    // 1. one this labeller holds a live lease on and has not answered: handed back, renewed
+    //    (if several, the one expiring first: the order the index gives, since an ORDER BY
+    //    that needs a sort makes SQLite re-prepare the statement on every call);
     // 2. the first open query, by priority then age, with a free slot (k minus answers minus
     //    live leases) that this labeller has not answered. The scan walks the partial index
     //    `queries_open` (named, because the planner would otherwise pick the index on
@@ -56,7 +58,7 @@ pub async fn lease_next(
             FROM leases s INDEXED BY leases_by_labeller
             CROSS JOIN queries q ON q.id = s.query_id
             WHERE s.labeller_id = ?1 AND s.expires_at > ?2 AND q.completed_seq IS NULL
-            ORDER BY q.priority DESC, q.id LIMIT 1),
+            ORDER BY s.expires_at LIMIT 1),
            (SELECT q.id FROM queries q INDEXED BY queries_open
             WHERE q.completed_seq IS NULL AND q.available_at <= ?2
               AND q.labels_required - (q.n_left + q.n_right + q.n_equal + q.n_incomparable)
@@ -76,7 +78,7 @@ pub async fn lease_next(
     .bind(labeller)
     .bind(now.0)
     .bind(expires_at.0)
-    .fetch_optional(writer)
+    .fetch_optional(&mut *conn)
     .await?;
     Ok(leased.map(|query_id| Lease {
         query_id,
@@ -101,9 +103,9 @@ pub enum AnswerOutcome {
     UnknownQuery,
 }
 
-/// Record `choice` by `labeller` for `query_id`, committed before this returns.
+/// Record `choice` by `labeller` for `query_id` (the caller commits).
 pub async fn answer(
-    writer: &SqlitePool,
+    conn: &mut SqliteConnection,
     labeller: i64,
     query_id: i64,
     choice: Choice,
@@ -125,17 +127,17 @@ pub async fn answer(
     .bind(labeller)
     .bind(choice.as_str())
     .bind(now.0)
-    .fetch_optional(writer)
+    .fetch_optional(&mut *conn)
     .await?;
     if let Some(complete) = stored {
         return Ok(AnswerOutcome::Stored { complete });
     }
-    refusal(writer, labeller, query_id, choice).await
+    refusal(conn, labeller, query_id, choice).await
 }
 
 /// Why an answer was not stored (the rare path: retries, conflicts, unknown ids).
 async fn refusal(
-    writer: &SqlitePool,
+    conn: &mut SqliteConnection,
     labeller: i64,
     query_id: i64,
     choice: Choice,
@@ -149,7 +151,7 @@ async fn refusal(
     )
     .bind(query_id)
     .bind(labeller)
-    .fetch_optional(writer)
+    .fetch_optional(&mut *conn)
     .await?;
     Ok(match row {
         None => AnswerOutcome::UnknownQuery,

@@ -12,7 +12,8 @@
 //! - [`config`]: flags and environment → [`config::Settings`].
 //! - [`startup`]: [`startup::Application`] (bind, migrate, serve, shut down), [`startup::app`].
 //! - [`routes`]: one module per slice of the API, each with `fn router()`.
-//! - [`leasing`]: the lease and answer transactions, the rules of who labels what.
+//! - [`leasing`]: the lease and answer statements, the rules of who labels what.
+//! - [`writer`]: the task that runs leases and answers in batches (group commit).
 //! - [`auth`]: tokens, the [`auth::Admin`] and [`auth::Labeller`] extractors.
 //! - [`domain`]: request fields parsed into types at the boundary.
 //! - [`extract`]: JSON, path and query extractors that reject in our error shape.
@@ -35,3 +36,4 @@ pub mod openapi;
 pub mod routes;
 pub mod startup;
 pub mod telemetry;
+pub mod writer;

@@ -23,11 +23,14 @@ use crate::config::Settings;
 use crate::db::Db;
 use crate::error::ApiError;
 use crate::routes;
+use crate::writer::Writer;
 
 /// What every handler can reach.
 #[derive(Debug, Clone)]
 pub struct AppState {
     pub db: Db,
+    /// The batching writer for leases and answers.
+    pub writer: Writer,
     /// SHA-256 of the admin token.
     pub admin: TokenHash,
     /// How long a lease lasts.
@@ -60,6 +63,7 @@ pub struct Application {
     listener: TcpListener,
     router: Router,
     db: Db,
+    writer_task: tokio::task::JoinHandle<()>,
     generated_admin_token: Option<Token>,
 }
 
@@ -71,8 +75,10 @@ impl Application {
         let db = Db::connect(&settings.database).await?;
         let (admin, generated_admin_token) =
             auth::admin_token(&db.writer, settings.admin_token.as_deref()).await?;
+        let (writer, writer_task) = Writer::spawn(db.writer.clone());
         let state = AppState {
             db: db.clone(),
+            writer,
             admin,
             lease: settings.lease,
             known_labellers: KnownLabellers::default(),
@@ -81,6 +87,7 @@ impl Application {
             listener,
             router: app(state, &settings),
             db,
+            writer_task,
             generated_admin_token,
         })
     }
@@ -111,6 +118,14 @@ impl Application {
             .await
             .context("serving");
         checkpointer.abort();
+        // The router (and with it every handle to the writer) is gone: the writer finishes
+        // its queue and stops.
+        if tokio::time::timeout(Duration::from_secs(10), self.writer_task)
+            .await
+            .is_err()
+        {
+            tracing::warn!("the writer did not stop within 10 s");
+        }
         self.db.close().await;
         served
     }

@@ -4,7 +4,7 @@
 //! - `GET /api/v1/queries/next` leases the next query to the calling labeller (or 204).
 //! - `POST /api/v1/queries/{id}/answer` records the labeller's choice.
 //!
-//! The rules of leasing and answering live in [`crate::leasing`].
+//! The rules of leasing and answering live in [`crate::leasing`]; [`crate::writer`] runs them.
 
 use axum::extract::State;
 use axum::http::StatusCode;
@@ -20,7 +20,7 @@ use crate::clock::UnixMillis;
 use crate::domain::{Invalid, QueryDraft};
 use crate::error::ApiError;
 use crate::extract::{ApiJson, ApiPath};
-use crate::leasing::{self, AnswerOutcome};
+use crate::leasing::AnswerOutcome;
 use crate::routes::runs::run_env;
 use crate::startup::AppState;
 
@@ -135,7 +135,10 @@ struct NextQueryBody {
 #[tracing::instrument(skip(state), fields(labeller_id = labeller.id))]
 async fn next(labeller: Labeller, State(state): State<AppState>) -> Result<Response, ApiError> {
     let now = UnixMillis::now();
-    let Some(lease) = leasing::lease_next(&state.db.writer, labeller.id, now, state.lease).await?
+    let Some(lease) = state
+        .writer
+        .lease_next(labeller.id, now, state.lease)
+        .await?
     else {
         return Ok(StatusCode::NO_CONTENT.into_response());
     };
@@ -178,14 +181,10 @@ async fn answer(
     ApiPath(id): ApiPath<i64>,
     ApiJson(body): ApiJson<Answer>,
 ) -> Result<(StatusCode, Json<AnswerReceipt>), ApiError> {
-    let outcome = leasing::answer(
-        &state.db.writer,
-        labeller.id,
-        id,
-        body.choice,
-        UnixMillis::now(),
-    )
-    .await?;
+    let outcome = state
+        .writer
+        .answer(labeller.id, id, body.choice, UnixMillis::now())
+        .await?;
     let receipt = |complete| AnswerReceipt {
         query_id: id,
         choice: body.choice,
