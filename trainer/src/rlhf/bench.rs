@@ -33,12 +33,11 @@ pub struct RunSplit {
 }
 
 /// Runs the configuration (oracle, 1000 queries, segment 25, an update per 1000 steps,
-/// entropy bonus 0.05, 4 Adam steps per update, 100 of the queries initial) for `steps` env
+/// entropy bonus 0.05, 100 of the queries initial) for `steps` env
 /// steps and returns the split.
 pub fn whole_run(steps: usize, sync: bool, seed: u64) -> Result<RunSplit> {
     let cfg = RlhfConfig {
         sync_reward: sync,
-        reward_minibatches: 4,
         initial_queries: 100,
         ..Default::default()
     };

@@ -38,10 +38,25 @@ pub fn disagreement_pairs<R: Rng + ?Sized>(
     rng: &mut R,
 ) -> Vec<PairIndex> {
     let candidates = random_pairs(features.len(), n * factor, rng);
-    let segs: Vec<&[f32]> = features.iter().map(|f| f.as_slice()).collect();
-    // (K, pool): each member's summed prediction of every segment in the pool.
+    // Only the segments some candidate uses are scored: slot[i] is segment i's row in `sums`.
+    let mut slot = vec![usize::MAX; features.len()];
+    let mut used: Vec<&[f32]> = Vec::new();
+    for c in &candidates {
+        for i in [c.left, c.right] {
+            if slot[i] == usize::MAX {
+                slot[i] = used.len();
+                used.push(&features[i]);
+            }
+        }
+    }
+    // (K, used): each member's summed prediction of each scored segment.
     let sums: Vec<Vec<f64>> = (0..model.members.len())
-        .map(|k| model.raw_sums(k, &segs))
+        .map(|k| {
+            let s = model.raw_sums(k, &used);
+            slot.iter()
+                .map(|&j| if j == usize::MAX { f64::NAN } else { s[j] })
+                .collect()
+        })
         .collect();
     let mut scored: Vec<(f64, PairIndex)> = candidates
         .into_iter()
