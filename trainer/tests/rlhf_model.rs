@@ -350,3 +350,31 @@ fn reward_model_save_load_round_trip() {
     m.save(&p, Default::default()).unwrap();
     assert_eq!(RewardModel::load(&p).unwrap(), m);
 }
+
+#[test]
+fn disagreement_picks_the_pairs_the_members_disagree_on_most() {
+    use trainer::rlhf::select::disagreement_pairs;
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut model = RewardModel::new(3, 1, 8, 2, &mut rng);
+    // Member 1 is member 0 negated: P̂₀ = sigmoid(d), P̂₁ = sigmoid(−d), so the variance of
+    // P̂ across members grows with |d| = |S¹ − S²| under member 0.
+    let mut neg = model.members[0].clone();
+    for w in neg.net.layers.last_mut().unwrap().weight.iter_mut() {
+        *w = -*w;
+    }
+    model.members[1] = neg;
+    let pool: Vec<Vec<f32>> = (0..6)
+        .map(|_| (0..5 * 4).map(|_| rng.random_range(-2.0..2.0)).collect())
+        .collect();
+    let refs: Vec<&[f32]> = pool.iter().map(|s| s.as_slice()).collect();
+    let sums = model.raw_sums(0, &refs);
+    let best = (0..6)
+        .flat_map(|i| (0..6).map(move |j| (i, j)))
+        .filter(|(i, j)| i != j)
+        .map(|(i, j)| (sums[i] - sums[j]).abs())
+        .fold(0.0, f64::max);
+    let picked = disagreement_pairs(&pool, 1, 200, &model, &mut rng);
+    assert_eq!(picked.len(), 1);
+    let d = (sums[picked[0].left] - sums[picked[0].right]).abs();
+    assert!((d - best).abs() < 1e-9, "picked |d| = {d}, best {best}");
+}
