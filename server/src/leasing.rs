@@ -43,8 +43,7 @@ pub async fn lease_next(
     let expires_at = now.plus(lease);
     // The query is, in this order of preference:
     // 1. one this labeller holds a live lease on and has not answered: handed back, renewed
-    //    (if several, the one expiring first: the order the index gives, since an ORDER BY
-    //    that needs a sort makes SQLite re-prepare the statement on every call);
+    //    (if several, the one expiring first: the order the index gives, so no sort);
     // 2. the first open query, by priority then age, with a free slot (k minus answers minus
     //    live leases) that this labeller has not answered. The scan walks the partial index
     //    `queries_open` (named, because the planner would otherwise pick the index on
