@@ -91,4 +91,12 @@ impl Env for RewardWrapper {
     fn set_state(&mut self, state: &[f64]) -> Result<(), EnvError> {
         self.inner.set_state(state)
     }
+
+    fn obs_f64(&self) -> Option<Vec<f64>> {
+        self.inner.obs_f64()
+    }
+
+    fn render_state(&self) -> Option<Vec<f64>> {
+        self.inner.render_state()
+    }
 }
