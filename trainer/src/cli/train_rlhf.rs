@@ -136,6 +136,13 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     let mut prefs = append("preferences.jsonl")?;
     tracing::info!(env = %args.env, seed = args.seed, total_steps = args.total_steps, teacher = ?args.rlhf.teacher, out = %out.display(), "training from preferences");
 
+    if args.ppo.ent_coef == 0.0 {
+        // Seed §4.1: without an entropy bonus the policy rarely recovers from a bad phase of
+        // the changing reward; docs/RLHF.md's Pendulum-v1 results use 0.05.
+        tracing::warn!(
+            "--ent-coef is 0: learning from a changing reward needs an entropy bonus (seed §4.1; docs/RLHF.md uses 0.05)"
+        );
+    }
     let start = Instant::now();
     let initial = rlhf.initial_queries()?;
     write_answers(&mut prefs, &initial, 0)?;

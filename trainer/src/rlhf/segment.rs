@@ -24,6 +24,10 @@ pub struct Transition {
     pub predicted_reward: f64,
     /// The episode ended with this step (terminated or truncated).
     pub done: bool,
+    /// The env's render state at `obs` and at `next_obs` (`Env::render_state`), for envs
+    /// whose observation alone cannot be drawn; `None` otherwise.
+    pub render: Option<Vec<f64>>,
+    pub next_render: Option<Vec<f64>>,
 }
 
 /// `segment_len` consecutive steps of one episode.
@@ -37,6 +41,8 @@ pub struct Segment {
     pub actions: Vec<f32>,
     /// `(T,)`: the true rewards, for metrics only.
     pub true_rewards: Vec<f64>,
+    /// T+1 render rows, when the env has render state.
+    pub render: Option<Vec<Vec<f64>>>,
 }
 
 impl Segment {
@@ -72,6 +78,17 @@ impl Segment {
             fps,
             observations: rows(&self.obs, self.obs_dim),
             actions: rows(&self.actions, self.act_dim),
+            render: self.render.clone(),
+        }
+    }
+
+    fn empty(obs_dim: usize, act_dim: usize) -> Self {
+        Segment {
+            obs_dim,
+            act_dim,
+            obs: Vec::new(),
+            actions: Vec::new(),
+            true_rewards: Vec::new(),
             render: None,
         }
     }
@@ -96,18 +113,11 @@ pub struct SegmentCollector {
 
 impl SegmentCollector {
     pub fn new(num_envs: usize, segment_len: usize, obs_dim: usize, act_dim: usize) -> Self {
-        let empty = Segment {
-            obs_dim,
-            act_dim,
-            obs: Vec::new(),
-            actions: Vec::new(),
-            true_rewards: Vec::new(),
-        };
         Self {
             segment_len,
             obs_dim,
             act_dim,
-            partial: vec![empty; num_envs],
+            partial: vec![Segment::empty(obs_dim, act_dim); num_envs],
         }
     }
 
@@ -116,29 +126,24 @@ impl SegmentCollector {
         let seg = &mut self.partial[tr.env_index];
         if seg.obs.is_empty() {
             seg.obs.extend_from_slice(&tr.obs);
+            seg.render = tr.render.clone().map(|r| vec![r]);
         }
         seg.actions.extend_from_slice(&tr.action);
         seg.true_rewards.push(tr.true_reward);
         seg.obs.extend_from_slice(&tr.next_obs);
+        // Render rows are kept only while every step has one.
+        seg.render = match (seg.render.take(), &tr.next_render) {
+            (Some(mut rows), Some(r)) => {
+                rows.push(r.clone());
+                Some(rows)
+            }
+            _ => None,
+        };
         let full = seg.len() == self.segment_len;
-        let out = full.then(|| {
-            std::mem::replace(
-                seg,
-                Segment {
-                    obs_dim: self.obs_dim,
-                    act_dim: self.act_dim,
-                    obs: Vec::new(),
-                    actions: Vec::new(),
-                    true_rewards: Vec::new(),
-                },
-            )
-        });
+        let out = full.then(|| std::mem::replace(seg, Segment::empty(self.obs_dim, self.act_dim)));
         if tr.done {
             // A segment never crosses an episode boundary; a partial one is dropped.
-            let seg = &mut self.partial[tr.env_index];
-            seg.obs.clear();
-            seg.actions.clear();
-            seg.true_rewards.clear();
+            self.partial[tr.env_index] = Segment::empty(self.obs_dim, self.act_dim);
         }
         out
     }
@@ -157,6 +162,8 @@ mod tests {
             true_reward: -(t as f64),
             predicted_reward: 0.0,
             done,
+            render: Some(vec![t as f64]),
+            next_render: Some(vec![t as f64 + 1.0]),
         }
     }
 
@@ -181,6 +188,12 @@ mod tests {
             vec![0.0, 0.0, 0.0, 1.0, 0.0, 10.0, 2.0, 0.0, 20.0]
         );
         let clip = s.to_clip("Pendulum-v1", 30.0);
+        assert_eq!(
+            clip.render,
+            Some(vec![vec![0.0], vec![1.0], vec![2.0], vec![3.0]]),
+            "T+1 render rows"
+        );
+        assert!(clip.validate().is_ok(), "{:?}", clip.validate());
         assert_eq!(clip.steps(), 3);
         assert_eq!(clip.observations.len(), 4);
         assert_eq!(clip_features(&clip), s.features());

@@ -19,8 +19,9 @@ pub struct RewardWrapper {
     env_index: usize,
     snapshot: Arc<Snapshot>,
     model: Arc<Published>,
-    /// The observation the next action will be taken at.
+    /// The observation the next action will be taken at, and its render state.
     last_obs: Vec<f32>,
+    last_render: Option<Vec<f64>>,
     transitions: Sender<Transition>,
     /// Nanoseconds spent predicting r̂, summed over all wrappers (for the speed split).
     predict_nanos: Arc<AtomicU64>,
@@ -41,6 +42,7 @@ impl RewardWrapper {
             snapshot,
             model,
             last_obs: Vec::new(),
+            last_render: None,
             transitions,
             predict_nanos,
         }
@@ -55,6 +57,7 @@ impl Env for RewardWrapper {
     fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
         let obs = self.inner.reset(seed);
         self.last_obs.clone_from(&obs);
+        self.last_render = self.inner.render_state();
         obs
     }
 
@@ -67,6 +70,7 @@ impl Env for RewardWrapper {
         self.predict_nanos
             .fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
         let step = self.inner.step(action);
+        let next_render = self.inner.render_state();
         let tr = Transition {
             env_index: self.env_index,
             obs: std::mem::replace(&mut self.last_obs, step.obs.clone()),
@@ -75,6 +79,8 @@ impl Env for RewardWrapper {
             true_reward: step.reward,
             predicted_reward: r_hat,
             done: step.terminated || step.truncated,
+            render: std::mem::replace(&mut self.last_render, next_render.clone()),
+            next_render,
         };
         // The loop may have stopped listening (e.g. during the final evaluation); that's fine.
         let _ = self.transitions.send(tr);
