@@ -8,9 +8,12 @@
 //!
 //! A handler asks for a role by taking the extractor as an argument. A request without a known
 //! token is 401; a known token of the other role is 403. Tokens come from
-//! `Authorization: Bearer <token>` ([`presented_token`]); the browser page of the next issue
-//! adds a second source there, an HttpOnly SameSite=Strict cookie, together with a CSRF check
-//! for the state-changing calls.
+//! `Authorization: Bearer <token>` ([`presented_token`]). A labeller may instead present the
+//! HttpOnly, SameSite=Strict cookie [`LABELLER_COOKIE`] that `/label?token=…` sets
+//! ([`presented_labeller_token`]); a request authenticated by the cookie must also pass
+//! [`check_same_origin`], the CSRF check: it carries [`CSRF_HEADER`] (which a cross-site form
+//! cannot send, and a cross-site `fetch` cannot send without a CORS preflight we never grant)
+//! and, where the browser says so, comes from our own origin. Bearer requests are unaffected.
 
 use std::collections::HashMap;
 use std::fmt;
@@ -18,8 +21,8 @@ use std::sync::{Arc, PoisonError, RwLock};
 
 use anyhow::Context;
 use axum::extract::FromRequestParts;
-use axum::http::header;
 use axum::http::request::Parts;
+use axum::http::{HeaderMap, header};
 use sha2::{Digest, Sha256};
 use sqlx::SqlitePool;
 use subtle::ConstantTimeEq;
@@ -99,6 +102,68 @@ pub fn presented_token(parts: &Parts) -> Option<&str> {
         .filter(|t| !t.is_empty())
 }
 
+/// The cookie holding a labeller's token, set by `GET /label?token=…`.
+pub const LABELLER_COOKIE: &str = "rlhf_labeller";
+
+/// The header (with value [`CSRF_HEADER_VALUE`]) the labelling page sends on every API call.
+pub const CSRF_HEADER: &str = "x-requested-with";
+
+/// The value of [`CSRF_HEADER`].
+pub const CSRF_HEADER_VALUE: &str = "rlhf";
+
+/// The value of cookie `name` in the request's `Cookie` headers, if any.
+pub fn cookie<'a>(headers: &'a HeaderMap, name: &str) -> Option<&'a str> {
+    headers
+        .get_all(header::COOKIE)
+        .iter()
+        .filter_map(|value| value.to_str().ok())
+        .flat_map(|value| value.split(';'))
+        .filter_map(|pair| pair.trim().split_once('='))
+        .find(|(key, _)| *key == name)
+        .map(|(_, value)| value.trim())
+        .filter(|value| !value.is_empty())
+}
+
+/// The labeller token a request presents: the bearer token, else the [`LABELLER_COOKIE`] —
+/// which is accepted only from a request that passes [`check_same_origin`] (else 403, `cross_site_request`).
+pub fn presented_labeller_token(parts: &Parts) -> Result<Option<&str>, ApiError> {
+    if let Some(token) = presented_token(parts) {
+        return Ok(Some(token));
+    }
+    match cookie(&parts.headers, LABELLER_COOKIE) {
+        Some(token) => {
+            check_same_origin(parts)?;
+            Ok(Some(token))
+        }
+        None => Ok(None),
+    }
+}
+
+/// The CSRF check for cookie-authenticated API calls: [`CSRF_HEADER`] must be present with
+/// its value, `Sec-Fetch-Site` (if sent) must be `same-origin`, and `Origin` (if sent) must
+/// name this host. Any failure is [`ApiError::CrossSite`] (403).
+pub fn check_same_origin(parts: &Parts) -> Result<(), ApiError> {
+    let header_value = |name: &str| parts.headers.get(name).and_then(|v| v.to_str().ok());
+    if header_value(CSRF_HEADER) != Some(CSRF_HEADER_VALUE) {
+        return Err(ApiError::CrossSite);
+    }
+    if let Some(site) = header_value("sec-fetch-site")
+        && site != "same-origin"
+    {
+        return Err(ApiError::CrossSite);
+    }
+    if let Some(origin) = header_value(header::ORIGIN.as_str()) {
+        let host = header_value(header::HOST.as_str()).ok_or(ApiError::CrossSite)?;
+        let origin_host = origin
+            .strip_prefix("http://")
+            .or_else(|| origin.strip_prefix("https://"));
+        if origin_host != Some(host) {
+            return Err(ApiError::CrossSite);
+        }
+    }
+    Ok(())
+}
+
 /// Proof that the request carries the admin token.
 #[derive(Debug, Clone, Copy)]
 pub struct Admin;
@@ -129,7 +194,7 @@ impl FromRequestParts<AppState> for Labeller {
     type Rejection = ApiError;
 
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
-        let token = presented_token(parts).ok_or(ApiError::Unauthorized)?;
+        let token = presented_labeller_token(parts)?.ok_or(ApiError::Unauthorized)?;
         let hash = TokenHash::of(token);
         if let Some(id) = state.known_labellers.get(&hash) {
             return Ok(Labeller { id });
@@ -162,6 +227,19 @@ impl KnownLabellers {
         let mut map = self.0.write().unwrap_or_else(PoisonError::into_inner);
         map.insert(hash, id);
     }
+}
+
+/// The labeller id of `token`, if it is a labeller's token (for the sign-in page).
+pub async fn labeller_by_token(state: &AppState, token: &str) -> Result<Option<i64>, ApiError> {
+    let hash = TokenHash::of(token);
+    if let Some(id) = state.known_labellers.get(&hash) {
+        return Ok(Some(id));
+    }
+    let found = find_labeller(&state.db.reader, &hash).await?;
+    if let Some(id) = found {
+        state.known_labellers.insert(hash, id);
+    }
+    Ok(found)
 }
 
 async fn find_labeller(pool: &SqlitePool, hash: &TokenHash) -> Result<Option<i64>, ApiError> {
@@ -225,6 +303,53 @@ async fn store_admin_hash(writer: &SqlitePool, hash: &TokenHash) -> anyhow::Resu
 mod tests {
     use super::*;
     use axum::http::Request;
+
+    fn parts_with(headers: &[(&str, &str)]) -> Parts {
+        let mut builder = Request::builder().uri("/");
+        for (name, value) in headers {
+            builder = builder.header(*name, *value);
+        }
+        builder.body(()).expect("request").into_parts().0
+    }
+
+    #[test]
+    fn the_cookie_is_read_among_others() {
+        let p = parts_with(&[("cookie", "a=1; rlhf_labeller=lab_x ; b=2")]);
+        assert_eq!(cookie(&p.headers, LABELLER_COOKIE), Some("lab_x"));
+        assert_eq!(cookie(&p.headers, "c"), None);
+        let p = parts_with(&[("cookie", "rlhf_labeller=")]);
+        assert_eq!(cookie(&p.headers, LABELLER_COOKIE), None);
+    }
+
+    #[test]
+    fn cookie_requests_need_the_header_and_our_origin() {
+        let ok = [
+            ("host", "example.org:8080"),
+            ("x-requested-with", "rlhf"),
+            ("origin", "http://example.org:8080"),
+            ("sec-fetch-site", "same-origin"),
+        ];
+        assert!(check_same_origin(&parts_with(&ok)).is_ok());
+        assert!(check_same_origin(&parts_with(&ok[..2])).is_ok());
+        assert!(check_same_origin(&parts_with(&ok[..1])).is_err());
+        let cross_origin = [ok[0], ok[1], ("origin", "http://evil.example")];
+        assert!(check_same_origin(&parts_with(&cross_origin)).is_err());
+        let cross_site = [ok[0], ok[1], ("sec-fetch-site", "cross-site")];
+        assert!(check_same_origin(&parts_with(&cross_site)).is_err());
+        let wrong_value = [ok[0], ("x-requested-with", "XMLHttpRequest")];
+        assert!(check_same_origin(&parts_with(&wrong_value)).is_err());
+    }
+
+    #[test]
+    fn a_bearer_token_wins_over_the_cookie_and_skips_the_csrf_check() {
+        let p = parts_with(&[
+            ("authorization", "Bearer lab_b"),
+            ("cookie", "rlhf_labeller=lab_c"),
+        ]);
+        assert_eq!(presented_labeller_token(&p).ok().flatten(), Some("lab_b"));
+        let p = parts_with(&[("cookie", "rlhf_labeller=lab_c")]);
+        assert!(presented_labeller_token(&p).is_err());
+    }
 
     fn parts(authorization: Option<&str>) -> Parts {
         let mut builder = Request::builder().uri("/");

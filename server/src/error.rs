@@ -22,6 +22,12 @@ pub enum ApiError {
     /// A valid token of the wrong role.
     #[error("this token may not use this endpoint")]
     Forbidden,
+    /// A request authenticated by the sign-in cookie that did not come from our own page.
+    #[error(
+        "a request signed in by cookie must come from the labelling page itself \
+         (same origin, with the X-Requested-With: rlhf header)"
+    )]
+    CrossSite,
     /// An id in the path that does not exist.
     #[error("{0} not found")]
     NotFound(&'static str),
@@ -55,6 +61,7 @@ impl ApiError {
             ApiError::BadRequest(_) => (StatusCode::BAD_REQUEST, "bad_request"),
             ApiError::Unauthorized => (StatusCode::UNAUTHORIZED, "unauthorized"),
             ApiError::Forbidden => (StatusCode::FORBIDDEN, "forbidden"),
+            ApiError::CrossSite => (StatusCode::FORBIDDEN, "cross_site_request"),
             ApiError::NotFound(_) => (StatusCode::NOT_FOUND, "not_found"),
             ApiError::Conflict { code, .. } => (StatusCode::CONFLICT, code),
             ApiError::PayloadTooLarge => (StatusCode::PAYLOAD_TOO_LARGE, "payload_too_large"),

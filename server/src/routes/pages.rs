@@ -1,18 +1,117 @@
-//! HTML pages rendered with askama from `web/templates/`: for now the index at `/`, which
-//! says what this is and lists the runs with their progress. (The labelling page is next.)
+//! HTML pages rendered with askama from `web/templates/`.
+//!
+//! - `GET /`: what this is, and the runs with their progress.
+//! - `GET /label?token=…`: signs a labeller in — checks the token, sets the HttpOnly,
+//!   SameSite=Strict cookie [`LABELLER_COOKIE`] and redirects (303) to the clean `/label`.
+//! - `GET /label`: the labelling page (`label.html` + `web/static/label.js`, which draws the
+//!   clips and calls the labeller API with the cookie), or, without a valid cookie, a page
+//!   saying to use the link an admin hands out (401).
 
 use askama::Template;
 use askama_web::WebTemplate;
 use axum::Router;
 use axum::extract::State;
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
 use axum::routing::get;
+use serde::Deserialize;
 
+use crate::auth::{LABELLER_COOKIE, cookie, labeller_by_token};
 use crate::error::ApiError;
+use crate::extract::ApiQuery;
 use crate::routes::runs::load_runs;
 use crate::startup::AppState;
 
 pub fn router() -> Router<AppState> {
-    Router::new().route("/", get(index))
+    Router::new()
+        .route("/", get(index))
+        .route("/label", get(label))
+}
+
+/// How long the sign-in cookie lasts: 30 days.
+const COOKIE_MAX_AGE_SECS: u64 = 30 * 24 * 60 * 60;
+
+/// What the labelling page's scripts may load: only this origin's files, no inline script.
+const LABEL_PAGE_CSP: &str = "default-src 'none'; script-src 'self'; style-src 'self'; \
+     img-src 'self'; connect-src 'self'; base-uri 'none'; form-action 'none'; \
+     frame-ancestors 'none'";
+
+#[derive(Debug, Deserialize)]
+struct SignIn {
+    token: Option<String>,
+}
+
+/// The labelling page for a signed-in labeller.
+#[derive(Template, WebTemplate)]
+#[template(path = "label.html")]
+struct LabelPage;
+
+/// The page for a visitor without a valid sign-in.
+#[derive(Template, WebTemplate)]
+#[template(path = "label_signin.html")]
+struct SignInPage {
+    /// Whether a `?token=` was given but is not a labeller's.
+    bad_link: bool,
+}
+
+#[tracing::instrument(skip_all)]
+async fn label(
+    State(state): State<AppState>,
+    ApiQuery(params): ApiQuery<SignIn>,
+    headers: HeaderMap,
+) -> Result<Response, ApiError> {
+    if let Some(token) = params.token.as_deref().map(str::trim) {
+        if token.is_empty() || labeller_by_token(&state, token).await?.is_none() {
+            return Ok(signed_out(true));
+        }
+        let set_cookie = format!(
+            "{LABELLER_COOKIE}={token}; HttpOnly; SameSite=Strict; Path=/; \
+             Max-Age={COOKIE_MAX_AGE_SECS}"
+        );
+        let set_cookie = HeaderValue::from_str(&set_cookie)
+            .map_err(|_| ApiError::BadRequest("the token holds invalid characters".into()))?;
+        tracing::info!("a labeller signed in");
+        return Ok((
+            StatusCode::SEE_OTHER,
+            [
+                (header::LOCATION, HeaderValue::from_static("/label")),
+                (header::SET_COOKIE, set_cookie),
+                (header::CACHE_CONTROL, HeaderValue::from_static("no-store")),
+                (
+                    header::REFERRER_POLICY,
+                    HeaderValue::from_static("no-referrer"),
+                ),
+            ],
+        )
+            .into_response());
+    }
+    let signed_in = match cookie(&headers, LABELLER_COOKIE) {
+        Some(token) => labeller_by_token(&state, token).await?.is_some(),
+        None => false,
+    };
+    if !signed_in {
+        return Ok(signed_out(false));
+    }
+    Ok((
+        [
+            (
+                header::CONTENT_SECURITY_POLICY,
+                HeaderValue::from_static(LABEL_PAGE_CSP),
+            ),
+            (header::CACHE_CONTROL, HeaderValue::from_static("no-store")),
+        ],
+        LabelPage,
+    )
+        .into_response())
+}
+
+fn signed_out(bad_link: bool) -> Response {
+    (
+        StatusCode::UNAUTHORIZED,
+        [(header::CACHE_CONTROL, HeaderValue::from_static("no-store"))],
+        SignInPage { bad_link },
+    )
+        .into_response()
 }
 
 /// One run as the index shows it.

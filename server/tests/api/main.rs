@@ -7,6 +7,7 @@ mod auth;
 mod concurrency;
 mod durability;
 mod helpers;
+mod label_page;
 mod leases;
 mod meta;
 mod preferences;

@@ -1,0 +1,176 @@
+//! The labelling page's sign-in and its cookie: `/label?token=…` sets an HttpOnly,
+//! SameSite=Strict cookie and redirects; the cookie authenticates the labeller API only from
+//! our own page (the CSRF check); bearer requests are unaffected.
+
+use reqwest::StatusCode;
+use reqwest::header::{COOKIE, LOCATION, SET_COOKIE};
+use serde_json::json;
+
+use crate::helpers::{TestApp, error_code, query, spawn_app};
+
+fn no_redirects() -> reqwest::Client {
+    reqwest::Client::builder()
+        .redirect(reqwest::redirect::Policy::none())
+        .build()
+        .expect("client")
+}
+
+/// Sign in with the link and return the `Cookie` header value the browser would send.
+async fn sign_in(app: &TestApp, token: &str) -> String {
+    let response = no_redirects()
+        .get(app.url(&format!("/label?token={token}")))
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(response.status(), StatusCode::SEE_OTHER);
+    assert_eq!(response.headers()[LOCATION], "/label");
+    let set_cookie = response.headers()[SET_COOKIE].to_str().expect("ascii");
+    for attribute in ["HttpOnly", "SameSite=Strict", "Path=/"] {
+        assert!(set_cookie.contains(attribute), "{set_cookie}");
+    }
+    set_cookie.split(';').next().expect("name=value").to_owned()
+}
+
+#[tokio::test]
+async fn the_sign_in_link_sets_the_cookie_and_the_page_then_loads() {
+    let app = spawn_app().await;
+    let token = app.create_labeller("ada").await;
+    let cookie = sign_in(&app, &token).await;
+    assert_eq!(cookie, format!("rlhf_labeller={token}"));
+    let response = app
+        .client
+        .get(app.url("/label"))
+        .header(COOKIE, &cookie)
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(response.status(), StatusCode::OK);
+    let csp = response.headers()["content-security-policy"]
+        .to_str()
+        .expect("ascii");
+    assert!(csp.contains("script-src 'self'"));
+    let html = response.text().await.expect("html");
+    assert!(html.contains(r#"<canvas id="left""#));
+    assert!(html.contains("/static/label.js"));
+}
+
+#[tokio::test]
+async fn without_a_valid_sign_in_the_page_says_to_use_the_link() {
+    let app = spawn_app().await;
+    let response = app.get("/label", None).await;
+    assert_eq!(response.status(), StatusCode::UNAUTHORIZED);
+    let html = response.text().await.expect("html");
+    assert!(html.contains("sign-in link an admin handed out"), "{html}");
+
+    let response = no_redirects()
+        .get(app.url("/label?token=lab_not-a-token"))
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(response.status(), StatusCode::UNAUTHORIZED);
+    assert!(!response.headers().contains_key(SET_COOKIE));
+    let html = response.text().await.expect("html");
+    assert!(html.contains("This sign-in link is not valid"));
+
+    let response = app
+        .client
+        .get(app.url("/label"))
+        .header(COOKIE, "rlhf_labeller=lab_not-a-token")
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(response.status(), StatusCode::UNAUTHORIZED);
+}
+
+#[tokio::test]
+async fn the_cookie_authenticates_next_and_answer_from_our_page() {
+    let app = spawn_app().await;
+    let token = app.create_labeller("ada").await;
+    let run_id = app.create_run("r").await;
+    let ids = app.add_queries(run_id, vec![query("q1", 1)]).await;
+    let cookie = sign_in(&app, &token).await;
+
+    let next = app
+        .client
+        .get(app.url("/api/v1/queries/next"))
+        .header(COOKIE, &cookie)
+        .header("x-requested-with", "rlhf")
+        .header("sec-fetch-site", "same-origin")
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(next.status(), StatusCode::OK);
+    let next: wire::NextQuery = next.json().await.expect("a query");
+    assert_eq!(next.query_id, ids[0]);
+
+    let origin = app.address.clone();
+    let answered = app
+        .client
+        .post(app.url(&format!("/api/v1/queries/{}/answer", ids[0])))
+        .header(COOKIE, &cookie)
+        .header("x-requested-with", "rlhf")
+        .header("origin", origin)
+        .json(&json!({"choice": "right"}))
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(answered.status(), StatusCode::CREATED);
+    assert_eq!(app.count("labels").await, 1);
+}
+
+#[tokio::test]
+async fn cross_site_requests_with_the_cookie_are_refused_and_write_nothing() {
+    let app = spawn_app().await;
+    let token = app.create_labeller("ada").await;
+    let run_id = app.create_run("r").await;
+    let ids = app.add_queries(run_id, vec![query("q1", 1)]).await;
+    let cookie = sign_in(&app, &token).await;
+    // Leased by bearer, so that only the CSRF check stands between the answer and the store.
+    assert_eq!(app.next_id(&token).await, Some(ids[0]));
+    let path = format!("/api/v1/queries/{}/answer", ids[0]);
+
+    let cases: [&[(&str, &str)]; 4] = [
+        // A cross-site form post: no custom header.
+        &[],
+        // A custom header, but from another origin.
+        &[
+            ("x-requested-with", "rlhf"),
+            ("origin", "http://evil.example"),
+        ],
+        // A custom header, but the browser says cross-site.
+        &[
+            ("x-requested-with", "rlhf"),
+            ("sec-fetch-site", "cross-site"),
+        ],
+        // The wrong header value.
+        &[("x-requested-with", "XMLHttpRequest")],
+    ];
+    for headers in cases {
+        let mut request = app
+            .client
+            .post(app.url(&path))
+            .header(COOKIE, &cookie)
+            .json(&json!({"choice": "left"}));
+        for (name, value) in headers {
+            request = request.header(*name, *value);
+        }
+        let response = request.send().await.expect("sent");
+        assert_eq!(response.status(), StatusCode::FORBIDDEN, "{headers:?}");
+        assert_eq!(error_code(response).await, "cross_site_request");
+    }
+    assert_eq!(app.count("labels").await, 0);
+
+    // The same request by bearer is unaffected by where it comes from.
+    let response = app
+        .client
+        .post(app.url(&path))
+        .bearer_auth(&token)
+        .header("origin", "http://evil.example")
+        .header("sec-fetch-site", "cross-site")
+        .json(&json!({"choice": "left"}))
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(response.status(), StatusCode::CREATED);
+    assert_eq!(app.count("labels").await, 1);
+}

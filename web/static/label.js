@@ -1,0 +1,254 @@
+// The labelling page: fetch the next query (leased to this labeller), draw both clips from
+// their states on canvases looping in sync, and send the answer chosen by button or key.
+// The API calls authenticate by the HttpOnly sign-in cookie; every call sends the
+// X-Requested-With header the server requires of cookie requests (its CSRF check).
+// Data from the server only ever reaches the page through textContent.
+"use strict";
+(function () {
+  const POLL_MS = 3000;
+  const INSTRUCTIONS = {
+    "Pendulum-v1": "Prefer the clip where the pendulum is held upright with less effort.",
+    "MountainCarContinuous-v0": "Prefer the clip where the car gets closer to the flag on the right hill.",
+  };
+  const GENERIC_INSTRUCTION = "Prefer the clip where the agent does the task better.";
+  const KEYS = { ArrowLeft: "left", ArrowRight: "right", ArrowUp: "equal", ArrowDown: "incomparable" };
+
+  const $ = (id) => document.getElementById(id);
+  const el = {
+    loading: $("loading"),
+    error: $("error"),
+    empty: $("empty"),
+    query: $("query"),
+    instruction: $("instruction"),
+    answered: $("answered"),
+    play: $("play"),
+    replay: $("replay"),
+    speed: $("speed"),
+    clock: $("clock"),
+    canvases: [$("left"), $("right")],
+  };
+
+  const state = {
+    query: null, // the NextQuery being shown
+    busy: false, // an answer is being sent
+    playing: true,
+    speed: 1,
+    elapsed: 0, // seconds of clip time played
+    lastTick: null,
+    frameRequest: null,
+    pollTimer: null,
+    answered: Number(sessionStorage.getItem("rlhf-answered") || 0),
+  };
+
+  function showError(message) {
+    el.error.textContent = message;
+    el.error.hidden = false;
+  }
+
+  function clearError() {
+    el.error.hidden = true;
+    el.error.textContent = "";
+  }
+
+  // Read an API error in our shape ({"error": {"code", "message"}}) into a sentence.
+  async function describe(response) {
+    let detail = "";
+    try {
+      const body = await response.json();
+      if (body && body.error) detail = body.error.message + " (" + body.error.code + ")";
+    } catch (_) {
+      detail = response.statusText;
+    }
+    if (response.status === 401) detail += " — your sign-in is no longer valid; open your sign-in link again.";
+    return "The server answered " + response.status + ": " + detail;
+  }
+
+  function api(path, options) {
+    const init = Object.assign({ credentials: "same-origin", cache: "no-store" }, options || {});
+    init.headers = Object.assign({ "X-Requested-With": "rlhf", Accept: "application/json" }, init.headers || {});
+    return fetch(path, init);
+  }
+
+  function schedulePoll() {
+    clearTimeout(state.pollTimer);
+    state.pollTimer = setTimeout(fetchNext, POLL_MS);
+  }
+
+  async function fetchNext() {
+    clearTimeout(state.pollTimer);
+    let response;
+    try {
+      response = await api("/api/v1/queries/next");
+    } catch (err) {
+      showError("Cannot reach the server (" + err.message + "); trying again in a few seconds.");
+      schedulePoll();
+      return;
+    }
+    el.loading.hidden = true;
+    if (response.status === 204) {
+      clearError();
+      showEmpty();
+      schedulePoll();
+      return;
+    }
+    if (!response.ok) {
+      showError(await describe(response));
+      if (response.status !== 401) schedulePoll();
+      return;
+    }
+    let query;
+    try {
+      query = await response.json();
+    } catch (err) {
+      showError("The server sent a query this page cannot read: " + err.message);
+      schedulePoll();
+      return;
+    }
+    clearError();
+    showQuery(query);
+  }
+
+  function showEmpty() {
+    stopPlayback();
+    state.query = null;
+    el.query.hidden = true;
+    el.empty.hidden = false;
+  }
+
+  function showQuery(query) {
+    state.query = query;
+    el.empty.hidden = true;
+    el.query.hidden = false;
+    const env = query.left.env;
+    el.instruction.textContent = INSTRUCTIONS[env] || GENERIC_INSTRUCTION;
+    setAnswerButtonsDisabled(false);
+    state.elapsed = 0;
+    state.playing = true;
+    el.play.textContent = "Pause";
+    drawFrame();
+    startPlayback();
+  }
+
+  function rendererFor(env) {
+    const renderers = window.RLHF_RENDERERS || {};
+    return renderers[env] || window.RLHF_RENDER_TRACES;
+  }
+
+  // Frames of a clip and its duration in seconds.
+  const frames = (clip) => clip.observations.length;
+  const duration = (clip) => frames(clip) / clip.fps;
+
+  // Both clips share one clock; the loop is as long as the longer clip, and the shorter one
+  // holds its last frame until both start over together.
+  function drawFrame() {
+    const q = state.query;
+    if (!q) return;
+    const clips = [q.left, q.right];
+    const period = Math.max(duration(q.left), duration(q.right));
+    const time = state.elapsed % period;
+    clips.forEach((clip, i) => {
+      const canvas = el.canvases[i];
+      const ctx = canvas.getContext("2d");
+      const t = Math.min(frames(clip) - 1, Math.floor(time * clip.fps));
+      try {
+        rendererFor(clip.env)(ctx, clip, t, canvas.width, canvas.height);
+      } catch (err) {
+        showError("Cannot draw the " + (i === 0 ? "left" : "right") + " clip: " + err.message);
+        stopPlayback();
+      }
+    });
+    el.clock.textContent = time.toFixed(1) + " s / " + period.toFixed(1) + " s";
+  }
+
+  function tick(now) {
+    state.frameRequest = null;
+    if (!state.playing || !state.query) return;
+    if (state.lastTick !== null) state.elapsed += ((now - state.lastTick) / 1000) * state.speed;
+    state.lastTick = now;
+    drawFrame();
+    state.frameRequest = requestAnimationFrame(tick);
+  }
+
+  function startPlayback() {
+    state.lastTick = null;
+    if (state.frameRequest === null) state.frameRequest = requestAnimationFrame(tick);
+  }
+
+  function stopPlayback() {
+    if (state.frameRequest !== null) cancelAnimationFrame(state.frameRequest);
+    state.frameRequest = null;
+  }
+
+  function togglePlay() {
+    if (!state.query) return;
+    state.playing = !state.playing;
+    el.play.textContent = state.playing ? "Pause" : "Play";
+    if (state.playing) startPlayback();
+    else stopPlayback();
+  }
+
+  function replay() {
+    if (!state.query) return;
+    state.elapsed = 0;
+    drawFrame();
+    if (!state.playing) togglePlay();
+  }
+
+  function setAnswerButtonsDisabled(disabled) {
+    document.querySelectorAll("[data-choice]").forEach((b) => (b.disabled = disabled));
+  }
+
+  async function answer(choice) {
+    const q = state.query;
+    if (!q || state.busy) return;
+    state.busy = true;
+    setAnswerButtonsDisabled(true);
+    try {
+      const response = await api("/api/v1/queries/" + encodeURIComponent(q.query_id) + "/answer", {
+        method: "POST",
+        headers: { "Content-Type": "application/json" },
+        body: JSON.stringify({ choice: choice }),
+      });
+      if (!response.ok) {
+        showError(await describe(response));
+        setAnswerButtonsDisabled(false);
+        return;
+      }
+      clearError();
+      state.answered += 1;
+      sessionStorage.setItem("rlhf-answered", String(state.answered));
+      el.answered.textContent = String(state.answered);
+      await fetchNext();
+    } catch (err) {
+      showError("Cannot send the answer (" + err.message + "); try again.");
+      setAnswerButtonsDisabled(false);
+    } finally {
+      state.busy = false;
+    }
+  }
+
+  document.addEventListener("keydown", (event) => {
+    if (event.altKey || event.ctrlKey || event.metaKey) return;
+    if (event.target instanceof HTMLSelectElement) return; // arrows change the speed there
+    const choice = KEYS[event.key];
+    if (choice) {
+      event.preventDefault();
+      answer(choice);
+    } else if (event.key === " " && !(event.target instanceof HTMLButtonElement)) {
+      event.preventDefault();
+      togglePlay();
+    } else if (event.key === "r" || event.key === "R") {
+      replay();
+    }
+  });
+  document.querySelectorAll("[data-choice]").forEach((button) =>
+    button.addEventListener("click", () => answer(button.dataset.choice)),
+  );
+  el.play.addEventListener("click", togglePlay);
+  el.replay.addEventListener("click", replay);
+  el.speed.addEventListener("change", () => {
+    state.speed = Number(el.speed.value) || 1;
+  });
+  el.answered.textContent = String(state.answered);
+  fetchNext();
+})();
