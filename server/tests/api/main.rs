@@ -4,6 +4,7 @@
 
 mod answers;
 mod auth;
+mod browser;
 mod concurrency;
 mod durability;
 mod helpers;

@@ -1,0 +1,325 @@
+//! The labelling page in a real browser: headless Chromium driven over WebDriver (Debian's
+//! `chromium` and `chromium-driver`; plain HTTP with reqwest, no driver crate). The page loads,
+//! both canvases draw, pressing → records a "right" answer in the database, and the empty state
+//! appears when nothing is waiting. Screenshots go to `target/label-page.png` and
+//! `target/label-page-empty.png`.
+//!
+//! Without Chromium this test fails and says what to install; `CHROMIUM` and `CHROMEDRIVER`
+//! override the binaries' paths.
+
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::{Value, json};
+
+use crate::helpers::{TestApp, spawn_app};
+
+const WAIT: Duration = Duration::from_secs(20);
+
+fn binary(var: &str, default: &str) -> PathBuf {
+    let path = std::env::var_os(var).map_or_else(|| PathBuf::from(default), PathBuf::from);
+    assert!(
+        path.exists(),
+        "the browser test needs {} (set {var} to another path): install Debian's packages with \
+         `apt-get update && apt-get install -y chromium chromium-driver`",
+        path.display()
+    );
+    path
+}
+
+/// chromedriver on a free port, killed on drop.
+struct Driver {
+    child: Child,
+    url: String,
+    http: reqwest::Client,
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Driver {
+    async fn start() -> Driver {
+        let chromedriver = binary("CHROMEDRIVER", "/usr/bin/chromedriver");
+        let port = TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.local_addr())
+            .expect("a free port")
+            .port();
+        let child = Command::new(chromedriver)
+            .arg(format!("--port={port}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start chromedriver");
+        let driver = Driver {
+            child,
+            url: format!("http://127.0.0.1:{port}"),
+            http: reqwest::Client::new(),
+        };
+        let started = Instant::now();
+        loop {
+            if let Ok(response) = driver
+                .http
+                .get(format!("{}/status", driver.url))
+                .send()
+                .await
+                && response.status().is_success()
+            {
+                return driver;
+            }
+            assert!(started.elapsed() < WAIT, "chromedriver did not start");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+
+    async fn call(&self, method: reqwest::Method, path: &str, body: Option<Value>) -> Value {
+        let mut request = self.http.request(method, format!("{}{path}", self.url));
+        if let Some(body) = body {
+            request = request.json(&body);
+        }
+        let response = request.send().await.expect("WebDriver request");
+        let status = response.status();
+        let body: Value = response.json().await.expect("WebDriver JSON");
+        assert!(status.is_success(), "WebDriver {path}: {status} {body}");
+        body["value"].clone()
+    }
+
+    async fn session(&self, profile: &Path) -> Session<'_> {
+        let chromium = binary("CHROMIUM", "/usr/bin/chromium");
+        let args = [
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--disable-dev-shm-usage",
+            "--window-size=1280,1000",
+            &format!("--user-data-dir={}", profile.display()),
+        ];
+        let value = self
+            .call(
+                reqwest::Method::POST,
+                "/session",
+                Some(json!({"capabilities": {"alwaysMatch": {
+                    "browserName": "chrome",
+                    "goog:chromeOptions": {"binary": chromium, "args": args},
+                }}})),
+            )
+            .await;
+        let id = value["sessionId"]
+            .as_str()
+            .expect("a session id")
+            .to_owned();
+        Session { driver: self, id }
+    }
+}
+
+struct Session<'a> {
+    driver: &'a Driver,
+    id: String,
+}
+
+impl Session<'_> {
+    async fn post(&self, path: &str, body: Value) -> Value {
+        let path = format!("/session/{}{path}", self.id);
+        self.driver
+            .call(reqwest::Method::POST, &path, Some(body))
+            .await
+    }
+
+    async fn goto(&self, url: &str) {
+        self.post("/url", json!({ "url": url })).await;
+    }
+
+    async fn run(&self, script: &str) -> Value {
+        self.post("/execute/sync", json!({"script": script, "args": []}))
+            .await
+    }
+
+    /// Run `script` until it returns something truthy (then return that), or fail with `what`.
+    async fn wait_for(&self, what: &str, script: &str) -> Value {
+        let started = Instant::now();
+        loop {
+            let value = self.run(script).await;
+            if !matches!(value, Value::Null | Value::Bool(false)) {
+                return value;
+            }
+            assert!(started.elapsed() < WAIT, "timed out waiting until {what}");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+
+    async fn press(&self, key: &str) {
+        self.post(
+            "/actions",
+            json!({"actions": [{"type": "key", "id": "keyboard", "actions": [
+                {"type": "keyDown", "value": key}, {"type": "keyUp", "value": key},
+            ]}]}),
+        )
+        .await;
+    }
+
+    async fn screenshot(&self, path: &Path) {
+        let path_in_session = format!("/session/{}/screenshot", self.id);
+        let encoded = self
+            .driver
+            .call(reqwest::Method::GET, &path_in_session, None)
+            .await;
+        let png = base64_decode(encoded.as_str().expect("base64 text"));
+        std::fs::write(path, png).expect("write the screenshot");
+        println!("screenshot: {}", path.display());
+    }
+
+    async fn close(self) {
+        let path = format!("/session/{}", self.id);
+        self.driver.call(reqwest::Method::DELETE, &path, None).await;
+    }
+}
+
+fn base64_decode(text: &str) -> Vec<u8> {
+    const ALPHABET: &[u8] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut out = Vec::with_capacity(text.len() * 3 / 4);
+    let (mut bits, mut n) = (0u32, 0u32);
+    for c in text
+        .bytes()
+        .filter(|c| !c.is_ascii_whitespace() && *c != b'=')
+    {
+        let v = ALPHABET.iter().position(|&a| a == c).expect("base64") as u32;
+        bits = (bits << 6) | v;
+        n += 6;
+        if n >= 8 {
+            n -= 8;
+            out.push((bits >> n) as u8);
+        }
+    }
+    out
+}
+
+/// A Pendulum-v1 clip: θ from `theta0` moving by `step` per frame, a constant torque.
+fn pendulum(steps: usize, theta0: f64, step: f64, torque: f64) -> Value {
+    let observations: Vec<[f64; 3]> = (0..=steps)
+        .map(|t| {
+            let theta = theta0 + step * t as f64;
+            [theta.cos(), theta.sin(), step * 30.0]
+        })
+        .collect();
+    let actions: Vec<[f64; 1]> = (0..steps).map(|_| [torque]).collect();
+    json!({"env": "Pendulum-v1", "fps": 30, "observations": observations, "actions": actions})
+}
+
+/// `target/` (the parent of Cargo's per-target temp dir).
+fn target_dir() -> PathBuf {
+    let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
+    tmp.parent().unwrap_or(tmp).to_path_buf()
+}
+
+async fn stored_choice(app: &TestApp, query_id: i64) -> Option<String> {
+    let pool = app.db().await;
+    let choice = sqlx::query_scalar("SELECT choice FROM labels WHERE query_id = ?1")
+        .bind(query_id)
+        .fetch_optional(&pool)
+        .await
+        .expect("read labels");
+    pool.close().await;
+    choice
+}
+
+const CANVASES_DRAWN: &str = r#"
+const drawn = (id) => {
+  const c = document.getElementById(id);
+  if (!c || c.offsetParent === null) return false;
+  const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+  for (let i = 4; i < d.length; i += 4) {
+    if (d[i] !== d[0] || d[i + 1] !== d[1] || d[i + 2] !== d[2] || d[i + 3] !== d[3]) return true;
+  }
+  return false;
+};
+return drawn('left') && drawn('right');
+"#;
+
+const EMPTY_STATE: &str = r#"
+const empty = document.getElementById('empty');
+return !empty.hidden && document.getElementById('query').hidden && empty.innerText;
+"#;
+
+#[tokio::test]
+async fn the_page_draws_both_clips_and_the_right_arrow_answers_right() {
+    let app = spawn_app().await;
+    let token = app.create_labeller("browser").await;
+    let run_id = app.create_run("browser").await;
+    let ids = app
+        .add_queries(
+            run_id,
+            vec![json!({
+                "client_id": "b1",
+                "left": pendulum(60, 0.3, 0.05, 1.5),
+                "right": pendulum(45, 3.0, -0.04, -0.8),
+            })],
+        )
+        .await;
+
+    let driver = Driver::start().await;
+    let profile = tempfile::tempdir().expect("profile dir");
+    let session = driver.session(profile.path()).await;
+    session
+        .goto(&app.url(&format!("/label?token={token}")))
+        .await;
+    let location = session
+        .run("return location.pathname + location.search")
+        .await;
+    assert_eq!(location, "/label", "the sign-in redirects to the clean URL");
+    session
+        .wait_for("both canvases have drawn", CANVASES_DRAWN)
+        .await;
+    let instruction = session
+        .run("return document.getElementById('instruction').textContent")
+        .await;
+    assert_eq!(
+        instruction,
+        "Prefer the clip where the pendulum is held upright with less effort."
+    );
+    session
+        .screenshot(&target_dir().join("label-page.png"))
+        .await;
+
+    session.press("\u{E014}").await; // ArrowRight
+    let started = Instant::now();
+    loop {
+        if let Some(choice) = stored_choice(&app, ids[0]).await {
+            assert_eq!(choice, "right");
+            break;
+        }
+        assert!(started.elapsed() < WAIT, "no answer was recorded");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+
+    let empty = session
+        .wait_for("the empty state is shown", EMPTY_STATE)
+        .await;
+    assert!(
+        empty
+            .as_str()
+            .is_some_and(|text| text.contains("No query is waiting")),
+        "{empty}"
+    );
+    let answered = session
+        .run("return document.getElementById('answered').textContent")
+        .await;
+    assert_eq!(answered, "1");
+    let error_hidden = session
+        .run("return document.getElementById('error').hidden")
+        .await;
+    assert_eq!(error_hidden, true, "no error is shown");
+    session
+        .screenshot(&target_dir().join("label-page-empty.png"))
+        .await;
+    session.close().await;
+}
