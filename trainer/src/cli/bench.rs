@@ -152,6 +152,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             ppo.global_step,
             ppo.global_step as f64 / wall
         );
+        crate::rlhf::bench::run(args.run_steps)?;
     }
     Ok(())
 }
