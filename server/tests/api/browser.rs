@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
-use crate::helpers::{TestApp, spawn_app};
+use crate::helpers::{ADMIN_TOKEN, TestApp, spawn_app};
 
 const WAIT: Duration = Duration::from_secs(20);
 
@@ -89,7 +89,8 @@ impl Driver {
         body["value"].clone()
     }
 
-    async fn session(&self, profile: &Path) -> Session<'_> {
+    /// A browser with a fresh profile in `profile` and a window of `size` ("1280,1000").
+    async fn session(&self, profile: &Path, size: &str) -> Session<'_> {
         let chromium = binary("CHROMIUM", "/usr/bin/chromium");
         let args = [
             "--headless",
@@ -101,7 +102,7 @@ impl Driver {
             "--disable-component-update",
             "--disable-sync",
             "--disable-dev-shm-usage",
-            "--window-size=1280,1000",
+            &format!("--window-size={size}"),
             &format!("--user-data-dir={}", profile.display()),
         ];
         let value = self
@@ -215,6 +216,39 @@ fn pendulum(steps: usize, theta0: f64, step: f64, torque: f64) -> Value {
     json!({"env": "Pendulum-v1", "fps": 30, "observations": observations, "actions": actions})
 }
 
+/// A MountainCarContinuous-v0 clip: the car from `x0` moving by `step` per frame.
+fn mountain_car(steps: usize, x0: f64, step: f64, force: f64) -> Value {
+    let observations: Vec<[f64; 2]> = (0..=steps).map(|t| [x0 + step * t as f64, step]).collect();
+    let actions: Vec<[f64; 1]> = (0..steps).map(|_| [force]).collect();
+    json!({"env": "MountainCarContinuous-v0", "fps": 30, "observations": observations,
+           "actions": actions})
+}
+
+/// A clip of an env without a renderer (drawn as observation traces).
+fn traces(steps: usize, phase: f64) -> Value {
+    let observations: Vec<[f64; 4]> = (0..=steps)
+        .map(|t| {
+            let x = 0.1 * t as f64 + phase;
+            [x.sin(), x.cos(), 0.5 * x, (2.0 * x).sin()]
+        })
+        .collect();
+    let actions: Vec<[f64; 1]> = (0..steps).map(|_| [0.0]).collect();
+    json!({"env": "InvertedPendulum-v5", "fps": 50, "observations": observations,
+           "actions": actions})
+}
+
+async fn create_run(app: &TestApp, env: &str) -> i64 {
+    let response = app
+        .post(
+            "/api/v1/runs",
+            Some(ADMIN_TOKEN),
+            &json!({"name": env, "env": env, "config": {}}),
+        )
+        .await;
+    assert!(response.status().is_success(), "{}", response.status());
+    response.json::<wire::Run>().await.expect("a run").id
+}
+
 /// `target/` (the parent of Cargo's per-target temp dir).
 fn target_dir() -> PathBuf {
     let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
@@ -268,7 +302,7 @@ async fn the_page_draws_both_clips_and_the_right_arrow_answers_right() {
 
     let driver = Driver::start().await;
     let profile = tempfile::tempdir().expect("profile dir");
-    let session = driver.session(profile.path()).await;
+    let session = driver.session(profile.path(), "1280,1000").await;
     session
         .goto(&app.url(&format!("/label?token={token}")))
         .await;
@@ -320,6 +354,74 @@ async fn the_page_draws_both_clips_and_the_right_arrow_answers_right() {
     assert_eq!(error_hidden, true, "no error is shown");
     session
         .screenshot(&target_dir().join("label-page-empty.png"))
+        .await;
+    session.close().await;
+}
+
+const STACKED: &str = r#"
+const l = document.getElementById('left').getBoundingClientRect();
+const r = document.getElementById('right').getBoundingClientRect();
+return r.top >= l.bottom && l.width <= window.innerWidth;
+"#;
+
+#[tokio::test]
+async fn at_phone_width_the_clips_stack_and_other_envs_are_drawn() {
+    let app = spawn_app().await;
+    let token = app.create_labeller("phone").await;
+    let car = create_run(&app, "MountainCarContinuous-v0").await;
+    let car_ids = app
+        .add_queries(
+            car,
+            vec![
+                json!({"client_id": "c1", "left": mountain_car(40, -0.5, 0.02, 0.8),
+                        "right": mountain_car(40, -0.6, -0.01, -0.5), "priority": 1}),
+            ],
+        )
+        .await;
+    let other = create_run(&app, "InvertedPendulum-v5").await;
+    app.add_queries(
+        other,
+        vec![json!({"client_id": "t1", "left": traces(80, 0.0), "right": traces(80, 1.0)})],
+    )
+    .await;
+
+    let driver = Driver::start().await;
+    let profile = tempfile::tempdir().expect("profile dir");
+    let session = driver.session(profile.path(), "400,1400").await;
+    session
+        .goto(&app.url(&format!("/label?token={token}")))
+        .await;
+    session
+        .wait_for("both canvases have drawn", CANVASES_DRAWN)
+        .await;
+    assert_eq!(session.run(STACKED).await, true, "the canvases stack");
+    let instruction = session
+        .run("return document.getElementById('instruction').textContent")
+        .await;
+    assert_eq!(
+        instruction,
+        "Prefer the clip where the car gets closer to the flag on the right hill."
+    );
+    session
+        .screenshot(&target_dir().join("label-page-phone-car.png"))
+        .await;
+
+    session.press("\u{E012}").await; // ArrowLeft
+    session
+        .wait_for(
+            "the next (traces) query is shown",
+            "return document.getElementById('instruction').textContent.includes('does the task')",
+        )
+        .await;
+    assert_eq!(
+        stored_choice(&app, car_ids[0]).await.as_deref(),
+        Some("left")
+    );
+    session
+        .wait_for("both canvases have drawn", CANVASES_DRAWN)
+        .await;
+    session
+        .screenshot(&target_dir().join("label-page-phone-traces.png"))
         .await;
     session.close().await;
 }
