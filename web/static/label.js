@@ -31,6 +31,7 @@
   const state = {
     query: null, // the NextQuery being shown
     busy: false, // an answer is being sent
+    answerError: false, // the error shown is about the last answer
     playing: true,
     speed: 1,
     elapsed: 0, // seconds of clip time played
@@ -55,11 +56,11 @@
     let detail = "";
     try {
       const body = await response.json();
-      if (body && body.error) detail = body.error.message + " (" + body.error.code + ")";
+      if (body && body.error) detail = body.error.message + " (" + body.error.code + ").";
     } catch (_) {
-      detail = response.statusText;
+      detail = response.statusText + ".";
     }
-    if (response.status === 401) detail += " — your sign-in is no longer valid; open your sign-in link again.";
+    if (response.status === 401) detail += " Your sign-in is no longer valid; open your sign-in link again.";
     return "The server answered " + response.status + ": " + detail;
   }
 
@@ -74,7 +75,10 @@
     state.pollTimer = setTimeout(fetchNext, POLL_MS);
   }
 
+  // Show the next query (or the empty state). An error about the last answer stays shown
+  // (state.answerError) until the next answer; other errors clear once the server answers.
   async function fetchNext() {
+    const keepError = state.answerError;
     clearTimeout(state.pollTimer);
     let response;
     try {
@@ -86,7 +90,7 @@
     }
     el.loading.hidden = true;
     if (response.status === 204) {
-      clearError();
+      if (!keepError) clearError();
       showEmpty();
       schedulePoll();
       return;
@@ -104,7 +108,7 @@
       schedulePoll();
       return;
     }
-    clearError();
+    if (!keepError) clearError();
     showQuery(query);
   }
 
@@ -202,6 +206,7 @@
     const q = state.query;
     if (!q || state.busy) return;
     state.busy = true;
+    state.answerError = false;
     setAnswerButtonsDisabled(true);
     try {
       const response = await api("/api/v1/queries/" + encodeURIComponent(q.query_id) + "/answer", {
@@ -209,6 +214,14 @@
         headers: { "Content-Type": "application/json" },
         body: JSON.stringify({ choice: choice }),
       });
+      if (response.status === 404 || response.status === 409) {
+        // This pair can no longer take this answer (completed by others, lease lost, ...):
+        // say why and move on to the next one.
+        showError((await describe(response)) + " Showing the next pair.");
+        state.answerError = true;
+        await fetchNext();
+        return;
+      }
       if (!response.ok) {
         showError(await describe(response));
         setAnswerButtonsDisabled(false);

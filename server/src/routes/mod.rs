@@ -5,7 +5,7 @@
 //! - [`queries`]: posting query pairs (admin); `next` and `answer` (labeller).
 //! - [`preferences`]: the answered pairs with μ, by cursor (admin).
 //! - [`stats`]: a run's progress and each labeller's work (admin).
-//! - [`pages`]: the HTML index at `/`.
+//! - [`pages`]: the HTML index at `/` and the labelling page at `/label` (sign-in by link).
 //! - `/healthz` and `/api/v1/openapi.json` are here.
 
 pub mod labellers;

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
-use crate::helpers::{ADMIN_TOKEN, TestApp, spawn_app};
+use crate::helpers::{ADMIN_TOKEN, TestApp, spawn_app, spawn_app_with};
 
 const WAIT: Duration = Duration::from_secs(20);
 
@@ -422,6 +422,57 @@ async fn at_phone_width_the_clips_stack_and_other_envs_are_drawn() {
         .await;
     session
         .screenshot(&target_dir().join("label-page-phone-traces.png"))
+        .await;
+    session.close().await;
+}
+
+#[tokio::test]
+async fn an_answer_the_server_refuses_is_shown_and_the_page_moves_on() {
+    let app = spawn_app_with(|settings| settings.lease = Duration::from_secs(1)).await;
+    let ada = app.create_labeller("ada").await;
+    let bob = app.create_labeller("bob").await;
+    let run_id = app.create_run("errors").await;
+    let ids = app
+        .add_queries(
+            run_id,
+            vec![
+                json!({"client_id": "e1", "left": pendulum(20, 0.0, 0.05, 1.0),
+                        "right": pendulum(20, 1.0, 0.05, -1.0)}),
+            ],
+        )
+        .await;
+
+    let driver = Driver::start().await;
+    let profile = tempfile::tempdir().expect("profile dir");
+    let session = driver.session(profile.path(), "1280,1000").await;
+    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .wait_for("both canvases have drawn", CANVASES_DRAWN)
+        .await;
+    // Ada's lease runs out; Bob takes the pair and completes it.
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    assert_eq!(app.next_id(&bob).await, Some(ids[0]));
+    assert_eq!(app.answer(&bob, ids[0], "left").await.status(), 201);
+
+    session.press("\u{E014}").await; // ArrowRight, too late
+    let error = session
+        .wait_for(
+            "the error is shown",
+            "const e = document.getElementById('error'); return !e.hidden && e.textContent",
+        )
+        .await;
+    let error = error.as_str().expect("text");
+    assert!(
+        error.contains("409") && error.contains("query_complete"),
+        "{error}"
+    );
+    session
+        .wait_for("the empty state is shown", EMPTY_STATE)
+        .await;
+    assert_eq!(app.count("labels").await, 1, "only Bob's answer is stored");
+    assert_eq!(stored_choice(&app, ids[0]).await.as_deref(), Some("left"));
+    session
+        .screenshot(&target_dir().join("label-page-error.png"))
         .await;
     session.close().await;
 }
