@@ -3,12 +3,14 @@
 //! - [`config`]: every hyperparameter, documented, with its default (also the CLI flags).
 //! - [`agent`]: the Gaussian policy and value networks, and their checkpoints.
 //! - [`normalize`]: running observation normalisation and reward scaling.
-//! - [`ppo`]: rollout, GAE, and the clipped-objective update ([`Ppo::iterate`]).
+//! - [`ppo`]: rollout, GAE, and the update loop ([`Ppo::iterate`]).
+//! - `loss`: the clipped objective on a minibatch, its hand-written gradient, the Adam step.
 //! - [`eval`]: deterministic evaluation on the true reward.
 
 pub mod agent;
 pub mod config;
 pub mod eval;
+mod loss;
 pub mod normalize;
 #[allow(clippy::module_inception)]
 pub mod ppo;
