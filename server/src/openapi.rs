@@ -1,7 +1,7 @@
 //! The OpenAPI document of `/api/v1`, generated from the handlers' `#[utoipa::path]`
 //! attributes and the `wire` types, served at `/api/v1/openapi.json`.
 
-use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+use utoipa::openapi::security::{ApiKey, ApiKeyValue, HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 
 use crate::routes;
@@ -35,7 +35,7 @@ use crate::routes;
 )]
 pub struct ApiDoc;
 
-/// Declares the two bearer-token schemes the paths refer to.
+/// Declares the two bearer-token schemes the paths refer to, and the labelling page's cookie.
 struct BearerTokens;
 
 impl Modify for BearerTokens {
@@ -47,5 +47,13 @@ impl Modify for BearerTokens {
                 SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()),
             );
         }
+        components.add_security_scheme(
+            "labeller_cookie",
+            SecurityScheme::ApiKey(ApiKey::Cookie(ApiKeyValue::with_description(
+                crate::auth::LABELLER_COOKIE,
+                "set by GET /label?token=…; the request must also send X-Requested-With: rlhf \
+                 from the same origin, else 403 cross_site_request",
+            ))),
+        );
     }
 }

@@ -131,7 +131,7 @@ struct NextQueryBody {
         (status = 204, description = "no query is waiting for this labeller"),
         (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
     ),
-    security(("labeller_token" = [])))]
+    security(("labeller_token" = []), ("labeller_cookie" = [])))]
 #[tracing::instrument(skip(state), fields(labeller_id = labeller.id))]
 async fn next(labeller: Labeller, State(state): State<AppState>) -> Result<Response, ApiError> {
     let now = UnixMillis::now();
@@ -173,7 +173,7 @@ async fn next(labeller: Labeller, State(state): State<AppState>) -> Result<Respo
                         leased to this labeller"),
         (status = 422, body = ErrorBody),
     ),
-    security(("labeller_token" = [])))]
+    security(("labeller_token" = []), ("labeller_cookie" = [])))]
 #[tracing::instrument(skip(state, body), fields(labeller_id = labeller.id, choice = body.choice.as_str()))]
 async fn answer(
     labeller: Labeller,

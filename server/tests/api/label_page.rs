@@ -160,6 +160,20 @@ async fn cross_site_requests_with_the_cookie_are_refused_and_write_nothing() {
     }
     assert_eq!(app.count("labels").await, 0);
 
+    // Leasing by cookie needs the same proof: a cross-site GET leases nothing.
+    let other = app.create_labeller("bob").await;
+    let other_cookie = sign_in(&app, &other).await;
+    let response = app
+        .client
+        .get(app.url("/api/v1/queries/next"))
+        .header(COOKIE, &other_cookie)
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(response.status(), StatusCode::FORBIDDEN);
+    assert_eq!(error_code(response).await, "cross_site_request");
+    assert_eq!(app.count("leases").await, 1, "only the bearer lease");
+
     // The same request by bearer is unaffected by where it comes from.
     let response = app
         .client
@@ -173,4 +187,21 @@ async fn cross_site_requests_with_the_cookie_are_refused_and_write_nothing() {
         .expect("sent");
     assert_eq!(response.status(), StatusCode::CREATED);
     assert_eq!(app.count("labels").await, 1);
+}
+
+#[tokio::test]
+async fn the_openapi_document_names_the_cookie() {
+    let app = spawn_app().await;
+    let doc: serde_json::Value = app
+        .get("/api/v1/openapi.json", None)
+        .await
+        .json()
+        .await
+        .expect("json");
+    let scheme = &doc["components"]["securitySchemes"]["labeller_cookie"];
+    assert_eq!(scheme["type"], "apiKey");
+    assert_eq!(scheme["in"], "cookie");
+    assert_eq!(scheme["name"], "rlhf_labeller");
+    let next = &doc["paths"]["/api/v1/queries/next"]["get"]["security"];
+    assert!(next.to_string().contains("labeller_cookie"), "{next}");
 }
