@@ -64,9 +64,14 @@ async fn label(
         if token.is_empty() || labeller_by_token(&state, token).await?.is_none() {
             return Ok(signed_out(true));
         }
+        // Behind a TLS-terminating proxy the cookie is also `Secure`.
+        let secure = headers
+            .get("x-forwarded-proto")
+            .is_some_and(|proto| proto.as_bytes().eq_ignore_ascii_case(b"https"));
         let set_cookie = format!(
             "{LABELLER_COOKIE}={token}; HttpOnly; SameSite=Strict; Path=/; \
-             Max-Age={COOKIE_MAX_AGE_SECS}"
+             Max-Age={COOKIE_MAX_AGE_SECS}{}",
+            if secure { "; Secure" } else { "" }
         );
         let set_cookie = HeaderValue::from_str(&set_cookie)
             .map_err(|_| ApiError::BadRequest("the token holds invalid characters".into()))?;

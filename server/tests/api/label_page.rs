@@ -37,6 +37,14 @@ async fn the_sign_in_link_sets_the_cookie_and_the_page_then_loads() {
     let token = app.create_labeller("ada").await;
     let cookie = sign_in(&app, &token).await;
     assert_eq!(cookie, format!("rlhf_labeller={token}"));
+    let behind_tls = no_redirects()
+        .get(app.url(&format!("/label?token={token}")))
+        .header("x-forwarded-proto", "https")
+        .send()
+        .await
+        .expect("sent");
+    let set_cookie = behind_tls.headers()[SET_COOKIE].to_str().expect("ascii");
+    assert!(set_cookie.ends_with("; Secure"), "{set_cookie}");
     let response = app
         .client
         .get(app.url("/label"))
