@@ -10,10 +10,12 @@
 //! - [`ppo`]: the PPO config, agent, rollout and update, evaluation and checkpoints.
 //! - [`rlhf`]: learning the reward from preferences: segments, the reward model, teachers,
 //!   query schedules, the asynchronous refit, and the loop around PPO.
-//! - [`cli`]: the `trainer` binary's subcommands (`train`, `eval`, `replay`, `bench`).
+//! - [`label_bot`]: the synthetic-labeller bot of the labelling server (the `label-bot` binary).
+//! - [`cli`]: the `trainer` binary's subcommands (`train`, `eval`, `replay`, `plot`, `bench`).
 
 pub mod cli;
 pub mod env;
+pub mod label_bot;
 pub mod nn;
 pub mod ppo;
 pub mod rlhf;
