@@ -9,8 +9,7 @@
 //! an answer the server refuses with 409 (the lease expired, the query completed meanwhile) is
 //! logged and the bot moves on; a 401/403 stops it with a message naming `--token`.
 
-use crate::rlhf::RlhfConfig;
-use crate::rlhf::teacher::{Teacher, TeacherKind};
+use crate::rlhf::teacher::Teacher;
 use anyhow::{Context, Result, bail};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -29,24 +28,8 @@ pub struct BotArgs {
     /// This bot's labeller token (`server labeller add NAME` prints one).
     #[arg(long, env = "RLHF_LABELLER_TOKEN")]
     pub token: String,
-    /// The teacher model: oracle, stochastic, myopic, skip, equal, mistake.
-    #[arg(long, value_enum, default_value_t = TeacherKind::Oracle)]
-    pub teacher: TeacherKind,
-    /// stochastic: rationality β.
-    #[arg(long, default_value_t = 1.0)]
-    pub teacher_beta: f64,
-    /// myopic: discount γ.
-    #[arg(long, default_value_t = 0.9)]
-    pub teacher_gamma: f64,
-    /// skip: both true returns below this → incomparable.
-    #[arg(long, default_value_t = -100.0, allow_negative_numbers = true)]
-    pub teacher_skip_threshold: f64,
-    /// equal: true returns closer than this → equal.
-    #[arg(long, default_value_t = 1.0)]
-    pub teacher_equal_threshold: f64,
-    /// mistake: probability ε of flipping the oracle's answer.
-    #[arg(long, default_value_t = 0.1)]
-    pub teacher_epsilon: f64,
+    #[command(flatten)]
+    pub teacher: Teacher,
     /// Seed of the teacher's randomness (stochastic, mistake).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -69,25 +52,10 @@ pub struct BotSummary {
     pub refused: usize,
 }
 
-impl BotArgs {
-    fn teacher(&self) -> Result<Teacher> {
-        let cfg = RlhfConfig {
-            teacher: self.teacher,
-            teacher_beta: self.teacher_beta,
-            teacher_gamma: self.teacher_gamma,
-            teacher_skip_threshold: self.teacher_skip_threshold,
-            teacher_equal_threshold: self.teacher_equal_threshold,
-            teacher_epsilon: self.teacher_epsilon,
-            ..RlhfConfig::default()
-        };
-        cfg.validate().map_err(anyhow::Error::msg)?;
-        Ok(Teacher::from_config(&cfg))
-    }
-}
-
 /// Runs the bot until `--max-answers` or `--exit-when-idle` says stop.
 pub fn run(args: &BotArgs) -> Result<BotSummary> {
-    let teacher = args.teacher()?;
+    args.teacher.validate().map_err(anyhow::Error::msg)?;
+    let teacher = &args.teacher;
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let client = Client::builder().timeout(Duration::from_secs(30)).build()?;
     let base = args.server.trim_end_matches('/');

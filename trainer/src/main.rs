@@ -1,15 +1,9 @@
 //! The `trainer` binary: see `trainer --help` and the README.
 
 use clap::Parser;
-use tracing_subscriber::EnvFilter;
 
 fn main() -> std::process::ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    trainer::cli::init_logging();
     let cli = trainer::cli::Cli::parse();
     match trainer::cli::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,

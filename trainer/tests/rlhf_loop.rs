@@ -5,7 +5,7 @@
 use std::time::{Duration, Instant};
 use trainer::ppo::PpoConfig;
 use trainer::rlhf::trainer::seeds;
-use trainer::rlhf::{Rlhf, RlhfConfig, Teacher, TeacherSource};
+use trainer::rlhf::{Rlhf, RlhfConfig, TeacherSource};
 
 fn small(sync: bool) -> (RlhfConfig, PpoConfig) {
     let cfg = RlhfConfig {
@@ -24,7 +24,7 @@ fn small(sync: bool) -> (RlhfConfig, PpoConfig) {
 }
 
 fn make(cfg: RlhfConfig, ppo: PpoConfig, seed: u64, total: usize) -> Rlhf {
-    let teacher = TeacherSource::new(Teacher::from_config(&cfg), seed ^ seeds::TEACHER);
+    let teacher = TeacherSource::new(cfg.teacher.clone(), seed ^ seeds::TEACHER);
     Rlhf::new(cfg, ppo, "Pendulum-v1", seed, total, Box::new(teacher)).unwrap()
 }
 

@@ -21,7 +21,7 @@ pub struct BenchArgs {
 }
 
 /// Median wall time of `f` in microseconds over `reps` calls (after a warm-up).
-fn median_us(reps: usize, mut f: impl FnMut()) -> f64 {
+pub fn median_us(reps: usize, mut f: impl FnMut()) -> f64 {
     for _ in 0..reps.div_ceil(10) {
         f();
     }

@@ -56,6 +56,17 @@ pub struct BenchRlhfArgs {
     pub run_steps: usize,
 }
 
+/// Logs to stderr, at `info` unless `RUST_LOG` says otherwise (stdout is for results).
+pub fn init_logging() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+}
+
 /// Runs the parsed command.
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {

@@ -19,7 +19,7 @@ use crate::ppo::{Agent, evaluate};
 use crate::rlhf::fit::{FitConfig, RewardLearner};
 use crate::rlhf::source::Answered;
 use crate::rlhf::trainer::seeds;
-use crate::rlhf::{QueryCounts, RewardModel, Rlhf, Teacher, TeacherSource};
+use crate::rlhf::{QueryCounts, RewardModel, Rlhf, TeacherSource};
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
@@ -120,7 +120,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         }
     }
 
-    let teacher = TeacherSource::new(Teacher::from_config(&args.rlhf), args.seed ^ seeds::TEACHER);
+    let teacher = TeacherSource::new(args.rlhf.teacher.clone(), args.seed ^ seeds::TEACHER);
     let mut rlhf = match &resume {
         None => Rlhf::new(
             args.rlhf.clone(),
@@ -134,7 +134,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     };
     let mut metrics = append("metrics.jsonl")?;
     let mut prefs = append("preferences.jsonl")?;
-    tracing::info!(env = %args.env, seed = args.seed, total_steps = args.total_steps, teacher = ?args.rlhf.teacher, out = %out.display(), "training from preferences");
+    tracing::info!(env = %args.env, seed = args.seed, total_steps = args.total_steps, teacher = ?args.rlhf.teacher.kind, out = %out.display(), "training from preferences");
 
     if args.ppo.ent_coef == 0.0 {
         // Seed §4.1: without an entropy bonus the policy rarely recovers from a bad phase of

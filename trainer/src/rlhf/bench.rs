@@ -6,7 +6,8 @@
 use super::fit::{FitConfig, RewardLearner};
 use super::reward_model::{Pair, RewardModel};
 use super::trainer::seeds;
-use super::{Rlhf, RlhfConfig, Teacher, TeacherSource};
+use super::{Rlhf, RlhfConfig, TeacherSource};
+use crate::cli::bench::median_us;
 use crate::ppo::PpoConfig;
 use anyhow::Result;
 use rand::{RngExt, SeedableRng};
@@ -45,7 +46,7 @@ pub fn whole_run(steps: usize, sync: bool, seed: u64) -> Result<RunSplit> {
         ent_coef: 0.05,
         ..Default::default()
     };
-    let teacher = TeacherSource::new(Teacher::from_config(&cfg), seed ^ seeds::TEACHER);
+    let teacher = TeacherSource::new(cfg.teacher.clone(), seed ^ seeds::TEACHER);
     let start = Instant::now();
     let mut r = Rlhf::new(cfg, ppo, "Pendulum-v1", seed, steps, Box::new(teacher))?;
     r.initial_queries()?;
@@ -68,19 +69,6 @@ pub fn whole_run(steps: usize, sync: bool, seed: u64) -> Result<RunSplit> {
     let tail = &sp[sp.len() - sp.len().div_ceil(10)..];
     s.late_spearman = tail.iter().filter(|x| x.is_finite()).sum::<f64>() / tail.len() as f64;
     Ok(s)
-}
-
-/// Median wall time of `f` in microseconds.
-fn median_us(reps: usize, mut f: impl FnMut()) -> f64 {
-    let mut t: Vec<f64> = (0..reps)
-        .map(|_| {
-            let s = Instant::now();
-            f();
-            s.elapsed().as_secs_f64() * 1e6
-        })
-        .collect();
-    t.sort_by(|a, b| a.total_cmp(b));
-    t[t.len() / 2]
 }
 
 /// Prints the RLHF figures; `run_steps` = 0 skips the whole run.

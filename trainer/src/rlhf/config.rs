@@ -5,7 +5,7 @@
 //! assumption, the decaying schedule) are each off by default and on by one flag.
 
 use super::schedule::ScheduleKind;
-use super::teacher::TeacherKind;
+use super::teacher::Teacher;
 use serde::{Deserialize, Serialize};
 
 #[derive(clap::Args, Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -32,26 +32,10 @@ pub struct RlhfConfig {
     #[arg(long, default_value_t = 400)]
     pub query_pool: usize,
 
-    // ---- The synthetic teacher (B-Pref, Lee et al. 2021).
-    /// Who answers the queries: oracle (higher true return wins, exact ties equal) or one of
-    /// B-Pref's imperfect teachers: stochastic, myopic, skip, equal, mistake.
-    #[arg(long, value_enum, default_value_t = TeacherKind::Oracle)]
-    pub teacher: TeacherKind,
-    /// stochastic: rationality β in P[σ¹≻σ²] = 1/(1+exp(−β(R¹−R²))).
-    #[arg(long, default_value_t = 1.0)]
-    pub teacher_beta: f64,
-    /// myopic: discount γ of a step's reward by its distance from the segment's end.
-    #[arg(long, default_value_t = 0.9)]
-    pub teacher_gamma: f64,
-    /// skip: both segments' true returns below this → incomparable (discarded).
-    #[arg(long, default_value_t = -100.0, allow_negative_numbers = true)]
-    pub teacher_skip_threshold: f64,
-    /// equal: true returns closer than this → equal (μ = 0.5, 0.5).
-    #[arg(long, default_value_t = 1.0)]
-    pub teacher_equal_threshold: f64,
-    /// mistake: probability ε of flipping the oracle's answer.
-    #[arg(long, default_value_t = 0.1)]
-    pub teacher_epsilon: f64,
+    // ---- The synthetic teacher (B-Pref, Lee et al. 2021): `--teacher` and `--teacher-*`.
+    #[command(flatten)]
+    #[serde(flatten)]
+    pub teacher: Teacher,
 
     // ---- The reward predictor r̂(o, a) (paper §2.2, seed §3.1).
     /// Hidden width of the reward MLP (two hidden layers, as the paper's).
@@ -110,12 +94,7 @@ impl Default for RlhfConfig {
             steps_per_query: 1000,
             initial_queries: 0,
             query_pool: 400,
-            teacher: TeacherKind::Oracle,
-            teacher_beta: 1.0,
-            teacher_gamma: 0.9,
-            teacher_skip_threshold: -100.0,
-            teacher_equal_threshold: 1.0,
-            teacher_epsilon: 0.1,
+            teacher: Teacher::default(),
             reward_hidden: 64,
             reward_lr: 1e-3,
             reward_batch_size: 64,
@@ -148,7 +127,7 @@ impl RlhfConfig {
 
     /// Checks the values make sense, naming the flag that doesn't.
     pub fn validate(&self) -> Result<(), String> {
-        let checks: [(bool, &str); 12] = [
+        let checks: [(bool, &str); 10] = [
             (self.segment_len >= 1, "--segment-len must be at least 1"),
             (
                 self.steps_per_query >= 1,
@@ -180,18 +159,10 @@ impl RlhfConfig {
                 self.reward_lr > 0.0 && self.reward_lr.is_finite(),
                 "--reward-lr must be positive",
             ),
-            (
-                (0.0..=1.0).contains(&self.teacher_epsilon),
-                "--teacher-epsilon must be in [0, 1]",
-            ),
-            (
-                self.teacher_beta > 0.0 && (0.0..=1.0).contains(&self.teacher_gamma),
-                "--teacher-beta must be positive and --teacher-gamma in [0, 1]",
-            ),
         ];
         match checks.iter().find(|(ok, _)| !ok) {
             Some((_, msg)) => Err(msg.to_string()),
-            None => Ok(()),
+            None => self.teacher.validate(),
         }
     }
 }

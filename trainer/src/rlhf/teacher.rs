@@ -32,20 +32,58 @@ pub enum TeacherKind {
     Mistake,
 }
 
-/// A teacher model with its parameters (only the kind's own parameter is used).
-#[derive(Clone, Debug, PartialEq)]
+/// A teacher model with its parameters (only the kind's own parameter is used). It is also the
+/// command line's teacher flags (`train --reward learned` and `label-bot` share them) and their
+/// keys in a run's `config.json`.
+#[derive(clap::Args, Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Teacher {
+    /// Who answers the queries: oracle (higher true return wins, exact ties equal) or one of
+    /// B-Pref's imperfect teachers: stochastic, myopic, skip, equal, mistake.
+    #[arg(id = "teacher", long = "teacher", value_enum, default_value_t = TeacherKind::Oracle)]
+    #[serde(rename = "teacher")]
     pub kind: TeacherKind,
-    /// `stochastic`: rationality β.
+    /// stochastic: rationality β in P[σ¹≻σ²] = 1/(1+exp(−β(R¹−R²))).
+    #[arg(id = "teacher_beta", long = "teacher-beta", default_value_t = 1.0)]
+    #[serde(rename = "teacher_beta")]
     pub beta: f64,
-    /// `myopic`: discount γ.
+    /// myopic: discount γ of a step's reward by its distance from the segment's end.
+    #[arg(id = "teacher_gamma", long = "teacher-gamma", default_value_t = 0.9)]
+    #[serde(rename = "teacher_gamma")]
     pub gamma: f64,
-    /// `skip`: both returns below this → incomparable.
+    /// skip: both segments' true returns below this → incomparable (discarded).
+    #[arg(id = "teacher_skip_threshold", long = "teacher-skip-threshold", default_value_t = -100.0, allow_negative_numbers = true)]
+    #[serde(rename = "teacher_skip_threshold")]
     pub skip_threshold: f64,
-    /// `equal`: returns closer than this → equal.
+    /// equal: true returns closer than this → equal (μ = 0.5, 0.5).
+    #[arg(
+        id = "teacher_equal_threshold",
+        long = "teacher-equal-threshold",
+        default_value_t = 1.0
+    )]
+    #[serde(rename = "teacher_equal_threshold")]
     pub equal_threshold: f64,
-    /// `mistake`: flip probability ε.
+    /// mistake: probability ε of flipping the oracle's answer.
+    #[arg(
+        id = "teacher_epsilon",
+        long = "teacher-epsilon",
+        default_value_t = 0.1
+    )]
+    #[serde(rename = "teacher_epsilon")]
     pub epsilon: f64,
+}
+
+/// The command line's defaults.
+impl Default for Teacher {
+    fn default() -> Self {
+        Self {
+            kind: TeacherKind::Oracle,
+            beta: 1.0,
+            gamma: 0.9,
+            skip_threshold: -100.0,
+            equal_threshold: 1.0,
+            epsilon: 0.1,
+        }
+    }
 }
 
 impl Teacher {
@@ -61,16 +99,15 @@ impl Teacher {
         }
     }
 
-    /// The teacher `--teacher` and its parameters describe.
-    pub fn from_config(cfg: &super::RlhfConfig) -> Self {
-        Self {
-            kind: cfg.teacher,
-            beta: cfg.teacher_beta,
-            gamma: cfg.teacher_gamma,
-            skip_threshold: cfg.teacher_skip_threshold,
-            equal_threshold: cfg.teacher_equal_threshold,
-            epsilon: cfg.teacher_epsilon,
+    /// Checks the parameters, naming the flag that is off.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(0.0..=1.0).contains(&self.epsilon) {
+            return Err("--teacher-epsilon must be in [0, 1]".into());
         }
+        if !(self.beta > 0.0 && (0.0..=1.0).contains(&self.gamma)) {
+            return Err("--teacher-beta must be positive and --teacher-gamma in [0, 1]".into());
+        }
+        Ok(())
     }
 
     /// The segment's score: its true return, discounted towards the start for `myopic`.
