@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Side-by-side benchmark against Stable-Baselines3 and imitation (issue 8); see
+# docs/BENCHMARKS.md. From a fresh clone:
+#
+#   bash bench/peers/run.sh                 # 2 seeds per task and side, ~30-45 min on 2 cores
+#   bash bench/peers/run.sh --repeats 1     # any other flag goes to bench.py (--help)
+#
+# 1. creates bench/peers/.venv (python3 -m venv) and pip-installs requirements.txt into it,
+#    once (again when requirements.txt changes);
+# 2. builds the trainer in release (honours CARGO_TARGET_DIR);
+# 3. runs bench.py under nice: ours and theirs interleaved, each run its own process;
+#    the table goes to stdout and to bench/peers/results/results.{json,md}.
+set -euo pipefail
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+repo="$(cd "$here/../.." && pwd)"
+venv="$here/.venv"
+
+if ! python3 -c 'import venv, ensurepip' 2>/dev/null; then
+  echo "python3's venv module is missing; on Debian: apt-get install -y python3-venv" >&2
+  exit 1
+fi
+stamp="$venv/.requirements.sha256"
+want="$(sha256sum "$here/requirements.txt" | cut -d' ' -f1)"
+if [[ ! -x "$venv/bin/python" || "$(cat "$stamp" 2>/dev/null)" != "$want" ]]; then
+  echo "== creating $venv and installing requirements.txt (torch is large: a few minutes)"
+  python3 -m venv "$venv"
+  "$venv/bin/python" -m pip install --quiet --upgrade pip
+  "$venv/bin/python" -m pip install --quiet -r "$here/requirements.txt"
+  echo "$want" > "$stamp"
+fi
+
+echo "== building the trainer (release)"
+(cd "$repo" && cargo build --release --quiet -p trainer)
+target="${CARGO_TARGET_DIR:-$repo/target}"
+[[ "$target" = /* ]] || target="$repo/$target"
+
+echo "== running the benchmark"
+exec nice -n 10 "$venv/bin/python" "$here/bench.py" \
+  --trainer "$target/release/trainer" --python "$venv/bin/python" "$@"
