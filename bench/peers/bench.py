@@ -28,6 +28,7 @@ import json
 import os
 import platform
 import shutil
+import signal
 import statistics
 import subprocess
 import sys
@@ -90,34 +91,51 @@ def theirs_command(python: str, task: str, seed: int, result: Path, b: dict, arg
     ] + common  # fmt: skip
 
 
+GNU_TIME = Path("/usr/bin/time")
+
+
 def run_process(cmd: list, log: Path, timeout: float, threads: int) -> dict:
-    """Runs cmd to completion (or kills it at the timeout); wall time and max RSS via wait4."""
+    """Runs cmd to completion (or kills its process group at the timeout).
+
+    Peak memory is the command's own max RSS. A child forked from this (Python) process would
+    inherit the driver's high-water mark across exec, so when GNU time is installed it is the
+    launcher (`/usr/bin/time -f %M`, a small C program) and reports the command's max RSS;
+    otherwise wait4's figure is used, which is at least the driver's own (~15 MiB).
+    """
     env = dict(os.environ)
     for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         env[k] = str(threads)
     env.setdefault("RUST_LOG", "info")
+    rss_file = log.with_suffix(".maxrss")
+    launcher = ["/usr/bin/time", "-f", "%M", "-o", str(rss_file)] if GNU_TIME.exists() else []
     with open(log, "w") as f:
         f.write(" ".join(cmd) + "\n")
         f.flush()
         t0 = time.perf_counter()
-        proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=env, cwd=REPO)
+        proc = subprocess.Popen(launcher + cmd, stdout=f, stderr=subprocess.STDOUT, env=env,
+                                cwd=REPO, start_new_session=True)  # fmt: skip
         timed_out = False
         while True:
             pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
             if pid:
                 break
             if time.perf_counter() - t0 > timeout:
-                proc.kill()
+                os.killpg(proc.pid, signal.SIGKILL)
                 timed_out = True
                 pid, status, usage = os.wait4(proc.pid, 0)
                 break
             time.sleep(0.05)
         wall = time.perf_counter() - t0
     proc.returncode = os.waitstatus_to_exitcode(status)
+    rss_kib, source = usage.ru_maxrss, "wait4"  # Linux reports KiB
+    try:
+        rss_kib, source = int(rss_file.read_text().split()[-1]), "gnu-time"
+    except (OSError, ValueError, IndexError):
+        pass
     return {
         "wall_seconds": wall,
-        "max_rss_mb": usage.ru_maxrss / 1024.0,  # Linux reports KiB
-        "cpu_seconds": usage.ru_utime + usage.ru_stime,
+        "max_rss_mb": rss_kib / 1024.0,
+        "max_rss_source": source,
         "exit_code": proc.returncode,
         "timed_out": timed_out,
     }
@@ -203,7 +221,7 @@ def aggregate(runs: list) -> list:
             ("train_seconds", "training time (s)"),
             ("env_steps", "env steps"),
             ("steps_per_second", "env steps / training second"),
-            ("mean_return", "eval mean return, 100 episodes"),
+            ("mean_return", "final eval mean return"),
             ("max_rss_mb", "peak memory, max RSS (MiB)"),
         ]:
             o = mean(r.get(key) for r in ok["ours"])
@@ -229,7 +247,9 @@ def fmt(x, key=""):
 
 def markdown(report: dict) -> str:
     lines = [
-        f"Run {report['started_utc']} → {report['finished_utc']}, commit {report['git']}, "
+        f"Run {report['started_utc']} → {report['finished_utc']}, trainer built from commit "
+        f"{report['trainer_commit']}, final eval over {report['settings']['eval_episodes']} "
+        f"episodes, "
         f"{report['machine']['nproc']} cores ({report['machine']['cpu_model']}), 1-min load "
         f"average during the run: mean {fmt(report['load']['mean'])}, "
         f"max {fmt(report['load']['max'])}.",
@@ -268,6 +288,7 @@ def main() -> int:
     p = argparse.ArgumentParser(description="Benchmark against Stable-Baselines3 and imitation.")
     p.add_argument("--trainer", default=None, help="trainer binary (default: release build)")
     p.add_argument("--python", default=str(HERE / ".venv" / "bin" / "python"))
+    p.add_argument("--trainer-commit", default=None, help="commit the trainer was built from")
     p.add_argument("--repeats", type=int, default=2, help="seeds per task and side")
     p.add_argument("--seed", type=int, default=1, help="first seed; run k uses seed + k")
     p.add_argument("--tasks", default="ppo,rlhf")
@@ -334,6 +355,7 @@ def main() -> int:
         "started_utc": f"{started:%Y-%m-%d %H:%M:%S} UTC",
         "finished_utc": f"{dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M:%S} UTC",
         "git": git_rev(),
+        "trainer_commit": args.trainer_commit or git_rev(),
         "machine": machine(),
         "load": {"mean": statistics.fmean(samples), "max": max(samples),
                  "samples_every_5s": samples},  # fmt: skip

@@ -7,7 +7,8 @@
 #
 # 1. creates bench/peers/.venv (python3 -m venv) and pip-installs requirements.txt into it,
 #    once (again when requirements.txt changes);
-# 2. builds the trainer in release (honours CARGO_TARGET_DIR);
+# 2. builds the trainer in release (honours CARGO_TARGET_DIR), unless TRAINER=path/to/trainer
+#    names a binary to use instead;
 # 3. runs bench.py under nice: ours and theirs interleaved, each run its own process;
 #    the table goes to stdout and to bench/peers/results/results.{json,md}.
 set -euo pipefail
@@ -29,11 +30,16 @@ if [[ ! -x "$venv/bin/python" || "$(cat "$stamp" 2>/dev/null)" != "$want" ]]; th
   echo "$want" > "$stamp"
 fi
 
-echo "== building the trainer (release)"
-(cd "$repo" && cargo build --release --quiet -p trainer)
-target="${CARGO_TARGET_DIR:-$repo/target}"
-[[ "$target" = /* ]] || target="$repo/$target"
+if [[ -n "${TRAINER:-}" ]]; then
+  trainer="$TRAINER"   # a trainer binary built elsewhere (e.g. from a clean checkout)
+else
+  echo "== building the trainer (release)"
+  (cd "$repo" && cargo build --release --quiet -p trainer)
+  target="${CARGO_TARGET_DIR:-$repo/target}"
+  [[ "$target" = /* ]] || target="$repo/$target"
+  trainer="$target/release/trainer"
+fi
 
 echo "== running the benchmark"
 exec nice -n 10 "$venv/bin/python" "$here/bench.py" \
-  --trainer "$target/release/trainer" --python "$venv/bin/python" "$@"
+  --trainer "$trainer" --python "$venv/bin/python" "$@"
