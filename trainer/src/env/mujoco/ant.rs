@@ -15,7 +15,10 @@
 //! - reset: `init_qpos + U(−0.1, 0.1)`, `init_qvel + 0.1 · N(0, 1)`.
 //!
 //! `render_state()`: `[torso x, torso y, then per body except the world: x, y, z, qw, qx,
-//! qy, qz]` (13 bodies, 7 numbers each: body positions and orientations).
+//! qy, qz (13 bodies, 7 numbers each: body positions and orientations), then
+//! clip(cfrc_ext, −1, 1) of all 14 bodies, world included (84)]`: the torso's x and z give the
+//! forward and healthy terms, the forces the contact cost (the observation has them in
+//! float32 only, and not the world's row that numpy's sum starts with).
 
 use super::model::{Sim, ctrl_cost_f32, np_sum_f64};
 use super::{MujocoEnv, clip, common_env_methods, spec_of};
@@ -102,6 +105,7 @@ impl Env for Ant {
             out.extend_from_slice(&xpos[b]);
             out.extend_from_slice(&xquat[b]);
         }
+        out.extend(self.contact_forces());
         Some(out)
     }
 

@@ -12,9 +12,10 @@
 //!   `terminated = not is_healthy` (`terminate_when_unhealthy=True`).
 //! - reset: `init_qpos + U(−0.005, 0.005)`, `init_qvel + U(−0.005, 0.005)`.
 //!
-//! `render_state()`: `[x, z, angle, then the geoms' segments in the x–z plane]` (floor
-//! skipped; torso, thigh, leg, foot: 5 numbers each, see [`Sim::segments`]). x at every
-//! frame of a clip gives the forward reward; z and angle the healthy term.
+//! `render_state()`: `[x, z, angle, max |(qpos ++ qvel)[2:]|, then the geoms' segments in the
+//! x–z plane]` (floor skipped; torso, thigh, leg, foot: 5 numbers each, see
+//! [`Sim::segments`]). x at every frame of a clip gives the forward reward; z, angle and the
+//! max the healthy term (the observation clips the velocities to ±10).
 
 use super::model::{Sim, ctrl_cost_f32};
 use super::{MujocoEnv, clip, common_env_methods, spec_of};
@@ -89,7 +90,15 @@ impl Env for Hopper {
 
     fn render_state(&self) -> Option<Vec<f64>> {
         let q = self.sim.data().qpos();
-        let mut out = vec![q[0], q[1], q[2]];
+        // max |·| of (qpos ++ qvel)[2:], NaN if any is NaN: the health check's state range.
+        let max_abs = self.sim.state_vector()[2..].iter().fold(0.0f64, |m, &s| {
+            if s.is_nan() || m.is_nan() {
+                f64::NAN
+            } else {
+                m.max(s.abs())
+            }
+        });
+        let mut out = vec![q[0], q[1], q[2], max_abs];
         out.extend(self.sim.segments(0, 2));
         Some(out)
     }

@@ -11,8 +11,9 @@
 //!   `(v1, v2) = qvel[1:3]`; the squares are libm `pow`, as numpy's scalar `**`.
 //! - reset: `init_qpos + U(−0.1, 0.1)`, `init_qvel + 0.1 · N(0, 1)`.
 //!
-//! `render_state()`: `[cart x, tip x, tip z (the source's y), then the geoms' segments in the x–z plane]`
-//! (tip x and y give the reward's distance term, see [`Sim::segments`]).
+//! `render_state()`: `[cart x, tip x, tip z (the source's y), v1, v2, then the geoms' segments
+//! in the x–z plane]` (see [`Sim::segments`]): the five leading numbers are the reward's inputs
+//! (the observation has the velocities clipped to ±10).
 
 use super::model::Sim;
 use super::{MujocoEnv, clip, common_env_methods, spec_of};
@@ -73,7 +74,7 @@ impl Env for InvertedDoublePendulum {
     fn render_state(&self) -> Option<Vec<f64>> {
         let d = self.sim.data();
         let tip = d.site_xpos()[0];
-        let mut out = vec![d.qpos()[0], tip[0], tip[2]];
+        let mut out = vec![d.qpos()[0], tip[0], tip[2], d.qvel()[1], d.qvel()[2]];
         out.extend(self.sim.segments(0, 2));
         Some(out)
     }

@@ -323,10 +323,19 @@ mod tests {
         let r = ip.render_state().unwrap();
         assert_eq!(r.len(), 2 + 3 * 5);
         assert_eq!(&r[..2], &ip.state()[..2]);
-        // Ant: torso x, y, then 13 bodies × (position, quaternion).
+        // Ant: torso x, y, then 13 bodies × (position, quaternion), then 14 × 6 forces.
         let mut ant = ant::Ant::new();
         ant.reset(Some(0));
-        assert_eq!(ant.render_state().unwrap().len(), 2 + 13 * 7);
+        assert_eq!(ant.render_state().unwrap().len(), 2 + 13 * 7 + 14 * 6);
+        // The reward reads the head of each task's row (rlhf::true_reward).
+        for t in crate::rlhf::true_reward::MujocoTask::ALL {
+            let mut env = make_mujoco(t.id()).unwrap();
+            env.reset(Some(0));
+            assert!(
+                env.render_state().unwrap().len() >= t.render_head(),
+                "{t:?}"
+            );
+        }
     }
 
     #[test]

@@ -11,8 +11,9 @@
 //! - reset: `qpos = U(−0.1, 0.1) + init_qpos`, then the goal `U(−0.2, 0.2)²` redrawn until its
 //!   norm is < 0.2 goes in `qpos[-2:]`; `qvel = init_qvel + U(−0.005, 0.005)`, `qvel[-2:] = 0`.
 //!
-//! `render_state()`: `[fingertip x, fingertip y, target x, target y, then the geoms' segments
-//! in the x–y plane]` (the arm moves in the horizontal plane; see [`Sim::segments`]).
+//! `render_state()`: `[fingertip x, y, z, target x, y, z, then the geoms' segments in the x–y
+//! plane]` (the arm moves in the horizontal plane; see [`Sim::segments`]); the two body
+//! positions give the distance term (the norm is over all three coordinates).
 
 use super::model::{Sim, np_sum_f32};
 use super::{MujocoEnv, common_env_methods, spec_of};
@@ -84,7 +85,7 @@ impl Env for Reacher {
     fn render_state(&self) -> Option<Vec<f64>> {
         let x = self.sim.data().xpos();
         let (f, t) = (x[self.fingertip], x[self.target]);
-        let mut out = vec![f[0], f[1], t[0], t[1]];
+        let mut out = vec![f[0], f[1], f[2], t[0], t[1], t[2]];
         out.extend(self.sim.segments(0, 1));
         Some(out)
     }
