@@ -9,6 +9,14 @@
   const INSTRUCTIONS = {
     "Pendulum-v1": "Prefer the clip where the pendulum is held upright with less effort.",
     "MountainCarContinuous-v0": "Prefer the clip where the car gets closer to the flag on the right hill.",
+    "InvertedPendulum-v5": "Prefer the clip where the pole stays upright longer.",
+    "InvertedDoublePendulum-v5": "Prefer the clip where the two-link pole stays upright and tall.",
+    "Reacher-v5": "Prefer the clip where the arm's tip gets closer to the red dot.",
+    "Swimmer-v5": "Prefer the clip where the swimmer moves further to the right.",
+    "HalfCheetah-v5": "Prefer the clip where the cheetah runs further to the right.",
+    "Hopper-v5": "Prefer the clip where the hopper moves further to the right without falling.",
+    "Walker2d-v5": "Prefer the clip where the walker moves further to the right without falling.",
+    "Ant-v5": "Prefer the clip where the ant moves further to the right without flipping over.",
   };
   const GENERIC_INSTRUCTION = "Prefer the clip where the agent does the task better.";
   const KEYS = { ArrowLeft: "left", ArrowRight: "right", ArrowUp: "equal", ArrowDown: "incomparable" };
