@@ -261,7 +261,7 @@ def markdown(report: dict) -> str:
         if r["metric"] == "mean_return" and r["ours"] is not None and r["theirs"] is not None:
             ratio = f"Δ {r['theirs'] - r['ours']:+.1f}"
         else:
-            ratio = "—" if r["ratio"] is None else f"{r['ratio']:.2f}×"
+            ratio = "—" if r["ratio"] is None else f"{r['ratio']:.3g}×"
         lines.append(f"| {r['task']} | {r['label']} | {fmt(r['ours'], r['metric'])} | "
                      f"{fmt(r['theirs'], r['metric'])} | {ratio} |")  # fmt: skip
     lines += [
@@ -301,7 +301,11 @@ def main() -> int:
     p.add_argument("--timeout", type=float, default=1800, help="seconds per run")
     p.add_argument("--tiny", action="store_true", help="tiny budgets (smoke test)")
     p.add_argument("--out", default=str(HERE / "results"))
+    p.add_argument("--render", metavar="RESULTS_JSON", help="only re-print a run's Markdown")
     args = p.parse_args()
+    if args.render:
+        print(markdown(json.loads(Path(args.render).read_text())), end="")
+        return 0
 
     trainer = args.trainer
     if trainer is None:
