@@ -17,7 +17,7 @@
 //! commit returns — but the last transactions may roll back on power loss or an OS crash,
 //! since the WAL is fsynced only at checkpoints. `--synchronous full` fsyncs every commit.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::time::Duration;
 
@@ -47,10 +47,13 @@ pub struct DatabaseSettings {
 /// The two pools over one database file.
 #[derive(Debug, Clone)]
 pub struct Db {
-    /// Exactly one connection: every write goes here.
+    /// Exactly one connection: every write but the hot path's goes here.
     pub writer: SqlitePool,
     /// Several connections for reads.
     pub reader: SqlitePool,
+    /// The database file.
+    pub file: PathBuf,
+    pub synchronous: Synchronous,
 }
 
 impl Db {
@@ -98,7 +101,37 @@ impl Db {
             .connect_with(options)
             .await
             .with_context(|| format!("opening {} for reading", file.display()))?;
-        Ok(Db { writer, reader })
+        Ok(Db {
+            writer,
+            reader,
+            file,
+            synchronous: settings.synchronous,
+        })
+    }
+
+    /// A connection of its own for [`crate::writer`] (leases and answers), configured as the
+    /// pools' are: WAL, the chosen `synchronous`, foreign keys, a busy timeout, and no
+    /// automatic checkpoints. Its writes and the write pool's take turns through SQLite's
+    /// lock (`BEGIN IMMEDIATE` with the busy timeout).
+    pub fn open_batch_writer(&self) -> anyhow::Result<rusqlite::Connection> {
+        let open = || -> rusqlite::Result<rusqlite::Connection> {
+            let conn = rusqlite::Connection::open(&self.file)?;
+            conn.busy_timeout(Duration::from_secs(5))?;
+            // Constant pragmas (a pragma's value cannot be a bound parameter).
+            conn.execute_batch(match self.synchronous {
+                Synchronous::Normal => {
+                    "PRAGMA journal_mode = WAL; PRAGMA synchronous = NORMAL;
+                     PRAGMA foreign_keys = ON; PRAGMA wal_autocheckpoint = 0;"
+                }
+                Synchronous::Full => {
+                    "PRAGMA journal_mode = WAL; PRAGMA synchronous = FULL;
+                     PRAGMA foreign_keys = ON; PRAGMA wal_autocheckpoint = 0;"
+                }
+            })?;
+            conn.set_prepared_statement_cache_capacity(32);
+            Ok(conn)
+        };
+        open().with_context(|| format!("opening {} for the writer", self.file.display()))
     }
 
     /// Checkpoint the WAL every `every` until the returned task is aborted (see the module doc).

@@ -1,6 +1,6 @@
 //! Handing queries to labellers and recording their answers: the store's two hot paths.
 //!
-//! Rules (each a test in `tests/api/queries.rs`):
+//! Rules (each a test in `tests/api/queries.rs` or `tests/api/leases.rs`, and below):
 //! - A query needing k labels is leased to at most k − (answers so far) labellers at once, and
 //!   never to a labeller who answered it: k labels come from k different labellers.
 //! - Highest priority first, then oldest.
@@ -10,18 +10,26 @@
 //! - Answering is idempotent: the same answer again is `AlreadyStored`; a different one is a
 //!   conflict. An answer to a complete query is refused.
 //!
-//! Each operation is one SQL statement, run by [`crate::writer`] inside a `BEGIN IMMEDIATE`
-//! transaction with the other operations of its batch: operations are applied one after the
-//! other, each seeing the ones before, so no two labellers can take the same free slot, and a
-//! handler replies only after the batch has committed. The bookkeeping after a lease or a label (counts, completion number,
-//! releasing leases, `available_at`) is done by the triggers of
-//! `migrations/20261213000002_lease_and_label_triggers.sql` inside the same statement. One
-//! statement instead of a five-statement transaction matters: every statement is a round trip
-//! to the connection's thread, and the writer is the one thing all labellers share.
+//! Who may take what is decided in memory by the [`Book`]: the open queries in lease order,
+//! their labels and leases, loaded from the store at start-up. The store stays the record:
+//! every lease and every label is written (one point statement each, by primary key) before
+//! the book changes, and [`crate::writer`] commits a batch before anyone hears of it. A lease
+//! decided by a query planner walking an index (what this module did before) cost a full
+//! statement preparation on every call, since SQLite re-plans a statement whose plan looked
+//! at a bound value; the book's lease is a lookup in an ordered set.
+//!
+//! The book is the only writer of `leases` and `labels`, and it learns of new queries by
+//! reading the rows past the last id it knows at the start of every batch ([`Book::refresh`]),
+//! so posting queries needs no hand-off. Anything that ever changes a query's labels or leases
+//! another way (say, cancelling a query) must go through the writer, or the book goes stale.
+//! The bookkeeping after a label (counts, completion number, releasing leases) is done by the
+//! triggers of `migrations/20261213000002_lease_and_label_triggers.sql` in the same statement.
 
+use std::cmp::{Ordering, Reverse};
+use std::collections::{BTreeSet, BinaryHeap, HashMap};
 use std::time::Duration;
 
-use sqlx::SqliteConnection;
+use rusqlite::{Connection, OptionalExtension, params};
 use wire::Choice;
 
 use crate::clock::UnixMillis;
@@ -31,58 +39,6 @@ use crate::clock::UnixMillis;
 pub struct Lease {
     pub query_id: i64,
     pub expires_at: UnixMillis,
-}
-
-/// Lease the next query to `labeller`, or `None` when nothing is waiting for it.
-pub async fn lease_next(
-    conn: &mut SqliteConnection,
-    labeller: i64,
-    now: UnixMillis,
-    lease: Duration,
-) -> Result<Option<Lease>, sqlx::Error> {
-    let expires_at = now.plus(lease);
-    // The query is, in this order of preference:
-    // 1. one this labeller holds a live lease on and has not answered: handed back, renewed
-    //    (if several, the one expiring first: the order the index gives, so no sort);
-    // 2. the first open query, by priority then age, with a free slot (k minus answers minus
-    //    live leases) that this labeller has not answered. The scan walks the partial index
-    //    `queries_open` (named, because the planner would otherwise pick the index on
-    //    `completed_seq` and sort every open query); `available_at`, kept in that index, skips
-    //    queries whose slots are all leased without reading their rows.
-    // An expired lease of this labeller on the chosen query is replaced (the ON CONFLICT).
-    let leased: Option<i64> = sqlx::query_scalar(
-        "INSERT INTO leases (query_id, labeller_id, leased_at, expires_at)
-         SELECT chosen, ?1, ?2, ?3 FROM (SELECT COALESCE(
-           (SELECT s.query_id
-            FROM leases s INDEXED BY leases_by_labeller
-            CROSS JOIN queries q ON q.id = s.query_id
-            WHERE s.labeller_id = ?1 AND s.expires_at > ?2 AND q.completed_seq IS NULL
-            ORDER BY s.expires_at LIMIT 1),
-           (SELECT q.id FROM queries q INDEXED BY queries_open
-            WHERE q.completed_seq IS NULL AND q.available_at <= ?2
-              AND q.labels_required - (q.n_left + q.n_right + q.n_equal + q.n_incomparable)
-                  - (SELECT COUNT(*) FROM leases s
-                     WHERE s.query_id = q.id AND s.expires_at > ?2) > 0
-              AND NOT EXISTS (SELECT 1 FROM labels l
-                              WHERE l.query_id = q.id AND l.labeller_id = ?1)
-            ORDER BY q.priority DESC, q.id LIMIT 1)
-         ) AS chosen)
-         WHERE chosen IS NOT NULL
-         ON CONFLICT (query_id, labeller_id) DO UPDATE SET
-           leased_at = CASE WHEN leases.expires_at > excluded.leased_at
-                            THEN leases.leased_at ELSE excluded.leased_at END,
-           expires_at = excluded.expires_at
-         RETURNING query_id",
-    )
-    .bind(labeller)
-    .bind(now.0)
-    .bind(expires_at.0)
-    .fetch_optional(&mut *conn)
-    .await?;
-    Ok(leased.map(|query_id| Lease {
-        query_id,
-        expires_at,
-    }))
 }
 
 /// What became of an answer.
@@ -102,83 +58,535 @@ pub enum AnswerOutcome {
     UnknownQuery,
 }
 
-/// Record `choice` by `labeller` for `query_id` (the caller commits).
-pub async fn answer(
-    conn: &mut SqliteConnection,
-    labeller: i64,
-    query_id: i64,
-    choice: Choice,
-    now: UnixMillis,
-) -> Result<AnswerOutcome, sqlx::Error> {
-    // The label is stored only if this labeller holds (or held) a lease on the query, the
-    // query still needs labels, and the labeller has not answered it; the trigger
-    // `label_counted` then counts it and, for the last label, completes the query.
-    let stored: Option<bool> = sqlx::query_scalar(
-        "INSERT INTO labels (query_id, labeller_id, choice, leased_at, answered_at, completes)
-         SELECT q.id, ?2, ?3, s.leased_at, ?4,
-                q.n_left + q.n_right + q.n_equal + q.n_incomparable + 1 >= q.labels_required
-         FROM queries q JOIN leases s ON s.query_id = q.id AND s.labeller_id = ?2
-         WHERE q.id = ?1 AND q.completed_seq IS NULL
-         ON CONFLICT (query_id, labeller_id) DO NOTHING
-         RETURNING completes",
-    )
-    .bind(query_id)
-    .bind(labeller)
-    .bind(choice.as_str())
-    .bind(now.0)
-    .fetch_optional(&mut *conn)
-    .await?;
-    if let Some(complete) = stored {
-        return Ok(AnswerOutcome::Stored { complete });
+/// A query's place in the lease order: highest priority first, then oldest (lowest id).
+#[derive(Debug, Clone, Copy)]
+struct Rank {
+    priority: f64,
+    id: i64,
+}
+
+impl Ord for Rank {
+    fn cmp(&self, other: &Self) -> Ordering {
+        other
+            .priority
+            .total_cmp(&self.priority)
+            .then(self.id.cmp(&other.id))
     }
-    refusal(conn, labeller, query_id, choice).await
+}
+
+impl PartialOrd for Rank {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl PartialEq for Rank {
+    fn eq(&self, other: &Self) -> bool {
+        self.cmp(other) == Ordering::Equal
+    }
+}
+
+impl Eq for Rank {}
+
+/// A row of `leases`: live while `expires_at` is in the future, kept after that until the
+/// labeller answers or the query completes.
+#[derive(Debug, Clone, Copy)]
+struct HeldLease {
+    labeller: i64,
+    leased_at: i64,
+    expires_at: i64,
+}
+
+/// An open (not yet complete) query as the book sees it.
+#[derive(Debug)]
+struct OpenQuery {
+    rank: Rank,
+    labels_required: i64,
+    /// Labellers who answered it, in order; its label count is their number.
+    answered_by: Vec<i64>,
+    leases: Vec<HeldLease>,
+    /// `None` while it has a free slot (it is in [`Book::free`]); else the time its first
+    /// live lease expires (it has an entry in [`Book::parked`] for that time).
+    parked_until: Option<i64>,
+}
+
+impl OpenQuery {
+    fn lease_of(&self, labeller: i64) -> Option<&HeldLease> {
+        self.leases.iter().find(|l| l.labeller == labeller)
+    }
+
+    /// Slots nobody holds at `now`: k minus labels minus live leases.
+    fn free_slots(&self, now: i64) -> i64 {
+        let live = self.leases.iter().filter(|l| l.expires_at > now).count();
+        self.labels_required - self.answered_by.len() as i64 - live as i64
+    }
+}
+
+/// The open queries, their labels and leases, in lease order (see the module doc).
+#[derive(Debug, Default)]
+pub struct Book {
+    open: HashMap<i64, OpenQuery>,
+    /// Open queries with a free slot, in lease order.
+    free: BTreeSet<Rank>,
+    /// Open queries without one, by the time their first live lease expires (entries whose
+    /// time no longer matches the query's `parked_until` are stale and skipped).
+    parked: BinaryHeap<Reverse<(i64, i64)>>,
+    /// The queries each labeller holds a lease row on.
+    held: HashMap<i64, Vec<i64>>,
+    /// The highest query id read from the store.
+    last_id: i64,
+}
+
+impl Book {
+    /// Read the open queries with their labels and leases from the store.
+    pub fn load(conn: &Connection, now: UnixMillis) -> rusqlite::Result<Book> {
+        let mut book = Book::default();
+        let mut open = conn.prepare(
+            "SELECT id, priority, labels_required FROM queries WHERE completed_seq IS NULL",
+        )?;
+        let mut rows = open.query([])?;
+        while let Some(row) = rows.next()? {
+            book.insert(row.get(0)?, row.get(1)?, row.get(2)?);
+        }
+        book.last_id = conn.query_row("SELECT COALESCE(MAX(id), 0) FROM queries", [], |row| {
+            row.get(0)
+        })?;
+        let mut labels = conn.prepare(
+            "SELECT l.query_id, l.labeller_id FROM labels l
+             JOIN queries q ON q.id = l.query_id WHERE q.completed_seq IS NULL",
+        )?;
+        let mut rows = labels.query([])?;
+        while let Some(row) = rows.next()? {
+            if let Some(query) = book.open.get_mut(&row.get(0)?) {
+                query.answered_by.push(row.get(1)?);
+            }
+        }
+        let mut leases = conn.prepare(
+            "SELECT s.query_id, s.labeller_id, s.leased_at, s.expires_at FROM leases s
+             JOIN queries q ON q.id = s.query_id WHERE q.completed_seq IS NULL",
+        )?;
+        let mut rows = leases.query([])?;
+        while let Some(row) = rows.next()? {
+            let query_id: i64 = row.get(0)?;
+            let lease = HeldLease {
+                labeller: row.get(1)?,
+                leased_at: row.get(2)?,
+                expires_at: row.get(3)?,
+            };
+            if let Some(query) = book.open.get_mut(&query_id) {
+                query.leases.push(lease);
+                book.held.entry(lease.labeller).or_default().push(query_id);
+            }
+        }
+        let ids: Vec<i64> = book.open.keys().copied().collect();
+        for id in ids {
+            book.place(id, now.0);
+        }
+        Ok(book)
+    }
+
+    /// Take in the queries posted since the last look. Ids only grow (rows are never deleted)
+    /// and a new query has no labels or leases yet: only the writer adds those.
+    pub fn refresh(&mut self, conn: &Connection, now: UnixMillis) -> rusqlite::Result<()> {
+        let mut new = conn.prepare_cached(
+            "SELECT id, priority, labels_required FROM queries WHERE id > ?1 ORDER BY id",
+        )?;
+        let mut rows = new.query([self.last_id])?;
+        while let Some(row) = rows.next()? {
+            let id = row.get(0)?;
+            self.insert(id, row.get(1)?, row.get(2)?);
+            self.last_id = id;
+        }
+        drop(rows);
+        self.unpark(now.0);
+        Ok(())
+    }
+
+    fn insert(&mut self, id: i64, priority: f64, labels_required: i64) {
+        let rank = Rank {
+            // −0.0 and 0.0 are one priority to SQLite; `total_cmp` would split them.
+            priority: priority + 0.0,
+            id,
+        };
+        self.open.insert(
+            id,
+            OpenQuery {
+                rank,
+                labels_required,
+                answered_by: Vec::new(),
+                leases: Vec::new(),
+                parked_until: None,
+            },
+        );
+        self.free.insert(rank);
+    }
+
+    /// Lease the next query to `labeller`, or `None` when nothing is waiting for it. The
+    /// lease row is written to `conn` first; the book changes only if that succeeded.
+    pub fn lease_next(
+        &mut self,
+        conn: &Connection,
+        labeller: i64,
+        now: UnixMillis,
+        lease: Duration,
+    ) -> rusqlite::Result<Option<Lease>> {
+        self.unpark(now.0);
+        let Some(query_id) = self
+            .held_live(labeller, now.0)
+            .or_else(|| self.first_free(labeller, now.0))
+        else {
+            return Ok(None);
+        };
+        let expires_at = now.plus(lease);
+        let query = &self.open[&query_id];
+        // Renewing a live lease keeps when it started (the label records how long it took).
+        let leased_at = match query.lease_of(labeller) {
+            Some(held) if held.expires_at > now.0 => held.leased_at,
+            _ => now.0,
+        };
+        conn.prepare_cached(
+            "INSERT INTO leases (query_id, labeller_id, leased_at, expires_at)
+             VALUES (?1, ?2, ?3, ?4)
+             ON CONFLICT (query_id, labeller_id) DO UPDATE SET
+               leased_at = excluded.leased_at, expires_at = excluded.expires_at",
+        )?
+        .execute(params![query_id, labeller, leased_at, expires_at.0])?;
+
+        let held = HeldLease {
+            labeller,
+            leased_at,
+            expires_at: expires_at.0,
+        };
+        let query = self.open.get_mut(&query_id).expect("chosen from the book");
+        match query.leases.iter_mut().find(|l| l.labeller == labeller) {
+            Some(existing) => *existing = held,
+            None => {
+                query.leases.push(held);
+                self.held.entry(labeller).or_default().push(query_id);
+            }
+        }
+        self.place(query_id, now.0);
+        Ok(Some(Lease {
+            query_id,
+            expires_at,
+        }))
+    }
+
+    /// Record `choice` by `labeller` for `query_id` (the caller commits).
+    pub fn answer(
+        &mut self,
+        conn: &Connection,
+        labeller: i64,
+        query_id: i64,
+        choice: Choice,
+        now: UnixMillis,
+    ) -> rusqlite::Result<AnswerOutcome> {
+        let Some(query) = self.open.get(&query_id) else {
+            return refusal(conn, labeller, query_id, choice);
+        };
+        if query.answered_by.contains(&labeller) {
+            return refusal(conn, labeller, query_id, choice);
+        }
+        let Some(lease) = query.lease_of(labeller).copied() else {
+            return Ok(AnswerOutcome::NotLeased);
+        };
+        let completes = query.answered_by.len() as i64 + 1 >= query.labels_required;
+        // The trigger `label_counted` counts it, numbers the completion of the last label
+        // and deletes the lease rows it releases.
+        conn.prepare_cached(
+            "INSERT INTO labels (query_id, labeller_id, choice, leased_at, answered_at, completes)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+        )?
+        .execute(params![
+            query_id,
+            labeller,
+            choice.as_str(),
+            lease.leased_at,
+            now.0,
+            completes
+        ])?;
+
+        if completes {
+            self.close(query_id);
+        } else {
+            let query = self.open.get_mut(&query_id).expect("looked up above");
+            query.answered_by.push(labeller);
+            query.leases.retain(|l| l.labeller != labeller);
+            self.release(labeller, query_id);
+            self.place(query_id, now.0);
+        }
+        Ok(AnswerOutcome::Stored {
+            complete: completes,
+        })
+    }
+
+    /// The open query `labeller` holds a live lease on, the one expiring first.
+    fn held_live(&self, labeller: i64, now: i64) -> Option<i64> {
+        self.held
+            .get(&labeller)?
+            .iter()
+            .filter_map(|id| {
+                let lease = self.open.get(id)?.lease_of(labeller)?;
+                (lease.expires_at > now).then_some((lease.expires_at, *id))
+            })
+            .min()
+            .map(|(_, id)| id)
+    }
+
+    /// The first query in lease order with a free slot that `labeller` has not answered.
+    fn first_free(&self, labeller: i64, now: i64) -> Option<i64> {
+        self.free
+            .iter()
+            .map(|rank| &self.open[&rank.id])
+            .find(|q| q.free_slots(now) > 0 && !q.answered_by.contains(&labeller))
+            .map(|q| q.rank.id)
+    }
+
+    /// Put `query_id` in `free` if it has a free slot at `now`, else park it until its first
+    /// live lease expires.
+    fn place(&mut self, query_id: i64, now: i64) {
+        let Some(query) = self.open.get_mut(&query_id) else {
+            return;
+        };
+        if query.free_slots(now) > 0 {
+            query.parked_until = None;
+            self.free.insert(query.rank);
+            return;
+        }
+        self.free.remove(&query.rank);
+        let until = query
+            .leases
+            .iter()
+            .map(|l| l.expires_at)
+            .filter(|&t| t > now)
+            .min()
+            // No live lease and no free slot: k labels, which `close` would have removed.
+            .unwrap_or(now);
+        if query.parked_until != Some(until) {
+            query.parked_until = Some(until);
+            self.parked.push(Reverse((until, query_id)));
+        }
+    }
+
+    /// Move the queries whose first lease has expired by `now` back to `free`.
+    fn unpark(&mut self, now: i64) {
+        while let Some(&Reverse((until, query_id))) = self.parked.peek() {
+            if until > now {
+                break;
+            }
+            self.parked.pop();
+            if self
+                .open
+                .get(&query_id)
+                .is_some_and(|q| q.parked_until == Some(until))
+            {
+                self.place(query_id, now);
+            }
+        }
+    }
+
+    /// The query has all its labels: it leaves the book with its leases.
+    fn close(&mut self, query_id: i64) {
+        let Some(query) = self.open.remove(&query_id) else {
+            return;
+        };
+        self.free.remove(&query.rank);
+        for lease in &query.leases {
+            self.release(lease.labeller, query_id);
+        }
+    }
+
+    fn release(&mut self, labeller: i64, query_id: i64) {
+        if let Some(held) = self.held.get_mut(&labeller) {
+            held.retain(|&id| id != query_id);
+            if held.is_empty() {
+                self.held.remove(&labeller);
+            }
+        }
+    }
 }
 
 /// Why an answer was not stored (the rare path: retries, conflicts, unknown ids).
-async fn refusal(
-    conn: &mut SqliteConnection,
+fn refusal(
+    conn: &Connection,
     labeller: i64,
     query_id: i64,
     choice: Choice,
-) -> Result<AnswerOutcome, sqlx::Error> {
-    let row: Option<AnswerContext> = sqlx::query_as(
-        "SELECT q.completed_seq IS NOT NULL AS complete,
-                (SELECT choice FROM labels WHERE query_id = q.id AND labeller_id = ?2) AS stored,
-                EXISTS (SELECT 1 FROM leases WHERE query_id = q.id AND labeller_id = ?2)
-                  AS leased
-         FROM queries q WHERE q.id = ?1",
-    )
-    .bind(query_id)
-    .bind(labeller)
-    .fetch_optional(&mut *conn)
-    .await?;
+) -> rusqlite::Result<AnswerOutcome> {
+    let row: Option<(bool, Option<String>, bool)> = conn
+        .prepare_cached(
+            "SELECT q.completed_seq IS NOT NULL,
+                    (SELECT choice FROM labels WHERE query_id = q.id AND labeller_id = ?2),
+                    EXISTS (SELECT 1 FROM leases WHERE query_id = q.id AND labeller_id = ?2)
+             FROM queries q WHERE q.id = ?1",
+        )?
+        .query_row(params![query_id, labeller], |row| {
+            Ok((row.get(0)?, row.get(1)?, row.get(2)?))
+        })
+        .optional()?;
     Ok(match row {
         None => AnswerOutcome::UnknownQuery,
-        Some(AnswerContext {
-            complete,
-            stored: Some(stored),
-            ..
-        }) => match Choice::parse(&stored) {
+        Some((complete, Some(stored), _)) => match Choice::parse(&stored) {
             Some(stored) if stored == choice => AnswerOutcome::AlreadyStored { complete },
             Some(stored) => AnswerOutcome::DifferentAnswer { stored },
             None => {
-                return Err(sqlx::Error::Decode(
+                return Err(rusqlite::Error::FromSqlConversionFailure(
+                    1,
+                    rusqlite::types::Type::Text,
                     format!("unknown choice {stored:?} in labels").into(),
                 ));
             }
         },
-        Some(AnswerContext { complete: true, .. }) => AnswerOutcome::AlreadyComplete,
-        Some(AnswerContext { leased: false, .. }) => AnswerOutcome::NotLeased,
-        // Leased after the insert looked (a concurrent `next` of the same labeller): when the
-        // answer arrived, the query was not leased to it.
-        Some(AnswerContext { leased: true, .. }) => AnswerOutcome::NotLeased,
+        Some((true, None, _)) => AnswerOutcome::AlreadyComplete,
+        // Open, not answered by this labeller and no lease of it the book knows of.
+        Some((false, None, _)) => AnswerOutcome::NotLeased,
     })
 }
 
-/// What a refused answer is checked against: the query and this labeller's label and lease.
-#[derive(sqlx::FromRow)]
-struct AnswerContext {
-    complete: bool,
-    stored: Option<String>,
-    leased: bool,
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINUTE: Duration = Duration::from_secs(60);
+
+    /// A store with the real schema, one run, `labellers` labellers and the given queries
+    /// (labels required, priority).
+    fn store(labellers: i64, queries: &[(i64, f64)]) -> Connection {
+        let conn = Connection::open_in_memory().expect("in-memory database");
+        conn.execute_batch(include_str!("../../migrations/20261213000001_initial.sql"))
+            .expect("schema");
+        conn.execute_batch(include_str!(
+            "../../migrations/20261213000002_lease_and_label_triggers.sql"
+        ))
+        .expect("triggers");
+        conn.execute(
+            "INSERT INTO runs (name, env, created_at) VALUES ('r', 'Pendulum-v1', 0)",
+            [],
+        )
+        .expect("run");
+        for l in 1..=labellers {
+            conn.execute(
+                "INSERT INTO labellers (id, name, token_hash, created_at) VALUES (?1, 'l', ?2, 0)",
+                params![l, l.to_le_bytes().to_vec()],
+            )
+            .expect("labeller");
+        }
+        add(&conn, queries);
+        conn
+    }
+
+    fn add(conn: &Connection, queries: &[(i64, f64)]) {
+        for (k, priority) in queries {
+            conn.execute(
+                "INSERT INTO queries (run_id, client_id, labels_required, priority, created_at,
+                                      left_clip, right_clip)
+                 VALUES (1, hex(randomblob(8)), ?1, ?2, 0, '{}', '{}')",
+                params![k, priority],
+            )
+            .expect("query");
+        }
+    }
+
+    fn lease(book: &mut Book, conn: &Connection, labeller: i64, now: i64) -> Option<i64> {
+        book.lease_next(conn, labeller, UnixMillis(now), MINUTE)
+            .expect("lease")
+            .map(|l| l.query_id)
+    }
+
+    fn answer(book: &mut Book, conn: &Connection, labeller: i64, query: i64) -> AnswerOutcome {
+        book.answer(conn, labeller, query, Choice::Left, UnixMillis(1))
+            .expect("answer")
+    }
+
+    #[test]
+    fn highest_priority_first_then_oldest() {
+        let conn = store(3, &[(1, 0.0), (1, 2.0), (1, 0.0), (1, 2.0)]);
+        let mut book = Book::load(&conn, UnixMillis(0)).expect("load");
+        assert_eq!(lease(&mut book, &conn, 1, 0), Some(2));
+        assert_eq!(lease(&mut book, &conn, 2, 0), Some(4));
+        assert_eq!(lease(&mut book, &conn, 3, 0), Some(1));
+        // Asking again hands back the held lease.
+        assert_eq!(lease(&mut book, &conn, 1, 5), Some(2));
+    }
+
+    #[test]
+    fn k_slots_then_expiry_frees_one() {
+        let conn = store(4, &[(2, 0.0)]);
+        let mut book = Book::load(&conn, UnixMillis(0)).expect("load");
+        assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
+        assert_eq!(lease(&mut book, &conn, 2, 10), Some(1));
+        assert_eq!(lease(&mut book, &conn, 3, 20), None);
+        // Labeller 1's lease (0 + 60 s) expires: its slot goes to labeller 3.
+        assert_eq!(lease(&mut book, &conn, 3, 60_000), Some(1));
+        assert_eq!(lease(&mut book, &conn, 4, 60_001), None);
+        // The late answer of labeller 1 is still accepted: the query needs two labels.
+        assert_eq!(
+            answer(&mut book, &conn, 1, 1),
+            AnswerOutcome::Stored { complete: false }
+        );
+        assert_eq!(
+            answer(&mut book, &conn, 3, 1),
+            AnswerOutcome::Stored { complete: true }
+        );
+        assert_eq!(
+            answer(&mut book, &conn, 2, 1),
+            AnswerOutcome::AlreadyComplete
+        );
+        assert_eq!(lease(&mut book, &conn, 4, 60_002), None);
+    }
+
+    #[test]
+    fn answers_are_checked_against_leases_and_labels() {
+        let conn = store(2, &[(2, 0.0)]);
+        let mut book = Book::load(&conn, UnixMillis(0)).expect("load");
+        assert_eq!(answer(&mut book, &conn, 1, 1), AnswerOutcome::NotLeased);
+        assert_eq!(answer(&mut book, &conn, 1, 9), AnswerOutcome::UnknownQuery);
+        assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
+        assert_eq!(
+            answer(&mut book, &conn, 1, 1),
+            AnswerOutcome::Stored { complete: false }
+        );
+        assert_eq!(
+            answer(&mut book, &conn, 1, 1),
+            AnswerOutcome::AlreadyStored { complete: false }
+        );
+        assert_eq!(
+            book.answer(&conn, 1, 1, Choice::Right, UnixMillis(2))
+                .expect("answer"),
+            AnswerOutcome::DifferentAnswer {
+                stored: Choice::Left
+            }
+        );
+        // Labeller 1 answered it: never leased to it again.
+        assert_eq!(lease(&mut book, &conn, 1, 1), None);
+    }
+
+    #[test]
+    fn a_reloaded_book_matches_the_one_that_wrote_the_store() {
+        let conn = store(3, &[(2, 0.0), (1, 0.0), (3, 1.0)]);
+        let mut book = Book::load(&conn, UnixMillis(0)).expect("load");
+        assert_eq!(lease(&mut book, &conn, 1, 0), Some(3));
+        answer(&mut book, &conn, 1, 3);
+        assert_eq!(lease(&mut book, &conn, 2, 0), Some(3));
+        assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
+        let mut reloaded = Book::load(&conn, UnixMillis(1)).expect("reload");
+        for book in [&mut book, &mut reloaded] {
+            assert_eq!(lease(book, &conn, 1, 1), Some(1), "held lease handed back");
+            assert_eq!(lease(book, &conn, 3, 1), Some(3), "the third slot of 3");
+        }
+    }
+
+    #[test]
+    fn new_queries_are_seen_at_the_next_refresh() {
+        let conn = store(1, &[]);
+        let mut book = Book::load(&conn, UnixMillis(0)).expect("load");
+        assert_eq!(lease(&mut book, &conn, 1, 0), None);
+        add(&conn, &[(1, -0.0), (1, 0.0)]);
+        book.refresh(&conn, UnixMillis(0)).expect("refresh");
+        assert_eq!(
+            lease(&mut book, &conn, 1, 0),
+            Some(1),
+            "−0.0 is 0.0: oldest first"
+        );
+    }
 }

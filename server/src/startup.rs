@@ -75,7 +75,7 @@ impl Application {
         let db = Db::connect(&settings.database).await?;
         let (admin, generated_admin_token) =
             auth::admin_token(&db.writer, settings.admin_token.as_deref()).await?;
-        let (writer, writer_task) = Writer::spawn(db.writer.clone());
+        let (writer, writer_task) = Writer::spawn(&db).await?;
         let state = AppState {
             db: db.clone(),
             writer,

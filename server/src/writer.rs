@@ -1,32 +1,37 @@
 //! The one writer of the hot path: leases and answers from every labeller go through a single
-//! task that runs whatever has queued up as one batch in one transaction (group commit).
+//! thread that runs whatever has queued up as one batch in one transaction (group commit).
 //!
 //! SQLite writes one transaction at a time, and a commit costs a WAL write (and, with
 //! `--synchronous full`, an fsync). Under load many labellers wait at once; committing their
 //! operations together costs one commit instead of many, and the operations still apply one
 //! after the other in arrival order, exactly as if each had its own transaction. Every caller
-//! gets its result only after the batch has committed, so a 201 still means "on disk".
+//! gets its result only after the batch has committed, so a 201 still means "in the WAL".
 //!
-//! If a batch fails to commit, every caller in it gets an error. Should SQLite have rolled the
-//! transaction back early, some operations may have been stored all the same; both are
-//! idempotent (an answer retried is a 200, a lease asked again is handed back), so a client
-//! that retries after an error ends up right.
+//! The thread owns its own connection (a synchronous binding, `rusqlite`) and the lease
+//! [`Book`]: a batch is one hand-off from the async handlers to the thread and back, not one
+//! per statement, and each statement is prepared once and reused.
+//!
+//! If a batch fails to commit, every caller in it gets an error and the book is read again
+//! from the store, which rolled the batch back. Both operations are idempotent (an answer
+//! retried is a 200, a lease asked again is handed back), so a client that retries after an
+//! error ends up right.
 
 use std::time::Duration;
 
 use anyhow::Context;
-use sqlx::SqlitePool;
+use rusqlite::{Connection, TransactionBehavior};
 use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinHandle;
 use wire::Choice;
 
 use crate::clock::UnixMillis;
-use crate::leasing::{self, AnswerOutcome, Lease};
+use crate::db::Db;
+use crate::leasing::{AnswerOutcome, Book, Lease};
 
 /// The most operations committed together.
 const MAX_BATCH: usize = 256;
 
-/// A handle to the writer task; cheap to clone.
+/// A handle to the writer thread; cheap to clone.
 #[derive(Debug, Clone)]
 pub struct Writer {
     jobs: mpsc::Sender<Job>,
@@ -53,23 +58,32 @@ enum Job {
 enum Done {
     Lease(
         oneshot::Sender<anyhow::Result<Option<Lease>>>,
-        Result<Option<Lease>, sqlx::Error>,
+        rusqlite::Result<Option<Lease>>,
     ),
     Answer(
         oneshot::Sender<anyhow::Result<AnswerOutcome>>,
-        Result<AnswerOutcome, sqlx::Error>,
+        rusqlite::Result<AnswerOutcome>,
     ),
 }
 
 impl Writer {
-    /// Start the writer task on `pool` (the one-connection write pool). The task ends when
-    /// every `Writer` handle has been dropped and the queue is empty.
-    pub fn spawn(pool: SqlitePool) -> (Writer, JoinHandle<()>) {
+    /// Open the writer's connection to `db`'s file, read the book and start the thread. The
+    /// thread ends when every `Writer` handle has been dropped and the queue is empty.
+    pub async fn spawn(db: &Db) -> anyhow::Result<(Writer, JoinHandle<()>)> {
+        let db = db.clone();
+        let (conn, book) = tokio::task::spawn_blocking(move || -> anyhow::Result<_> {
+            let conn = db.open_batch_writer()?;
+            let book = Book::load(&conn, UnixMillis::now()).context("reading the lease book")?;
+            Ok((conn, book))
+        })
+        .await
+        .context("the writer's start-up panicked")??;
         let (jobs, queue) = mpsc::channel(4 * MAX_BATCH);
-        (Writer { jobs }, tokio::spawn(run(pool, queue)))
+        let thread = tokio::task::spawn_blocking(move || run(conn, book, queue));
+        Ok((Writer { jobs }, thread))
     }
 
-    /// [`leasing::lease_next`], committed.
+    /// [`Book::lease_next`], committed.
     pub async fn lease_next(
         &self,
         labeller: i64,
@@ -87,7 +101,7 @@ impl Writer {
         result.await.context("the writer dropped a lease")?
     }
 
-    /// [`leasing::answer`], committed.
+    /// [`Book::answer`], committed.
     pub async fn answer(
         &self,
         labeller: i64,
@@ -111,57 +125,81 @@ impl Writer {
         self.jobs
             .send(job)
             .await
-            .map_err(|_| anyhow::anyhow!("the writer task has stopped"))
+            .map_err(|_| anyhow::anyhow!("the writer has stopped"))
     }
 }
 
-async fn run(pool: SqlitePool, mut queue: mpsc::Receiver<Job>) {
+/// The writer thread: take what has queued up (at least one job), run it as one batch.
+fn run(mut conn: Connection, mut book: Book, mut queue: mpsc::Receiver<Job>) {
     let mut batch = Vec::with_capacity(MAX_BATCH);
-    while queue.recv_many(&mut batch, MAX_BATCH).await > 0 {
+    let mut stale = false;
+    while let Some(job) = queue.blocking_recv() {
+        batch.push(job);
+        while batch.len() < MAX_BATCH {
+            match queue.try_recv() {
+                Ok(job) => batch.push(job),
+                Err(_) => break,
+            }
+        }
+        if stale {
+            match Book::load(&conn, UnixMillis::now()) {
+                Ok(fresh) => {
+                    book = fresh;
+                    stale = false;
+                }
+                Err(err) => {
+                    tracing::error!(error = ?err, "cannot read the lease book again");
+                    let message = format!("the lease book cannot be read: {err}");
+                    batch.drain(..).for_each(|job| job.fail(&message));
+                    continue;
+                }
+            }
+        }
         let size = batch.len();
-        if let Err(err) = run_batch(&pool, batch.drain(..)).await {
+        if let Err(err) = run_batch(&mut conn, &mut book, batch.drain(..)) {
             tracing::error!(error = ?err, size, "a write batch failed");
+            stale = true;
         }
     }
 }
 
 /// Run `jobs` in one transaction and answer each caller after the commit.
-async fn run_batch(pool: &SqlitePool, jobs: impl Iterator<Item = Job>) -> anyhow::Result<()> {
-    let mut done = Vec::with_capacity(MAX_BATCH);
-    let mut tx = match pool.begin_with("BEGIN IMMEDIATE").await {
+fn run_batch(
+    conn: &mut Connection,
+    book: &mut Book,
+    jobs: impl Iterator<Item = Job>,
+) -> anyhow::Result<()> {
+    let tx = match conn.transaction_with_behavior(TransactionBehavior::Immediate) {
         Ok(tx) => tx,
         Err(err) => {
             let message = format!("cannot start a write transaction: {err}");
-            for job in jobs {
-                job.fail(&message);
-            }
+            jobs.for_each(|job| job.fail(&message));
             return Err(err.into());
         }
     };
-    for job in jobs {
-        done.push(match job {
+    if let Err(err) = book.refresh(&tx, UnixMillis::now()) {
+        let message = format!("cannot read new queries: {err}");
+        jobs.for_each(|job| job.fail(&message));
+        return Err(err.into());
+    }
+    let done: Vec<Done> = jobs
+        .map(|job| match job {
             Job::Lease {
                 labeller,
                 now,
                 lease,
                 reply,
-            } => Done::Lease(
-                reply,
-                leasing::lease_next(&mut tx, labeller, now, lease).await,
-            ),
+            } => Done::Lease(reply, book.lease_next(&tx, labeller, now, lease)),
             Job::Answer {
                 labeller,
                 query_id,
                 choice,
                 now,
                 reply,
-            } => Done::Answer(
-                reply,
-                leasing::answer(&mut tx, labeller, query_id, choice, now).await,
-            ),
-        });
-    }
-    let committed = tx.commit().await;
+            } => Done::Answer(reply, book.answer(&tx, labeller, query_id, choice, now)),
+        })
+        .collect();
+    let committed = tx.commit();
     let failure = committed
         .as_ref()
         .err()
@@ -180,7 +218,7 @@ async fn run_batch(pool: &SqlitePool, jobs: impl Iterator<Item = Job>) -> anyhow
     committed.context("committing a write batch")
 }
 
-fn outcome<T>(result: Result<T, sqlx::Error>, failure: Option<&str>) -> anyhow::Result<T> {
+fn outcome<T>(result: rusqlite::Result<T>, failure: Option<&str>) -> anyhow::Result<T> {
     match failure {
         Some(message) => Err(anyhow::anyhow!("{message}")),
         None => result.context("a write in the batch failed"),
