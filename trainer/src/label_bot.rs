@@ -15,6 +15,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use reqwest::StatusCode;
 use reqwest::blocking::Client;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use wire::{Answer, NextQuery};
 
@@ -54,6 +55,11 @@ pub struct BotSummary {
 
 /// Runs the bot until `--max-answers` or `--exit-when-idle` says stop.
 pub fn run(args: &BotArgs) -> Result<BotSummary> {
+    run_until(args, &AtomicBool::new(false))
+}
+
+/// As [`run`], also stopping (between queries) once `stop` is set.
+pub fn run_until(args: &BotArgs, stop: &AtomicBool) -> Result<BotSummary> {
     args.teacher.validate().map_err(anyhow::Error::msg)?;
     let teacher = &args.teacher;
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
@@ -63,7 +69,9 @@ pub fn run(args: &BotArgs) -> Result<BotSummary> {
     let mut idle_since = Instant::now();
     let mut backoff = Duration::from_millis(100);
     loop {
-        if args.max_answers > 0 && summary.answered >= args.max_answers {
+        if stop.load(Ordering::Relaxed)
+            || (args.max_answers > 0 && summary.answered >= args.max_answers)
+        {
             return Ok(summary);
         }
         let resp = client

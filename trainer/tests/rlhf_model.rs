@@ -253,22 +253,10 @@ fn incomparable_answers_are_discarded_and_counted() {
         right: clip(0.2),
     };
     let answers = vec![
-        Answered {
-            query: q(1),
-            choice: Choice::Left,
-        },
-        Answered {
-            query: q(2),
-            choice: Choice::Incomparable,
-        },
-        Answered {
-            query: q(3),
-            choice: Choice::Equal,
-        },
-        Answered {
-            query: q(4),
-            choice: Choice::Right,
-        },
+        Answered::single(q(1), Choice::Left),
+        Answered::single(q(2), Choice::Incomparable),
+        Answered::single(q(3), Choice::Equal),
+        Answered::single(q(4), Choice::Right),
     ];
     let pairs = rlhf.pairs_from(&answers);
     assert_eq!(

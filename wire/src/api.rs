@@ -188,6 +188,55 @@ pub struct LabellerStats {
     pub agreement_queries: u64,
 }
 
+/// The most values one [`MetricPoint`] may carry.
+pub const MAX_METRICS_PER_POINT: usize = 64;
+
+/// The most points one `POST /api/v1/runs/{run_id}/metrics` may carry.
+pub const MAX_METRIC_POINTS_PER_POST: usize = 10_000;
+
+/// The longest metric name, in characters (of `A–Z a–z 0–9 _ / . -`).
+pub const MAX_METRIC_NAME_CHARS: usize = 64;
+
+/// The most `[step, value]` pairs one series of a [`MetricSeries`] holds; longer series are
+/// thinned evenly, keeping their first and last points.
+pub const MAX_SERIES_POINTS: usize = 5_000;
+
+/// One training step's metrics in [`NewMetrics`]: CleanRL-style names
+/// (`charts/episodic_return`, `reward/spearman`, ...) to values.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct MetricPoint {
+    /// The env step the values belong to (the x axis), at most 2⁶³ − 1.
+    pub step: u64,
+    /// 1–64 names, each 1–64 characters of `A–Z a–z 0–9 _ / . -`, to finite numbers.
+    pub values: std::collections::BTreeMap<String, f64>,
+}
+
+/// `POST /api/v1/runs/{run_id}/metrics` (admin): 1–10,000 points. A (step, name) the run
+/// already has is overwritten, so a retried post stores nothing twice.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct NewMetrics {
+    pub points: Vec<MetricPoint>,
+}
+
+/// `POST /api/v1/runs/{run_id}/metrics` → 201: how many (step, name) values were stored
+/// (new or overwritten).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct MetricsReceipt {
+    pub stored: u64,
+}
+
+/// `GET /api/v1/runs/{run_id}/metrics?names=a,b&after=<step>` (no token): each series as
+/// `[step, value]` pairs in step order, only steps after `after`, at most
+/// [`MAX_SERIES_POINTS`] per series.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct MetricSeries {
+    pub series: std::collections::BTreeMap<String, Vec<[f64; 2]>>,
+}
+
 /// Every 4xx and 5xx response: `{"error": {"code": "...", "message": "..."}}`.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
@@ -230,6 +279,23 @@ mod tests {
         let json = serde_json::to_value(&pref).expect("serialises");
         assert_eq!(json["mu"], serde_json::Value::Null);
         assert_eq!(json["counts"]["incomparable"], 2);
+    }
+
+    #[test]
+    fn metrics_bodies() {
+        let body: NewMetrics = serde_json::from_str(
+            r#"{"points":[{"step":4096,"values":{"charts/episodic_return":-812.5,"reward/spearman":0.4}}]}"#,
+        )
+        .expect("parses");
+        assert_eq!(body.points[0].step, 4096);
+        assert_eq!(body.points[0].values["reward/spearman"], 0.4);
+        let series = MetricSeries {
+            series: [("reward/pearson".to_owned(), vec![[4096.0, 0.5]])].into(),
+        };
+        assert_eq!(
+            serde_json::to_string(&series).expect("serialises"),
+            r#"{"series":{"reward/pearson":[[4096.0,0.5]]}}"#
+        );
     }
 
     #[test]

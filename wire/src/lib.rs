@@ -8,7 +8,8 @@
 //! Modules:
 //! - [`clip`]: the [`Clip`] and its validation ([`Clip::validate`], [`KNOWN_ENVS`]).
 //! - [`preference`]: [`Choice`], [`Counts`] and the μ table.
-//! - [`api`]: every request and response body of `/api/v1`, and the [`ErrorBody`].
+//! - [`api`]: every request and response body of `/api/v1` (including the trainer's metrics,
+//!   [`NewMetrics`] and [`MetricSeries`]), and the [`ErrorBody`].
 //!
 //! The crate depends on serde and serde_json only; the `openapi` feature (used by the server)
 //! adds `utoipa::ToSchema` derives.
@@ -19,8 +20,10 @@ pub mod preference;
 
 pub use api::{
     Answer, AnswerReceipt, CreatedLabeller, ErrorBody, ErrorDetail, LabellerStats,
-    MAX_LABELS_REQUIRED, NewLabeller, NewQueries, NewQuery, NewRun, NextQuery, Preference,
-    PreferencesPage, QueryCounts, QueryIds, Run, RunList, RunStats,
+    MAX_LABELS_REQUIRED, MAX_METRIC_NAME_CHARS, MAX_METRIC_POINTS_PER_POST, MAX_METRICS_PER_POINT,
+    MAX_SERIES_POINTS, MetricPoint, MetricSeries, MetricsReceipt, NewLabeller, NewMetrics,
+    NewQueries, NewQuery, NewRun, NextQuery, Preference, PreferencesPage, QueryCounts, QueryIds,
+    Run, RunList, RunStats,
 };
 pub use clip::{Clip, ClipError, KNOWN_ENVS, MAX_FPS, MAX_STEPS, is_known_env};
 pub use preference::{Choice, Counts};

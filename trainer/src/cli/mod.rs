@@ -1,6 +1,7 @@
-//! The `trainer` command line: `train`, `eval`, `replay`, `plot`, `bench`, `bench-rlhf`.
+//! The `trainer` command line: `train`, `eval`, `replay`, `plot`, `bench`, `bench-rlhf`, `pipeline`.
 
 pub mod bench;
+pub mod pipeline;
 pub mod plot;
 pub mod replay;
 pub mod train;
@@ -23,6 +24,10 @@ pub struct Cli {
 pub enum Command {
     /// Train a policy (PPO) and write a run folder with config, metrics and checkpoints.
     Train(Box<train::TrainArgs>),
+    /// The whole pipeline on the embedded default: a labelling server on a SQLite file, label-bots
+    /// (or, with --human, you in the browser), and the RLHF trainer asking it; ends with a summary
+    /// and figures.
+    Pipeline(Box<pipeline::PipelineArgs>),
     /// Evaluate a checkpoint deterministically on the true reward; the last stdout line is JSON.
     Eval(EvalArgs),
     /// Step an environment from a given state through given actions (JSON on stdin and stdout).
@@ -71,6 +76,7 @@ pub fn init_logging() {
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Train(args) => train::run(&args),
+        Command::Pipeline(args) => pipeline::run(&args).map(|_| ()),
         Command::Eval(args) => {
             let path = train::resolve_checkpoint(&args.checkpoint)?;
             let (agent, _) = crate::ppo::Agent::load(&path)?;

@@ -73,6 +73,10 @@ pub struct TrainArgs {
     #[command(flatten)]
     #[serde(default)]
     pub rlhf: crate::rlhf::RlhfConfig,
+    /// Where the preferences come from (with --reward learned): a labelling server.
+    #[command(flatten)]
+    #[serde(default)]
+    pub server: super::train_rlhf::ServerArgs,
 }
 
 /// What `summary.json` holds.
@@ -110,7 +114,7 @@ pub fn resolve_checkpoint(path: &Path) -> Result<PathBuf> {
 
 pub fn run(args: &TrainArgs) -> Result<()> {
     if args.reward == RewardSource::Learned || args.resume.is_some() {
-        return super::train_rlhf::run(args);
+        return super::train_rlhf::run(args).map(|_| ());
     }
     args.ppo.validate().map_err(anyhow::Error::msg)?;
     if args.total_steps == 0 {

@@ -3,7 +3,9 @@
 //!
 //! - `config.json` — every setting (PPO's and RLHF's), so the run can be reproduced or resumed;
 //! - `metrics.jsonl` — one JSON object per PPO batch (names in docs/RLHF.md);
-//! - `preferences.jsonl` — every answered query as it arrives: both clips, the choice, μ;
+//! - `preferences.jsonl` — every answered query as it arrives: both clips, the labels, μ;
+//! - with `--server`: `server.json` (which run on which labelling server) and `queries.jsonl`,
+//!   the journal of every query asked, from which a resumed run re-posts the unanswered ones;
 //! - `checkpoints/` — `agent_<step>.safetensors`, `reward_model_<step>.safetensors`, and the
 //!   `*_latest` pair with `state.json` that `--resume DIR` continues from;
 //! - `agent.safetensors`, `reward_model.safetensors` — the final policy and reward model;
@@ -17,9 +19,12 @@
 use super::train::{TrainArgs, checkpoint_meta};
 use crate::ppo::{Agent, evaluate};
 use crate::rlhf::fit::{FitConfig, RewardLearner};
+use crate::rlhf::server_source::{
+    MetricsPusher, ServerClient, ServerRun, ServerSource, ServerSourceConfig, with_retry,
+};
 use crate::rlhf::source::Answered;
 use crate::rlhf::trainer::seeds;
-use crate::rlhf::{QueryCounts, RewardModel, Rlhf, TeacherSource};
+use crate::rlhf::{PreferenceSource, QueryCounts, RewardModel, Rlhf, TeacherSource};
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
@@ -35,6 +40,43 @@ pub struct ResumeState {
     pub queries: QueryCounts,
 }
 
+/// Where the preferences come from when they are not the in-process teacher's: a labelling
+/// server (docs/SERVER.md), whose labellers are people in a browser or `label-bot`s.
+#[derive(clap::Args, Clone, Debug, Default, Serialize, Deserialize)]
+pub struct ServerArgs {
+    /// Base URL of a labelling server to ask instead of the in-process teacher: queries are
+    /// posted to a new run there (or, with --resume, the run's own), answers polled.
+    #[arg(long)]
+    pub server: Option<String>,
+    /// The server's admin token (with --server). Never written to the run folder.
+    #[arg(long, env = "RLHF_ADMIN_TOKEN", hide_env_values = true)]
+    #[serde(skip)]
+    pub admin_token: Option<String>,
+    /// With --server: labels each query needs, from different labellers (1–9); μ averages them.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=9))]
+    #[serde(default = "one")]
+    pub labels_required: u8,
+    /// With --server: the run's name there (default: the run folder's name).
+    #[arg(long)]
+    pub run_name: Option<String>,
+    /// With --server: seconds between polls for answers.
+    #[arg(long, default_value_t = 0.5)]
+    #[serde(default = "half")]
+    pub poll_seconds: f64,
+    /// With --server: don't push the training curves to the server's index page.
+    #[arg(long)]
+    #[serde(default)]
+    pub no_push_metrics: bool,
+}
+
+fn one() -> u8 {
+    1
+}
+
+fn half() -> f64 {
+    0.5
+}
+
 /// One line of `preferences.jsonl`.
 #[derive(Debug, Serialize, Deserialize)]
 pub struct PreferenceRecord {
@@ -43,7 +85,8 @@ pub struct PreferenceRecord {
     pub step: usize,
     pub left: wire::Clip,
     pub right: wire::Clip,
-    pub choice: wire::Choice,
+    /// The labels the query got (one, from the in-process teacher).
+    pub counts: wire::Counts,
     /// μ over (left, right); absent for incomparable (discarded) answers.
     pub mu: Option<[f64; 2]>,
 }
@@ -75,7 +118,7 @@ pub struct RlhfSummary {
     pub rlhf_loop_seconds: f64,
 }
 
-pub fn run(args: &TrainArgs) -> Result<()> {
+pub fn run(args: &TrainArgs) -> Result<RlhfSummary> {
     let (args, out, resume) = match &args.resume {
         Some(dir) => {
             let text = std::fs::read_to_string(dir.join("config.json"))
@@ -83,6 +126,10 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             let mut saved: TrainArgs = serde_json::from_str(&text)
                 .with_context(|| format!("--resume {}: bad config.json", dir.display()))?;
             saved.total_steps = saved.total_steps.max(args.total_steps);
+            saved.server.admin_token = args.server.admin_token.clone();
+            if args.server.server.is_some() {
+                saved.server.server = args.server.server.clone();
+            }
             let state: ResumeState = serde_json::from_str(&std::fs::read_to_string(dir.join("checkpoints/state.json")).with_context(|| format!("--resume {}: no checkpoints/state.json (no checkpoint was written yet)", dir.display()))?)?;
             (saved, dir.clone(), Some(state))
         }
@@ -115,12 +162,33 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         Ok(std::io::BufWriter::new(f))
     };
     if resume.is_none() {
-        for f in ["metrics.jsonl", "preferences.jsonl"] {
+        for f in ["metrics.jsonl", "preferences.jsonl", "queries.jsonl"] {
             std::fs::write(out.join(f), "")?;
         }
     }
+    // On resume: the preference set up to the checkpoint (the file is cut back to it).
+    let kept = match &resume {
+        Some(state) => load_preferences(&out, state)?,
+        None => Vec::new(),
+    };
 
-    let teacher = TeacherSource::new(args.rlhf.teacher.clone(), args.seed ^ seeds::TEACHER);
+    let (source, pusher, journal_max): (Box<dyn PreferenceSource>, _, _) = match &args.server.server
+    {
+        None => (
+            Box::new(TeacherSource::new(
+                args.rlhf.teacher.clone(),
+                args.seed ^ seeds::TEACHER,
+            )),
+            None,
+            0,
+        ),
+        Some(url) => {
+            let answered = kept.iter().map(|r| r.id).collect();
+            let (src, max_id) = connect(&args, url, &out, resume.is_some(), &answered)?;
+            let pusher = (!args.server.no_push_metrics).then(|| src.metrics());
+            (Box::new(src), pusher, max_id)
+        }
+    };
     let mut rlhf = match &resume {
         None => Rlhf::new(
             args.rlhf.clone(),
@@ -128,10 +196,12 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             &args.env,
             args.seed,
             args.total_steps,
-            Box::new(teacher),
+            source,
         )?,
-        Some(state) => restore(&args, &out, state, Box::new(teacher))?,
+        Some(state) => restore(&args, &out, state, &kept, source)?,
     };
+    // Queries asked after the checkpoint are adopted from the journal, not asked again.
+    rlhf.queries.asked = rlhf.queries.asked.max(journal_max as usize);
     let mut metrics = append("metrics.jsonl")?;
     let mut prefs = append("preferences.jsonl")?;
     tracing::info!(env = %args.env, seed = args.seed, total_steps = args.total_steps, teacher = ?args.rlhf.teacher.kind, out = %out.display(), "training from preferences");
@@ -144,9 +214,6 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         );
     }
     let start = Instant::now();
-    let initial = rlhf.initial_queries()?;
-    write_answers(&mut prefs, &initial, 0)?;
-
     let bar = ProgressBar::new(args.total_steps as u64);
     bar.set_style(
         ProgressStyle::with_template(
@@ -156,6 +223,18 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         .progress_chars("=> "),
     );
     bar.set_position(rlhf.ppo.global_step as u64);
+    {
+        let bar = bar.clone();
+        rlhf.set_on_wait(move |msg| {
+            if bar.is_hidden() {
+                tracing::info!("{msg}");
+            } else {
+                bar.set_message(msg.to_string());
+            }
+        });
+    }
+    let initial = rlhf.initial_queries()?;
+    write_answers(&mut prefs, &initial, 0)?;
     let mut t = Timings::default();
     let (mut next_eval, mut next_ckpt) = (
         next_multiple(rlhf.ppo.global_step, args.eval_every),
@@ -186,6 +265,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             line.insert("eval/mean_return".into(), serde_json::json!(r.mean_return));
             line.insert("eval/std_return".into(), serde_json::json!(r.std_return));
         }
+        push_metrics(pusher.as_ref(), step, &line);
         writeln!(metrics, "{}", serde_json::Value::Object(line))?;
         if args.checkpoint_every > 0 && step >= next_ckpt {
             next_ckpt = next_multiple(step, args.checkpoint_every);
@@ -200,16 +280,24 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         bar.set_position(step.min(args.total_steps) as u64);
         if !recent.is_empty() {
             let mean = recent.iter().sum::<f64>() / recent.len() as f64;
-            bar.set_message(format!(
-                "return {mean:.1}  spearman {:.2}  queries {}",
+            let mut msg = format!(
+                "return {mean:.1}  spearman {:.2}  labels {}",
                 m.spearman, m.queries.labelled
-            ));
+            );
+            if args.server.server.is_some() {
+                msg.push_str(&format!(" ({} pending)", m.pending));
+            }
+            if let Some(status) = rlhf.source_status() {
+                msg.push_str(&format!(" — {status}"));
+            }
+            bar.set_message(msg);
             if bar.is_hidden() && m.ppo.update % 20 == 0 {
                 tracing::info!(
                     step,
                     recent_return = format!("{mean:.1}"),
                     spearman = format!("{:.2}", m.spearman),
                     labelled = m.queries.labelled,
+                    pending = m.pending,
                     "progress"
                 );
             }
@@ -220,6 +308,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     prefs.flush()?;
     let wall = start.elapsed().as_secs_f64();
     let learner = rlhf.finish();
+    let pending = rlhf.pending();
     rlhf.ppo.agent.save(
         &out.join("agent.safetensors"),
         checkpoint_meta(rlhf.ppo.global_step, args.seed),
@@ -253,9 +342,19 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         out.join("summary.json"),
         serde_json::to_string_pretty(&summary)?,
     )?;
-    tracing::info!(mean_return = format!("{:.1}", r.mean_return), late_spearman = format!("{:.3}", late.0), labelled = rlhf.queries.labelled, wall_seconds = format!("{wall:.1}"), out = %out.display(), "done");
+    if let Some(p) = &pusher {
+        p.push(
+            rlhf.ppo.global_step as u64,
+            [
+                ("final/mean_return".to_string(), r.mean_return),
+                ("final/late_spearman".to_string(), late.0),
+                ("final/late_pearson".to_string(), late.1),
+            ],
+        );
+    }
+    tracing::info!(mean_return = format!("{:.1}", r.mean_return), late_spearman = format!("{:.3}", late.0), labelled = rlhf.queries.labelled, pending, wall_seconds = format!("{wall:.1}"), out = %out.display(), "done");
     println!("{}", serde_json::to_string(&summary)?);
-    Ok(())
+    Ok(summary)
 }
 
 /// Cumulative wall-time split of the loop.
@@ -301,8 +400,8 @@ fn write_answers(w: &mut impl Write, answers: &[Answered], step: usize) -> Resul
             step,
             left: a.query.left.clone(),
             right: a.query.right.clone(),
-            choice: a.choice,
-            mu: a.choice.mu(),
+            counts: a.counts,
+            mu: a.mu,
         };
         writeln!(w, "{}", serde_json::to_string(&rec)?)?;
     }
@@ -340,12 +439,111 @@ fn checkpoint(rlhf: &Rlhf, out: &Path, seed: u64) -> Result<()> {
     Ok(())
 }
 
+/// Connects to the labelling server: creates the run there (or finds the run folder's own with
+/// --resume), then starts the source on the folder's query journal.
+fn connect(
+    args: &TrainArgs,
+    url: &str,
+    out: &Path,
+    resume: bool,
+    answered: &std::collections::HashSet<u64>,
+) -> Result<(ServerSource, u64)> {
+    let Some(token) = &args.server.admin_token else {
+        bail!("--server needs --admin-token (or RLHF_ADMIN_TOKEN): the server's admin token");
+    };
+    let client = ServerClient::new(url, token)?;
+    let path = ServerRun::path(out);
+    let run = if resume {
+        let text = std::fs::read_to_string(&path).with_context(|| {
+            format!("--resume: no {} (was the run on a server?)", path.display())
+        })?;
+        let mut run: ServerRun = serde_json::from_str(&text)
+            .with_context(|| format!("{}: unreadable", path.display()))?;
+        let found = with_retry(&format!("finding run {} at {url}", run.run_id), || {
+            client.find_run(run.run_id)
+        })?;
+        if found.is_none() {
+            bail!(
+                "--resume: the server at {url} has no run {} (is it the same database?)",
+                run.run_id
+            );
+        }
+        run.server = url.to_string();
+        run
+    } else {
+        let name = args.server.run_name.clone().unwrap_or_else(|| {
+            out.file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "run".into())
+        });
+        let body = wire::NewRun {
+            name: name.clone(),
+            env: args.env.clone(),
+            config: Some(serde_json::to_value(args)?),
+        };
+        let created = with_retry(&format!("creating the run at {url}"), || {
+            client.create_run(&body)
+        })?;
+        ServerRun {
+            server: url.to_string(),
+            run_id: created.id,
+            name,
+        }
+    };
+    std::fs::write(&path, serde_json::to_string_pretty(&run)?)?;
+    tracing::info!(server = url, run_id = run.run_id, name = %run.name, "asking the labelling server");
+    let cfg = ServerSourceConfig {
+        run_id: run.run_id,
+        labels_required: args.server.labels_required,
+        poll_interval: std::time::Duration::from_secs_f64(args.server.poll_seconds.max(0.01)),
+        journal: out.join("queries.jsonl"),
+    };
+    ServerSource::open(client, cfg, answered)
+}
+
+/// Queues a metrics line for the server's index page.
+fn push_metrics(
+    pusher: Option<&MetricsPusher>,
+    step: usize,
+    line: &serde_json::Map<String, serde_json::Value>,
+) {
+    if let Some(p) = pusher {
+        p.push(
+            step as u64,
+            line.iter()
+                .filter_map(|(k, v)| v.as_f64().map(|x| (k.clone(), x))),
+        );
+    }
+}
+
+/// The preference set of a resumed run: every answer up to the checkpoint. Later ones are
+/// dropped, and the file is rewritten without them so it matches the restored state (a
+/// server-backed run gets them again from the server: their queries are still in the journal).
+fn load_preferences(out: &Path, state: &ResumeState) -> Result<Vec<PreferenceRecord>> {
+    let file = std::fs::File::open(out.join("preferences.jsonl"))
+        .context("--resume: no preferences.jsonl")?;
+    let (mut kept, mut lines) = (Vec::new(), String::new());
+    for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
+        let line = line?;
+        let rec: PreferenceRecord = serde_json::from_str(&line)
+            .with_context(|| format!("preferences.jsonl line {}", i + 1))?;
+        if rec.step <= state.global_step && rec.id as usize <= state.queries.asked {
+            lines.push_str(&line);
+            lines.push('\n');
+            kept.push(rec);
+        }
+    }
+    std::fs::write(out.join("preferences.jsonl"), lines)?;
+    Ok(kept)
+}
+
 /// Rebuilds the loop from a run folder's latest checkpoint and preference set.
 fn restore(
     args: &TrainArgs,
     out: &Path,
     state: &ResumeState,
-    source: Box<dyn crate::rlhf::PreferenceSource>,
+    kept: &[PreferenceRecord],
+    source: Box<dyn PreferenceSource>,
 ) -> Result<Rlhf> {
     let dir = out.join("checkpoints");
     let model = RewardModel::load(&dir.join("reward_model_latest.safetensors"))?;
@@ -354,30 +552,17 @@ fn restore(
         FitConfig::from_config(&args.rlhf),
         args.seed ^ seeds::REWARD_FIT ^ state.global_step as u64,
     );
-    // The preference set: every answer up to the checkpoint (later ones are dropped, and the
-    // file is rewritten without them so it matches the restored state).
-    let file = std::fs::File::open(out.join("preferences.jsonl"))
-        .context("--resume: no preferences.jsonl")?;
-    let mut kept = Vec::new();
-    for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
-        let line = line?;
-        let rec: PreferenceRecord = serde_json::from_str(&line)
-            .with_context(|| format!("preferences.jsonl line {}", i + 1))?;
-        if rec.step <= state.global_step && rec.id as usize <= state.queries.asked {
-            kept.push(line);
-            if let Some(mu) = rec.mu {
-                learner.add(vec![crate::rlhf::Pair {
+    learner.add(
+        kept.iter()
+            .filter_map(|rec| {
+                rec.mu.map(|mu| crate::rlhf::Pair {
                     left: crate::rlhf::segment::clip_features(&rec.left),
                     right: crate::rlhf::segment::clip_features(&rec.right),
                     mu,
-                }]);
-            }
-        }
-    }
-    std::fs::write(
-        out.join("preferences.jsonl"),
-        kept.iter().map(|l| format!("{l}\n")).collect::<String>(),
-    )?;
+                })
+            })
+            .collect(),
+    );
     truncate_metrics(&out.join("metrics.jsonl"), state.global_step)?;
     let seed = args.seed ^ state.global_step as u64;
     let mut rlhf = Rlhf::with_learner(

@@ -31,6 +31,12 @@ pub struct RlhfConfig {
     /// Query pairs are drawn from the most recent this many segments.
     #[arg(long, default_value_t = 400)]
     pub query_pool: usize,
+    /// At most this many queries unanswered at once (0 = no bound): at the bound the loop
+    /// waits for labels before its next PPO batch instead of running ahead of slow labellers.
+    /// Only a remote source (--server) ever has queries pending.
+    #[arg(long, default_value_t = 100)]
+    #[serde(default = "default_max_pending")]
+    pub max_pending: usize,
 
     // ---- The synthetic teacher (B-Pref, Lee et al. 2021): `--teacher` and `--teacher-*`.
     #[command(flatten)]
@@ -94,6 +100,7 @@ impl Default for RlhfConfig {
             steps_per_query: 1000,
             initial_queries: 0,
             query_pool: 400,
+            max_pending: default_max_pending(),
             teacher: Teacher::default(),
             reward_hidden: 64,
             reward_lr: 1e-3,
@@ -110,6 +117,10 @@ impl Default for RlhfConfig {
             sync_reward: false,
         }
     }
+}
+
+fn default_max_pending() -> usize {
+    100
 }
 
 /// The probability that the labeller answers at random, under `--assume-random-labeller`.

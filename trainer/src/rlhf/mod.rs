@@ -11,6 +11,7 @@
 //! - [`schedule`]: when to ask (constant, decaying, initial queries, budget).
 //! - [`select`]: which pairs to ask about (random, ensemble disagreement).
 //! - [`source`]: the seam to the labellers: ask about pairs, receive answers.
+//! - [`server_source`]: the labelling server as the source: post, poll, retry, journal.
 //! - [`teacher`]: synthetic labellers (oracle, B-Pref's stochastic/myopic/skip/equal/mistake).
 //! - [`true_reward`]: each task's reward of a transition, from what a clip holds.
 //! - [`reward_model`]: r̂, its Bradley–Terry loss and gradient, normalisation, checkpoints.
@@ -29,6 +30,7 @@ pub mod reward_model;
 pub mod schedule;
 pub mod segment;
 pub mod select;
+pub mod server_source;
 pub mod source;
 pub mod teacher;
 pub mod trainer;

@@ -1,14 +1,15 @@
 //! Where answers come from: the one seam between the RLHF loop and its labellers (DESIGN:
 //! "one `PreferenceSource`"). The loop asks about pairs of clips and later receives answered
-//! pairs; it never waits for an answer. Two implementations are planned: [`TeacherSource`]
-//! here (a synthetic teacher answering in-process, for fast experiments), and the labelling
-//! server's HTTP client (issue 5: post the queries, poll `preferences` with a cursor).
+//! pairs; it never waits for an answer (unless `--max-pending` queries are unanswered). Two
+//! implementations: [`TeacherSource`] here (a synthetic teacher answering in-process, for fast
+//! experiments), and [`super::server_source::ServerSource`], the labelling server's HTTP client
+//! (post the queries, poll `preferences` with a cursor).
 
 use super::teacher::Teacher;
 use super::true_reward::NoRewardFunction;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use wire::{Choice, Clip};
+use wire::{Choice, Clip, Counts};
 
 /// A query: two clips to compare, with the loop's id for it.
 #[derive(Clone, Debug, PartialEq)]
@@ -18,11 +19,24 @@ pub struct Query {
     pub right: Clip,
 }
 
-/// A query with its answer.
+/// A query with its answer: the labels it got and μ over (left, right) from the seed's table,
+/// averaged over the labels that are not incomparable (`None`: all incomparable, discarded).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Answered {
     pub query: Query,
-    pub choice: Choice,
+    pub counts: Counts,
+    pub mu: Option<[f64; 2]>,
+}
+
+impl Answered {
+    /// A query answered by one label.
+    pub fn single(query: Query, choice: Choice) -> Self {
+        Self {
+            query,
+            counts: Counts::from_choices([choice]),
+            mu: choice.mu(),
+        }
+    }
 }
 
 /// Ask about pairs; collect answered pairs.
@@ -34,6 +48,11 @@ pub trait PreferenceSource: Send {
     fn poll(&mut self) -> anyhow::Result<Vec<Answered>>;
     /// Queries asked and not yet answered.
     fn pending(&self) -> usize;
+    /// What the source is waiting for, if anything (e.g. an unreachable server), for the
+    /// progress line.
+    fn status(&self) -> Option<String> {
+        None
+    }
 }
 
 /// A synthetic teacher answering each query at once, with its own seeded generator.
@@ -60,7 +79,7 @@ impl PreferenceSource for TeacherSource {
                 .teacher
                 .judge(&q.left, &q.right, &mut self.rng)
                 .map_err(|e: NoRewardFunction| anyhow::anyhow!("teacher: {e}"))?;
-            self.answered.push(Answered { query: q, choice });
+            self.answered.push(Answered::single(q, choice));
         }
         Ok(())
     }

@@ -6,7 +6,9 @@
 //! 2. the wrappers' transitions are cut into segments ([`SegmentCollector`]), and r̂ is compared
 //!    with the true r over the batch's steps (Spearman, Pearson);
 //! 3. the query schedule says how many queries are due; pairs are selected from the recent
-//!    segments (random or by ensemble disagreement) and sent to the [`PreferenceSource`];
+//!    segments (random or by ensemble disagreement) and sent to the [`PreferenceSource`] — at
+//!    most up to `--max-pending` unanswered ones: at the bound, the loop waits for labels
+//!    before the next batch instead of running ahead of a slow crowd;
 //! 4. answered pairs (μ from the seed's table; incomparable discarded) go to the reward model;
 //! 5. the reward-model updates due (one per `reward_updates_every` env steps) run inline
 //!    (`--sync-reward`) or on the refit thread, which publishes each new model to the wrappers.
@@ -75,6 +77,10 @@ pub struct IterationMetrics {
     /// segmenting, selecting, asking, and inline refits in sync mode).
     pub time_predict: Duration,
     pub time_rlhf: Duration,
+    /// Wall time spent waiting for labels at the `--max-pending` bound.
+    pub time_waiting: Duration,
+    /// Queries asked and not yet answered, after the iteration.
+    pub pending: usize,
 }
 
 impl IterationMetrics {
@@ -119,6 +125,11 @@ impl IterationMetrics {
             ("queries/asked".into(), self.queries.asked as f64),
             ("queries/labelled".into(), self.queries.labelled as f64),
             ("queries/discarded".into(), self.queries.discarded as f64),
+            ("queries/pending".into(), self.pending as f64),
+            (
+                "time/waiting_seconds".into(),
+                self.time_waiting.as_secs_f64(),
+            ),
         ]);
         m
     }
@@ -145,7 +156,13 @@ pub struct Rlhf {
     episode_true: Vec<f64>,
     episode_pred: Vec<f64>,
     predict_nanos: Arc<AtomicU64>,
+    on_wait: Option<Box<dyn FnMut(&str) + Send>>,
 }
+
+/// How often the loop says what it waits for.
+const WAIT_REPORT_EVERY: Duration = Duration::from_secs(2);
+/// How often the loop looks for answers while it waits.
+const WAIT_POLL: Duration = Duration::from_millis(50);
 
 impl Rlhf {
     /// Wraps `num_envs` copies of `env_id`, builds PPO, the reward model and its learner,
@@ -228,6 +245,7 @@ impl Rlhf {
             episode_true: vec![0.0; ppo_cfg.num_envs],
             episode_pred: vec![0.0; ppo_cfg.num_envs],
             predict_nanos,
+            on_wait: None,
             env_id: spec.id.to_string(),
             fps: spec.fps,
             transitions,
@@ -249,6 +267,21 @@ impl Rlhf {
             .as_ref()
             .expect("the learner is only taken by finish")
             .snapshot()
+    }
+
+    /// Where the loop says what it is waiting for (default: the log, every 2 s).
+    pub fn set_on_wait(&mut self, f: impl FnMut(&str) + Send + 'static) {
+        self.on_wait = Some(Box::new(f));
+    }
+
+    /// Queries asked and not yet answered.
+    pub fn pending(&self) -> usize {
+        self.source.pending()
+    }
+
+    /// What the preference source is waiting for, if anything.
+    pub fn source_status(&self) -> Option<String> {
+        self.source.status()
     }
 
     /// Continues counting from a restored run: PPO's counters and the queries already asked.
@@ -280,14 +313,54 @@ impl Rlhf {
             self.drain(&mut corr_r, &mut corr_t, &mut Vec::new(), &mut Vec::new());
         }
         self.ask(n)?;
-        let answers = self.receive()?;
+        // The reward model is pretrained on these before PPO starts: wait for all of them.
+        let (answers, _) = self.wait_for_labels(1, "the initial queries")?;
         let updates = self.queries.labelled;
         self.refit().update(updates);
         Ok(answers)
     }
 
+    /// Receives answers until fewer than `bound` queries are unanswered; says what it waits
+    /// for (`what`) every [`WAIT_REPORT_EVERY`]. Returns the answers and the time waited.
+    fn wait_for_labels(&mut self, bound: usize, what: &str) -> Result<(Vec<Answered>, Duration)> {
+        let start = Instant::now();
+        let mut answers = Vec::new();
+        let mut reported: Option<Instant> = None;
+        loop {
+            answers.extend(self.receive()?);
+            let pending = self.source.pending();
+            if pending < bound {
+                return Ok((answers, start.elapsed()));
+            }
+            if reported.is_none_or(|t| t.elapsed() >= WAIT_REPORT_EVERY) {
+                reported = Some(Instant::now());
+                let mut msg = format!(
+                    "waiting for labels: {pending} queries unanswered ({what}), {} received so far",
+                    self.queries.labelled + self.queries.discarded
+                );
+                if let Some(s) = self.source.status() {
+                    msg.push_str("; ");
+                    msg.push_str(&s);
+                }
+                match &mut self.on_wait {
+                    Some(f) => f(&msg),
+                    None => tracing::info!("{msg}"),
+                }
+            }
+            std::thread::sleep(WAIT_POLL);
+        }
+    }
+
     /// One PPO batch and the preference pipeline around it.
     pub fn iterate(&mut self) -> Result<IterationMetrics> {
+        // 0. At the pending bound, wait for labels instead of running ahead of the labellers.
+        let (mut answers, time_waiting) = match self.cfg.max_pending {
+            0 => (Vec::new(), Duration::ZERO),
+            bound if self.source.pending() >= bound => {
+                self.wait_for_labels(bound, &format!("--max-pending {bound}"))?
+            }
+            _ => (Vec::new(), Duration::ZERO),
+        };
         let nanos_before = self.predict_nanos.load(Ordering::Relaxed);
         // 1. PPO on r̂.
         let ppo = self.ppo.iterate(&mut self.envs);
@@ -309,14 +382,20 @@ impl Rlhf {
         m.pearson = pearson(&pred, &truth);
 
         // 3. Queries due by the schedule, 4. answers into the preference set.
-        let due = self
+        let mut due = self
             .schedule
             .due(self.ppo.global_step)
             .saturating_sub(self.queries.asked);
+        if self.cfg.max_pending > 0 {
+            // Those over the bound stay due: the schedule asks them once labels arrive.
+            due = due.min(self.cfg.max_pending.saturating_sub(self.source.pending()));
+        }
         if due > 0 && self.pool.len() >= 2 {
             self.ask(due)?;
         }
-        m.answers = self.receive()?;
+        answers.extend(self.receive()?);
+        m.answers = answers;
+        m.time_waiting = time_waiting;
 
         // 5. Reward-model updates due.
         let target = self.ppo.global_step / self.cfg.reward_updates_every;
@@ -328,6 +407,7 @@ impl Rlhf {
         m.model_version = p.version;
         m.fit = p.stats;
         m.queries = self.queries;
+        m.pending = self.source.pending();
         m.time_predict =
             Duration::from_nanos(self.predict_nanos.load(Ordering::Relaxed) - nanos_before);
         m.time_rlhf = start.elapsed();
@@ -403,7 +483,7 @@ impl Rlhf {
     pub fn pairs_from(&mut self, answers: &[Answered]) -> Vec<Pair> {
         let mut pairs = Vec::new();
         for a in answers {
-            match a.choice.mu() {
+            match a.mu {
                 Some(mu) => {
                     self.queries.labelled += 1;
                     pairs.push(Pair {

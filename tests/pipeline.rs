@@ -1,0 +1,295 @@
+//! The design card's loop across real processes: a `server` on a SQLite file, a
+//! `trainer train --server` on Pendulum-v1, and two `label-bot`s with the oracle teacher.
+//! Midway the server is killed (SIGKILL) and restarted on the same file and port; the run must
+//! finish, its answers must reach the reward model (r̂ correlates with r), and no answer the
+//! server accepted may be lost.
+//!
+//! The binaries are the workspace's own, found next to this test's executable (`cargo test
+//! --workspace` builds them); when they are missing they are built first.
+
+use anyhow::{Context, Result, bail};
+use reqwest::blocking::Client;
+use std::collections::HashMap;
+use std::io::{BufRead, Read};
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const ADMIN: &str = "adm_e2e_test_token_0123456789";
+
+/// `target/<profile>/<name>`, building the workspace's binaries if it is not there.
+fn bin(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("the test's own path");
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps/<test>");
+    let path = dir.join(name);
+    if !path.exists() {
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let status = Command::new(cargo)
+            .args(["build", "--bins", "-p", "server", "-p", "trainer"])
+            .status()
+            .expect("running cargo build");
+        assert!(status.success(), "cargo build --bins failed");
+    }
+    assert!(path.exists(), "{} was not built", path.display());
+    path
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port()
+}
+
+/// A child process that is killed when dropped (a failing test leaves nothing running).
+struct Proc(Child, &'static str);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn start_server(dir: &Path, port: u16) -> Proc {
+    let child = Command::new(bin("server"))
+        .args([
+            "--bind",
+            &format!("127.0.0.1:{port}"),
+            "--database-url",
+            &format!("sqlite://{}", dir.join("labels.db").display()),
+            "--admin-token",
+            ADMIN,
+            "--lease-seconds",
+            "3",
+        ])
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("starting the server");
+    Proc(child, "server")
+}
+
+fn wait_healthy(client: &Client, url: &str) -> Result<()> {
+    let t = Instant::now();
+    while t.elapsed() < Duration::from_secs(60) {
+        if client
+            .get(format!("{url}/healthz"))
+            .send()
+            .is_ok_and(|r| r.status().is_success())
+        {
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    bail!("the server did not come up at {url}")
+}
+
+fn admin_get<T: serde::de::DeserializeOwned>(client: &Client, url: &str) -> Result<T> {
+    Ok(client
+        .get(url)
+        .bearer_auth(ADMIN)
+        .send()?
+        .error_for_status()?
+        .json()?)
+}
+
+fn new_labeller(client: &Client, url: &str, name: &str) -> Result<String> {
+    let created: wire::CreatedLabeller = client
+        .post(format!("{url}/api/v1/labellers"))
+        .bearer_auth(ADMIN)
+        .json(&wire::NewLabeller { name: name.into() })
+        .send()?
+        .error_for_status()?
+        .json()?;
+    Ok(created.token)
+}
+
+/// Every preference of the run, following the cursor to the end.
+fn all_preferences(client: &Client, url: &str, run: i64) -> Result<Vec<wire::Preference>> {
+    let (mut all, mut after) = (Vec::new(), 0);
+    loop {
+        let page: wire::PreferencesPage = admin_get(
+            client,
+            &format!("{url}/api/v1/runs/{run}/preferences?after={after}&limit=500"),
+        )?;
+        let n = page.preferences.len();
+        all.extend(page.preferences);
+        after = page.next_cursor;
+        if n < 500 {
+            return Ok(all);
+        }
+    }
+}
+
+fn wait_exit(p: &mut Proc, limit: Duration) -> Result<std::process::ExitStatus> {
+    let t = Instant::now();
+    loop {
+        if let Some(s) = p.0.try_wait()? {
+            return Ok(s);
+        }
+        if t.elapsed() > limit {
+            bail!("{} did not finish within {limit:?}", p.1);
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+#[test]
+fn server_trainer_and_two_bots_survive_a_server_restart() -> Result<()> {
+    let dir = tempfile::tempdir()?;
+    let port = free_port();
+    let url = format!("http://127.0.0.1:{port}");
+    let client = Client::builder().timeout(Duration::from_secs(10)).build()?;
+
+    let mut server = start_server(dir.path(), port);
+    wait_healthy(&client, &url)?;
+
+    let mut bots: Vec<Proc> = (1..=2)
+        .map(|i| -> Result<Proc> {
+            let token = new_labeller(&client, &url, &format!("bot-{i}"))?;
+            let child = Command::new(bin("label-bot"))
+                .args(["--server", &url, "--token", &token, "--teacher", "oracle"])
+                .args(["--seed", &i.to_string(), "--poll-seconds", "0.05"])
+                .args(["--exit-when-idle", "20"])
+                .env("RUST_LOG", "warn")
+                .stdout(Stdio::piped())
+                .spawn()?;
+            Ok(Proc(child, "label-bot"))
+        })
+        .collect::<Result<_>>()?;
+
+    let out = dir.path().join("run");
+    let mut trainer = Proc(
+        Command::new(bin("trainer"))
+            .args(["train", "--env", "Pendulum-v1", "--reward", "learned"])
+            .args([
+                "--server",
+                &url,
+                "--admin-token",
+                ADMIN,
+                "--poll-seconds",
+                "0.05",
+            ])
+            .args([
+                "--total-steps",
+                "80000",
+                "--seed",
+                "1",
+                "--ent-coef",
+                "0.05",
+            ])
+            .args(["--max-queries", "500", "--steps-per-query", "150"])
+            .args(["--initial-queries", "50", "--max-pending", "20"])
+            .args(["--eval-every", "0", "--final-eval-episodes", "10"])
+            .args(["--checkpoint-every", "0", "--out"])
+            .arg(&out)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::piped())
+            .spawn()?,
+        "trainer",
+    );
+
+    // Midway (a third of the budget answered), kill the server and restart it on the same file.
+    let run_file = out.join("server.json");
+    let t = Instant::now();
+    let run_id = loop {
+        if let Ok(text) = std::fs::read_to_string(&run_file)
+            && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
+            && let Some(id) = v["run_id"].as_i64()
+        {
+            break id;
+        }
+        assert!(t.elapsed() < Duration::from_secs(120), "no run was created");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let before_kill = loop {
+        let stats: wire::RunStats =
+            admin_get(&client, &format!("{url}/api/v1/runs/{run_id}/stats"))?;
+        if stats.counts.complete >= 170 {
+            break stats.counts.complete;
+        }
+        assert!(
+            trainer.0.try_wait()?.is_none(),
+            "the trainer ended before the server was killed"
+        );
+        assert!(t.elapsed() < Duration::from_secs(300), "labelling stalled");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    server.0.kill()?;
+    server.0.wait()?;
+    std::thread::sleep(Duration::from_secs(2));
+    let _server = start_server(dir.path(), port);
+    wait_healthy(&client, &url)?;
+
+    let status = wait_exit(&mut trainer, Duration::from_secs(600))?;
+    assert!(status.success(), "the trainer failed: {status}");
+    let mut bot_answers = 0;
+    for b in &mut bots {
+        assert!(
+            wait_exit(b, Duration::from_secs(120))?.success(),
+            "a label-bot failed"
+        );
+        let mut text = String::new();
+        b.0.stdout
+            .take()
+            .context("bot stdout")?
+            .read_to_string(&mut text)?;
+        let last: serde_json::Value =
+            serde_json::from_str(text.lines().last().context("bot summary")?)?;
+        bot_answers += last["answered"].as_u64().context("answered")?;
+    }
+
+    // The answers reached the reward model, which learned the task's reward.
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?;
+    let labelled = summary["queries"]["labelled"]
+        .as_u64()
+        .context("labelled")?;
+    let spearman = summary["late_spearman"].as_f64().context("late_spearman")?;
+    eprintln!(
+        "answered before the kill {before_kill}; labels used by the reward model {labelled}; \
+         bots' accepted answers {bot_answers}; late Spearman {spearman:.3}; eval {}",
+        summary["mean_return"]
+    );
+    assert!(
+        labelled >= 400,
+        "only {labelled} labels reached the reward model"
+    );
+    assert!(summary["reward_updates"].as_u64().unwrap_or(0) > 0);
+    assert!(spearman > 0.5, "late Spearman of r̂ vs r {spearman}");
+
+    // Nothing accepted was lost: every answer a bot was told is stored is in the database, once.
+    let stats: wire::RunStats = admin_get(&client, &format!("{url}/api/v1/runs/{run_id}/stats"))?;
+    let stored: u64 = stats.labellers.iter().map(|l| l.answers).sum();
+    assert_eq!(
+        stored, bot_answers,
+        "answers stored vs accepted by the server"
+    );
+    let prefs = all_preferences(&client, &url, run_id)?;
+    assert_eq!(
+        prefs.len() as u64,
+        stats.counts.complete + stats.counts.discarded
+    );
+    // ... and every label the trainer used is the server's, with the same μ.
+    let by_client: HashMap<String, Option<[f64; 2]>> =
+        prefs.into_iter().map(|p| (p.client_id, p.mu)).collect();
+    let file = std::fs::File::open(out.join("preferences.jsonl"))?;
+    let mut used = 0;
+    for line in std::io::BufReader::new(file).lines() {
+        let rec: serde_json::Value = serde_json::from_str(&line?)?;
+        let id = rec["id"].as_u64().context("id")?;
+        let mu: Option<[f64; 2]> = serde_json::from_value(rec["mu"].clone())?;
+        assert_eq!(by_client.get(&format!("q{id}")), Some(&mu), "query {id}");
+        used += 1;
+    }
+    assert_eq!(
+        used,
+        labelled + summary["queries"]["discarded"].as_u64().unwrap_or(0)
+    );
+    Ok(())
+}
