@@ -24,6 +24,8 @@ use crate::routes;
         routes::queries::answer,
         routes::preferences::list,
         routes::stats::show,
+        routes::metrics::create,
+        routes::metrics::series,
     ),
     components(schemas(wire::ErrorBody, wire::Clip, wire::Choice)),
     modifiers(&BearerTokens),

@@ -5,10 +5,13 @@
 //! - [`queries`]: posting query pairs (admin); `next` and `answer` (labeller).
 //! - [`preferences`]: the answered pairs with μ, by cursor (admin).
 //! - [`stats`]: a run's progress and each labeller's work (admin).
+//! - [`metrics`]: the trainer pushes a run's metrics (admin); anyone reads them as series
+//!   (the index page's live charts).
 //! - [`pages`]: the HTML index at `/` and the labelling page at `/label` (sign-in by link).
 //! - `/healthz` and `/api/v1/openapi.json` are here.
 
 pub mod labellers;
+pub mod metrics;
 pub mod pages;
 pub mod preferences;
 pub mod queries;
@@ -31,6 +34,7 @@ pub fn router() -> Router<AppState> {
         .merge(queries::router())
         .merge(preferences::router())
         .merge(stats::router())
+        .merge(metrics::router())
         .merge(pages::router())
 }
 

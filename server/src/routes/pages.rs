@@ -1,6 +1,7 @@
 //! HTML pages rendered with askama from `web/templates/`.
 //!
-//! - `GET /`: what this is, and the runs with their progress.
+//! - `GET /`: what this is, the runs with their progress, and each run's live training
+//!   curves (`web/static/runs.js` draws them from `GET /api/v1/runs/{id}/metrics`).
 //! - `GET /label?token=…`: signs a labeller in — checks the token, sets the HttpOnly,
 //!   SameSite=Strict cookie [`LABELLER_COOKIE`] and redirects (303) to the clean `/label`.
 //! - `GET /label`: the labelling page (`label.html` + `web/static/label.js`, which draws the
@@ -31,8 +32,8 @@ pub fn router() -> Router<AppState> {
 /// How long the sign-in cookie lasts: 30 days.
 const COOKIE_MAX_AGE_SECS: u64 = 30 * 24 * 60 * 60;
 
-/// What the labelling page's scripts may load: only this origin's files, no inline script.
-const LABEL_PAGE_CSP: &str = "default-src 'none'; script-src 'self'; style-src 'self'; \
+/// What the pages' scripts may load: only this origin's files, no inline script.
+const PAGE_CSP: &str = "default-src 'none'; script-src 'self'; style-src 'self'; \
      img-src 'self'; connect-src 'self'; base-uri 'none'; form-action 'none'; \
      frame-ancestors 'none'";
 
@@ -101,7 +102,7 @@ async fn label(
         [
             (
                 header::CONTENT_SECURITY_POLICY,
-                HeaderValue::from_static(LABEL_PAGE_CSP),
+                HeaderValue::from_static(PAGE_CSP),
             ),
             (header::CACHE_CONTROL, HeaderValue::from_static("no-store")),
         ],
@@ -140,7 +141,7 @@ struct IndexPage {
 }
 
 #[tracing::instrument(skip_all)]
-async fn index(State(state): State<AppState>) -> Result<IndexPage, ApiError> {
+async fn index(State(state): State<AppState>) -> Result<Response, ApiError> {
     let runs = load_runs(&state.db.reader, None)
         .await?
         .into_iter()
@@ -161,5 +162,12 @@ async fn index(State(state): State<AppState>) -> Result<IndexPage, ApiError> {
             }
         })
         .collect();
-    Ok(IndexPage { runs })
+    Ok((
+        [(
+            header::CONTENT_SECURITY_POLICY,
+            HeaderValue::from_static(PAGE_CSP),
+        )],
+        IndexPage { runs },
+    )
+        .into_response())
 }

@@ -2,7 +2,10 @@
 //! `chromium` and `chromium-driver`; plain HTTP with reqwest, no driver crate). The page loads,
 //! both canvases draw, pressing → records a "right" answer in the database, and the empty state
 //! appears when nothing is waiting. Screenshots go to `target/label-page.png` and
-//! `target/label-page-empty.png`.
+//! `target/label-page-empty.png`. The index page draws each run's live training curves from
+//! the metrics the trainer pushed, says so when a run has none, picks up new points, and shows
+//! an error when the server goes away (`target/index-charts.png`, `index-charts-phone.png`,
+//! `index-charts-error.png`).
 //!
 //! Without Chromium this test fails and says what to install; `CHROMIUM` and `CHROMEDRIVER`
 //! override the binaries' paths.
@@ -473,6 +476,166 @@ async fn an_answer_the_server_refuses_is_shown_and_the_page_moves_on() {
     assert_eq!(stored_choice(&app, ids[0]).await.as_deref(), Some("left"));
     session
         .screenshot(&target_dir().join("label-page-error.png"))
+        .await;
+    session.close().await;
+}
+
+/// Pixels of a chart canvas in a curve's colour (grid, axes and text are grey).
+fn curve_pixels(canvas_id: &str) -> String {
+    format!(
+        r#"
+const c = document.getElementById({canvas_id:?});
+if (!c || c.offsetParent === null || c.width === 0) return 0;
+const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+let n = 0;
+for (let i = 0; i < d.length; i += 4) {{
+  if (Math.max(d[i], d[i + 1], d[i + 2]) - Math.min(d[i], d[i + 1], d[i + 2]) > 80) n++;
+}}
+return n;
+"#
+    )
+}
+
+/// Whether a chart canvas shows its curves (more than a few pixels of their colours).
+fn curves_drawn(canvas_id: &str) -> String {
+    curve_pixels(canvas_id).replace("return n;", "return n > 100;")
+}
+
+/// Training-like metrics for steps `from..to` (every 2048 env steps): a rising return and
+/// correlations that climb towards 0.7.
+fn training_metrics(from: u32, to: u32) -> Value {
+    let points: Vec<Value> = (from..to)
+        .map(|i| {
+            let t = f64::from(i) / 60.0;
+            let wiggle = (f64::from(i) * 1.7).sin();
+            json!({"step": u64::from(i) * 2048, "values": {
+                "charts/episodic_return": -1400.0 + 1200.0 * (1.0 - (-3.0 * t).exp()) + 40.0 * wiggle,
+                "reward/spearman": 0.72 * (1.0 - (-4.0 * t).exp()) + 0.03 * wiggle,
+                "reward/pearson": 0.65 * (1.0 - (-3.5 * t).exp()) - 0.03 * wiggle,
+            }})
+        })
+        .collect();
+    json!({ "points": points })
+}
+
+#[tokio::test]
+async fn the_index_draws_each_runs_live_curves() {
+    let app = spawn_app().await;
+    let run_id = app.create_run("pendulum rlhf seed 1").await;
+    let quiet = app.create_run("not started").await;
+    let metrics = format!("/api/v1/runs/{run_id}/metrics");
+    let response = app
+        .post(&metrics, Some(ADMIN_TOKEN), &training_metrics(0, 50))
+        .await;
+    assert_eq!(response.status(), 201);
+
+    let driver = Driver::start().await;
+    let profile = tempfile::tempdir().expect("profile dir");
+    let session = driver.session(profile.path(), "1280,1200").await;
+    session.goto(&app.url("/")).await;
+    let return_chart = format!("chart-{run_id}-return");
+    let correlation_chart = format!("chart-{run_id}-correlation");
+    for chart in [&return_chart, &correlation_chart] {
+        session
+            .wait_for(&format!("{chart} draws its curves"), &curves_drawn(chart))
+            .await;
+    }
+    let status = session
+        .wait_for(
+            "the quiet run says it has no metrics",
+            &format!(
+                "const s = document.querySelector('#run-{quiet} [data-part=status]'); \
+                 return s.textContent.startsWith('No metrics yet') && s.textContent"
+            ),
+        )
+        .await;
+    assert!(
+        status.as_str().is_some_and(|s| s.contains("checks again")),
+        "{status}"
+    );
+    let hidden = session
+        .run(&format!(
+            "return document.querySelector('#run-{quiet} [data-part=charts]').hidden"
+        ))
+        .await;
+    assert_eq!(hidden, true, "a run without metrics shows no empty charts");
+    let latest = session
+        .run(&format!(
+            "return document.querySelector('#run-{run_id} [data-part=status]').textContent"
+        ))
+        .await;
+    assert!(
+        latest
+            .as_str()
+            .is_some_and(|s| s.starts_with("Latest, at step 100,352: episodic return")),
+        "{latest}"
+    );
+    let errors_hidden = session
+        .run("return [...document.querySelectorAll('[data-part=error]')].every(e => e.hidden)")
+        .await;
+    assert_eq!(errors_hidden, true, "no error is shown");
+    session
+        .screenshot(&target_dir().join("index-charts.png"))
+        .await;
+
+    // New points reach the page by the next refresh, without a reload.
+    let response = app
+        .post(&metrics, Some(ADMIN_TOKEN), &training_metrics(50, 80))
+        .await;
+    assert_eq!(response.status(), 201);
+    session
+        .wait_for(
+            "the new points are drawn",
+            &format!("return document.getElementById('{return_chart}').dataset.points === '80'"),
+        )
+        .await;
+    session.close().await;
+
+    // At phone width the charts stack and fit.
+    let phone = tempfile::tempdir().expect("profile dir");
+    let session = driver.session(phone.path(), "400,1400").await;
+    session.goto(&app.url("/")).await;
+    session
+        .wait_for(
+            "the correlation chart draws at phone width",
+            &curves_drawn(&correlation_chart),
+        )
+        .await;
+    let fits = session
+        .run(&format!(
+            "const a = document.getElementById('{return_chart}').getBoundingClientRect(); \
+             const b = document.getElementById('{correlation_chart}').getBoundingClientRect(); \
+             return b.top >= a.bottom && a.right <= window.innerWidth"
+        ))
+        .await;
+    assert_eq!(fits, true, "the charts stack within the screen");
+    session
+        .screenshot(&target_dir().join("index-charts-phone.png"))
+        .await;
+
+    // The server goes away: the page says so and keeps the curves.
+    app.stop().await;
+    let error = session
+        .wait_for(
+            "the error is shown",
+            &format!(
+                "const e = document.querySelector('#run-{run_id} [data-part=error]'); \
+                 return !e.hidden && e.textContent"
+            ),
+        )
+        .await;
+    assert!(
+        error
+            .as_str()
+            .is_some_and(|e| e.starts_with("Cannot load this run's metrics")),
+        "{error}"
+    );
+    assert!(
+        session.run(&curve_pixels(&return_chart)).await.as_u64() > Some(100),
+        "the curves stay"
+    );
+    session
+        .screenshot(&target_dir().join("index-charts-error.png"))
         .await;
     session.close().await;
 }

@@ -11,6 +11,7 @@ mod helpers;
 mod label_page;
 mod leases;
 mod meta;
+mod metrics;
 mod preferences;
 mod queries;
 mod runs;

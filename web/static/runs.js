@@ -1,0 +1,323 @@
+// The index page's live training curves: for each run section (data-run-id), fetch its
+// metrics from GET /api/v1/runs/{id}/metrics and draw them on canvases — the true return of
+// the training episodes, and the Spearman and Pearson correlation of r̂ with r — then ask
+// every few seconds for the points after the last step seen, one request per metric.
+// Errors are shown in the run's section, and the curves already drawn stay.
+// Data from the server only ever reaches the page through textContent and the canvases.
+"use strict";
+(function () {
+  const REFRESH_MS = 5000;
+  // A series kept longer than this in the page is thinned evenly to half of it.
+  const MAX_KEPT_POINTS = 10000;
+  const CHARTS = {
+    return: {
+      yLabel: "return",
+      lines: [{ name: "charts/episodic_return", label: "episodic return", color: "#1f6fb4" }],
+    },
+    correlation: {
+      yLabel: "correlation",
+      range: [-1, 1],
+      lines: [
+        { name: "reward/spearman", label: "Spearman", color: "#c2410c" },
+        { name: "reward/pearson", label: "Pearson", color: "#15803d" },
+      ],
+    },
+  };
+  const NAMES = Object.values(CHARTS).flatMap((chart) => chart.lines.map((line) => line.name));
+  const LABELS = Object.fromEntries(
+    Object.values(CHARTS).flatMap((chart) => chart.lines.map((line) => [line.name, line.label])),
+  );
+
+  const runs = Array.from(document.querySelectorAll("[data-run-id]")).map((section) => ({
+    id: section.dataset.runId,
+    section: section,
+    error: section.querySelector("[data-part=error]"),
+    status: section.querySelector("[data-part=status]"),
+    charts: section.querySelector("[data-part=charts]"),
+    canvases: Array.from(section.querySelectorAll("canvas[data-chart]")),
+    series: Object.fromEntries(NAMES.map((name) => [name, []])), // name → [[step, value], …]
+    loaded: false,
+  }));
+
+  // Read an API error in our shape ({"error": {"code", "message"}}) into a sentence.
+  async function describe(response) {
+    let detail = response.statusText;
+    try {
+      const body = await response.json();
+      if (body && body.error) detail = body.error.message + " (" + body.error.code + ")";
+    } catch (_) {
+      // not our error shape: the status text says enough
+    }
+    return "The server answered " + response.status + ": " + detail + ".";
+  }
+
+  // The points of one metric after `after` (or all of them).
+  async function fetchSeries(run, name, after) {
+    let url = "/api/v1/runs/" + encodeURIComponent(run.id) + "/metrics?names=" + encodeURIComponent(name);
+    if (after !== null) url += "&after=" + after;
+    let response;
+    try {
+      response = await fetch(url, { cache: "no-store", headers: { Accept: "application/json" } });
+    } catch (err) {
+      throw new Error("Cannot reach the server (" + err.message + ").");
+    }
+    if (!response.ok) throw new Error(await describe(response));
+    const body = await response.json();
+    return (body.series && body.series[name]) || [];
+  }
+
+  function thin(points, keep) {
+    const n = points.length;
+    const out = [];
+    for (let j = 0; j < keep; j++) out.push(points[Math.floor((j * (n - 1)) / (keep - 1))]);
+    return out;
+  }
+
+  async function refresh(run) {
+    try {
+      const fetched = await Promise.all(
+        NAMES.map((name) => {
+          const points = run.series[name];
+          return fetchSeries(run, name, points.length ? points[points.length - 1][0] : null);
+        }),
+      );
+      NAMES.forEach((name, i) => {
+        let points = run.series[name];
+        const last = points.length ? points[points.length - 1][0] : -Infinity;
+        for (const p of fetched[i]) if (p[0] > last) points.push(p);
+        if (points.length > MAX_KEPT_POINTS) points = thin(points, MAX_KEPT_POINTS / 2);
+        run.series[name] = points;
+      });
+      run.loaded = true;
+      run.error.hidden = true;
+      run.error.textContent = "";
+    } catch (err) {
+      run.error.textContent = "Cannot load this run's metrics: " + err.message +
+        " Trying again in " + REFRESH_MS / 1000 + " s.";
+      run.error.hidden = false;
+    }
+    show(run);
+  }
+
+  function show(run) {
+    const total = NAMES.reduce((n, name) => n + run.series[name].length, 0);
+    if (total === 0) {
+      run.charts.hidden = true;
+      run.status.textContent = run.loaded
+        ? "No metrics yet: the trainer has not pushed any for this run. This page checks again every " +
+          REFRESH_MS / 1000 + " s."
+        : "";
+      return;
+    }
+    run.charts.hidden = false;
+    run.status.textContent = latest(run);
+    run.canvases.forEach((canvas) => draw(canvas, CHARTS[canvas.dataset.chart], run.series));
+  }
+
+  // "step 123,456 · episodic return −160.2 · Spearman 0.71 · Pearson 0.65": each metric's last value.
+  function latest(run) {
+    const parts = [];
+    let step = -Infinity;
+    for (const name of NAMES) {
+      const points = run.series[name];
+      if (!points.length) continue;
+      const [s, v] = points[points.length - 1];
+      step = Math.max(step, s);
+      parts.push(LABELS[name] + " " + formatValue(v, Math.abs(v) >= 100 ? 0.1 : 0.01));
+    }
+    return "Latest, at step " + Math.round(step).toLocaleString("en-US") + ": " + parts.join(" · ");
+  }
+
+  // Tick marks at multiples of 1, 2 or 5 × 10^k within [lo, hi], about `count` intervals.
+  function ticks(lo, hi, count) {
+    const raw = (hi - lo) / count;
+    const magnitude = Math.pow(10, Math.floor(Math.log10(raw)));
+    const distance = (s) => Math.abs(Math.log(s / raw));
+    const step = [1, 2, 5, 10]
+      .map((m) => m * magnitude)
+      .reduce((best, s) => (distance(s) < distance(best) ? s : best));
+    const out = [];
+    for (let t = Math.ceil(lo / step) * step; t <= hi + step * 1e-9; t += step) out.push(t);
+    return { values: out, step: step };
+  }
+
+  // 0, 500, 250k, 1.5M for steps.
+  function formatStep(v) {
+    const abs = Math.abs(v);
+    const trim = (x) => String(Number(x.toFixed(2)));
+    if (abs >= 1e6) return trim(v / 1e6) + "M";
+    if (abs >= 1e4) return trim(v / 1e3) + "k";
+    return trim(v);
+  }
+
+  // A value with as many decimals as `resolution` needs, with a real minus sign.
+  function formatValue(v, resolution) {
+    const decimals = Math.max(0, Math.min(6, -Math.floor(Math.log10(resolution) + 1e-9)));
+    const text = Math.abs(v) < resolution / 2 ? (0).toFixed(decimals) : v.toFixed(decimals);
+    return text.replace("-", "\u2212");
+  }
+
+  // [min, max] of coordinate `k` of the points.
+  function extent(points, k) {
+    let lo = Infinity;
+    let hi = -Infinity;
+    for (const p of points) {
+      if (p[k] < lo) lo = p[k];
+      if (p[k] > hi) hi = p[k];
+    }
+    return [lo, hi];
+  }
+
+  function draw(canvas, chart, series) {
+    const lines = chart.lines.map((line) => ({ line: line, points: series[line.name] }));
+    const width = canvas.clientWidth;
+    const height = canvas.clientHeight;
+    if (width === 0 || height === 0) return;
+    const ratio = window.devicePixelRatio || 1;
+    canvas.width = Math.round(width * ratio);
+    canvas.height = Math.round(height * ratio);
+    const ctx = canvas.getContext("2d");
+    ctx.setTransform(ratio, 0, 0, ratio, 0, 0);
+    ctx.fillStyle = "#fff";
+    ctx.fillRect(0, 0, width, height);
+    const font = "12px system-ui, sans-serif";
+    ctx.font = font;
+
+    const all = lines.flatMap((l) => l.points);
+    canvas.dataset.points = String(all.length);
+    if (!all.length) {
+      ctx.fillStyle = "#666";
+      ctx.textAlign = "center";
+      ctx.textBaseline = "middle";
+      ctx.fillText("no " + chart.yLabel + " metrics yet", width / 2, height / 2);
+      return;
+    }
+
+    // Ranges: steps as they are, values padded by 5% (a fixed range for correlations).
+    let [x0, x1] = extent(all, 0);
+    if (x0 === x1) { x0 -= 1; x1 += 1; }
+    let y0, y1;
+    if (chart.range) {
+      [y0, y1] = chart.range;
+    } else {
+      [y0, y1] = extent(all, 1);
+      const pad = y1 > y0 ? 0.05 * (y1 - y0) : Math.max(1, Math.abs(y0) * 0.1);
+      y0 -= pad;
+      y1 += pad;
+    }
+    const yTicks = ticks(y0, y1, height < 180 ? 3 : 5);
+    const yTexts = yTicks.values.map((v) => formatValue(v, yTicks.step));
+    const left = 20 + Math.max(...yTexts.map((t) => ctx.measureText(t).width)) + 8;
+    const plot = { left: left, right: width - 12, top: 26, bottom: height - 38 };
+    const px = (x) => plot.left + ((x - x0) / (x1 - x0)) * (plot.right - plot.left);
+    const py = (y) => plot.bottom - ((y - y0) / (y1 - y0)) * (plot.bottom - plot.top);
+
+    // Grid and tick labels.
+    ctx.strokeStyle = "#e3e3e3";
+    ctx.lineWidth = 1;
+    ctx.fillStyle = "#444";
+    ctx.textAlign = "right";
+    ctx.textBaseline = "middle";
+    yTicks.values.forEach((v, i) => {
+      const y = Math.round(py(v)) + 0.5;
+      ctx.beginPath();
+      ctx.moveTo(plot.left, y);
+      ctx.lineTo(plot.right, y);
+      ctx.stroke();
+      ctx.fillText(yTexts[i], plot.left - 6, y);
+    });
+    const xTicks = ticks(x0, x1, Math.max(2, Math.floor((plot.right - plot.left) / 90)));
+    ctx.textAlign = "center";
+    ctx.textBaseline = "top";
+    xTicks.values.forEach((v) => {
+      const x = Math.round(px(v)) + 0.5;
+      ctx.beginPath();
+      ctx.moveTo(x, plot.top);
+      ctx.lineTo(x, plot.bottom);
+      ctx.stroke();
+      // The last label may not fit past the right edge: keep it inside the canvas.
+      const text = formatStep(v);
+      const half = ctx.measureText(text).width / 2;
+      ctx.fillText(text, Math.min(x, width - half - 2), plot.bottom + 5);
+    });
+
+    // Axes and their labels: step along x, the quantity up y.
+    ctx.strokeStyle = "#555";
+    ctx.beginPath();
+    ctx.moveTo(plot.left + 0.5, plot.top);
+    ctx.lineTo(plot.left + 0.5, plot.bottom + 0.5);
+    ctx.lineTo(plot.right, plot.bottom + 0.5);
+    ctx.stroke();
+    ctx.fillStyle = "#222";
+    ctx.textBaseline = "bottom";
+    ctx.fillText("step", (plot.left + plot.right) / 2, height - 2);
+    ctx.save();
+    ctx.translate(12, (plot.top + plot.bottom) / 2);
+    ctx.rotate(-Math.PI / 2);
+    ctx.textBaseline = "middle";
+    ctx.fillText(chart.yLabel, 0, 0);
+    ctx.restore();
+
+    // The curves, clipped to the plot; a lone point as a dot.
+    ctx.save();
+    ctx.beginPath();
+    ctx.rect(plot.left, plot.top - 2, plot.right - plot.left + 2, plot.bottom - plot.top + 4);
+    ctx.clip();
+    ctx.lineWidth = 2;
+    ctx.lineJoin = "round";
+    for (const { line, points } of lines) {
+      ctx.strokeStyle = line.color;
+      ctx.fillStyle = line.color;
+      if (points.length === 1) {
+        ctx.beginPath();
+        ctx.arc(px(points[0][0]), py(points[0][1]), 3, 0, 2 * Math.PI);
+        ctx.fill();
+        continue;
+      }
+      ctx.beginPath();
+      points.forEach((p, i) => (i ? ctx.lineTo(px(p[0]), py(p[1])) : ctx.moveTo(px(p[0]), py(p[1]))));
+      ctx.stroke();
+    }
+    ctx.restore();
+
+    // Legend above the plot: a swatch and a name per line (the ones without points greyed).
+    ctx.textAlign = "left";
+    ctx.textBaseline = "middle";
+    let x = plot.left;
+    for (const { line, points } of lines) {
+      ctx.fillStyle = points.length ? line.color : "#aaa";
+      ctx.fillRect(x, 11, 14, 3);
+      ctx.fillStyle = points.length ? "#222" : "#888";
+      const text = points.length ? line.label : line.label + " (none yet)";
+      ctx.fillText(text, x + 19, 13);
+      x += 19 + ctx.measureText(text).width + 16;
+    }
+  }
+
+  // One refresh at a time, the next one REFRESH_MS after it ends; none while the tab is hidden.
+  let timer = null;
+  let refreshing = false;
+  async function refreshAll() {
+    clearTimeout(timer);
+    if (refreshing) return; // the refresh under way schedules the next
+    refreshing = true;
+    try {
+      if (!document.hidden) await Promise.all(runs.map(refresh));
+    } finally {
+      refreshing = false;
+    }
+    timer = setTimeout(refreshAll, REFRESH_MS);
+  }
+
+  let redraw = null;
+  window.addEventListener("resize", () => {
+    if (redraw === null) redraw = requestAnimationFrame(() => {
+      redraw = null;
+      runs.forEach(show);
+    });
+  });
+  document.addEventListener("visibilitychange", () => {
+    if (!document.hidden) refreshAll();
+  });
+  if (runs.length) refreshAll();
+})();
