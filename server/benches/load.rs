@@ -12,6 +12,11 @@
 //! cargo bench -p server --bench load -- --synchronous full # fsync every commit
 //! ```
 //!
+//! The server runs on a runtime of its own (threads named `server`, as if it were another
+//! process on the same cores) and the crowd on another (`client`); at the end the bench
+//! prints the CPU time each side used during the crowd phase, per answer, from
+//! `/proc/self/task/*/stat`: which of the two is the bottleneck on a shared machine.
+//!
 //! Unpaced, each labeller sends its next request as soon as the last one returns, so by
 //! Little's law the latency is (labellers in flight) / (requests/s): 200 labellers at 10,000
 //! requests/s wait 20 ms each whatever the server does. The paced mode offers a fixed load
@@ -53,6 +58,12 @@ struct Args {
     steps: usize,
     #[arg(long, value_enum, default_value = "normal")]
     synchronous: Synchronous,
+    /// Worker threads of the server's runtime.
+    #[arg(long, default_value_t = 2)]
+    server_threads: usize,
+    /// Worker threads of the crowd's runtime.
+    #[arg(long, default_value_t = 2)]
+    client_threads: usize,
     /// Passed by `cargo bench`; ignored.
     #[arg(long, hide = true)]
     bench: bool,
@@ -71,14 +82,22 @@ struct TaskLog {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    let runtime = tokio::runtime::Builder::new_multi_thread()
+    let server = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(args.server_threads)
+        .thread_name("server")
         .enable_all()
         .build()
-        .context("building the runtime")?;
-    runtime.block_on(run(args))
+        .context("building the server's runtime")?;
+    let client = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(args.client_threads)
+        .thread_name("client")
+        .enable_all()
+        .build()
+        .context("building the crowd's runtime")?;
+    client.block_on(run(args, server.handle().clone()))
 }
 
-async fn run(args: Args) -> anyhow::Result<()> {
+async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Result<()> {
     let dir = tempfile::tempdir()?;
     let db_url = format!("sqlite://{}", dir.path().join("load.db").display());
     let settings = Settings {
@@ -94,10 +113,10 @@ async fn run(args: Args) -> anyhow::Result<()> {
         web_dir: std::env::temp_dir(),
         request_timeout: Duration::from_secs(30),
     };
-    let app = Application::build(settings).await?;
+    let app = server_runtime.spawn(Application::build(settings)).await??;
     let base = format!("http://127.0.0.1:{}", app.port()?);
     let (stop, stopped) = oneshot::channel::<()>();
-    let server = tokio::spawn(app.run_until(async {
+    let server = server_runtime.spawn(app.run_until(async {
         let _ = stopped.await;
     }));
 
@@ -134,14 +153,91 @@ async fn run(args: Args) -> anyhow::Result<()> {
         });
     }
     barrier.wait().await;
+    let cpu_before = cpu_by_thread();
     let started = Instant::now();
     let logs = tasks.join_all().await;
     let elapsed = started.elapsed();
+    let cpu = cpu_by_thread().since(&cpu_before);
 
     let _ = stop.send(());
     server.await??;
     report(&logs, elapsed);
+    cpu.report(logs.iter().map(|l| l.accepted.len()).sum(), elapsed);
     verify(&db_url, &logs).await
+}
+
+/// CPU seconds (user + system) of this process's threads, by thread name.
+#[derive(Debug, Default)]
+struct CpuByThread(HashMap<String, f64>);
+
+/// Linux's USER_HZ: the unit of `utime` and `stime` in `/proc/*/stat`.
+const CLOCK_TICKS_PER_SECOND: f64 = 100.0;
+
+fn cpu_by_thread() -> CpuByThread {
+    let mut cpu = CpuByThread::default();
+    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else {
+        return cpu;
+    };
+    for task in tasks.flatten() {
+        let Ok(stat) = std::fs::read_to_string(task.path().join("stat")) else {
+            continue;
+        };
+        // `pid (comm) state ...`: the name may hold spaces, so split at the last ')'.
+        let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else {
+            continue;
+        };
+        let name = stat[open + 1..close].to_owned();
+        let fields: Vec<&str> = stat[close + 1..].split_whitespace().collect();
+        // Fields 14 and 15 of stat (utime, stime) are 11 and 12 after the state (field 3).
+        let ticks: f64 = [11, 12]
+            .iter()
+            .filter_map(|&i| fields.get(i)?.parse::<f64>().ok())
+            .sum();
+        *cpu.0.entry(name).or_default() += ticks / CLOCK_TICKS_PER_SECOND;
+    }
+    cpu
+}
+
+impl CpuByThread {
+    fn since(&self, before: &CpuByThread) -> CpuByThread {
+        CpuByThread(
+            self.0
+                .iter()
+                .map(|(name, s)| (name.clone(), s - before.0.get(name).copied().unwrap_or(0.0)))
+                .collect(),
+        )
+    }
+
+    /// The threads grouped: the crowd (`client` and the main thread), the server's HTTP
+    /// (`server`), its writer thread and sqlx's connection threads.
+    fn report(&self, answers: usize, elapsed: Duration) {
+        let group = |name: &str| match name {
+            "server" => "server http",
+            "rlhf-writer" => "server writer",
+            n if n.starts_with("sqlx-sqlite") => "server sqlx",
+            _ => "client",
+        };
+        let mut groups: Vec<(&str, f64)> = Vec::new();
+        for (name, s) in &self.0 {
+            let g = group(name);
+            match groups.iter_mut().find(|(n, _)| *n == g) {
+                Some((_, total)) => *total += s,
+                None => groups.push((g, *s)),
+            }
+        }
+        groups.sort_by(|a, b| a.0.cmp(b.0));
+        let total: f64 = groups.iter().map(|(_, s)| s).sum();
+        let per_answer = |s: f64| s / answers.max(1) as f64 * 1e6;
+        println!(
+            "cpu: {total:.2} s of this process in {:.2} s wall ({:.0} µs per answer; {:.2} cores busy)",
+            elapsed.as_secs_f64(),
+            per_answer(total),
+            total / elapsed.as_secs_f64()
+        );
+        for (g, s) in groups {
+            println!("  {g:<14} {s:6.2} s  {:6.0} µs per answer", per_answer(s));
+        }
+    }
 }
 
 /// A run, the labellers (id, token) and the queries.

@@ -111,7 +111,9 @@ impl Db {
 
     /// A connection of its own for [`crate::writer`] (leases and answers), configured as the
     /// pools' are: WAL, the chosen `synchronous`, foreign keys, a busy timeout, and no
-    /// automatic checkpoints. Its writes and the write pool's take turns through SQLite's
+    /// automatic checkpoints. Its statement journals (the undo log of one statement inside
+    /// a batch, needed since triggers and foreign keys can fail half-way) stay in memory: on
+    /// a file they spilled past 64 KiB, and writing them was a third of the writer's time. Its writes and the write pool's take turns through SQLite's
     /// lock (`BEGIN IMMEDIATE` with the busy timeout).
     pub fn open_batch_writer(&self) -> anyhow::Result<rusqlite::Connection> {
         let open = || -> rusqlite::Result<rusqlite::Connection> {
@@ -121,11 +123,13 @@ impl Db {
             conn.execute_batch(match self.synchronous {
                 Synchronous::Normal => {
                     "PRAGMA journal_mode = WAL; PRAGMA synchronous = NORMAL;
-                     PRAGMA foreign_keys = ON; PRAGMA wal_autocheckpoint = 0;"
+                     PRAGMA foreign_keys = ON; PRAGMA wal_autocheckpoint = 0;
+                     PRAGMA temp_store = MEMORY;"
                 }
                 Synchronous::Full => {
                     "PRAGMA journal_mode = WAL; PRAGMA synchronous = FULL;
-                     PRAGMA foreign_keys = ON; PRAGMA wal_autocheckpoint = 0;"
+                     PRAGMA foreign_keys = ON; PRAGMA wal_autocheckpoint = 0;
+                     PRAGMA temp_store = MEMORY;"
                 }
             })?;
             conn.set_prepared_statement_cache_capacity(32);

@@ -459,6 +459,10 @@ mod tests {
             "../../migrations/20261213000002_lease_and_label_triggers.sql"
         ))
         .expect("triggers");
+        conn.execute_batch(include_str!(
+            "../../migrations/20261213000004_leases_in_memory.sql"
+        ))
+        .expect("leases in memory");
         conn.execute(
             "INSERT INTO runs (name, env, created_at) VALUES ('r', 'Pendulum-v1', 0)",
             [],

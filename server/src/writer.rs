@@ -28,6 +28,17 @@ use crate::clock::UnixMillis;
 use crate::db::Db;
 use crate::leasing::{AnswerOutcome, Book, Lease};
 
+/// A lease with what the labeller needs to see: the query's run and its clips, as stored.
+#[derive(Debug)]
+pub struct LeasedQuery {
+    pub lease: Lease,
+    pub run_id: i64,
+    /// The left clip's JSON.
+    pub left: String,
+    /// The right clip's JSON.
+    pub right: String,
+}
+
 /// The most operations committed together.
 const MAX_BATCH: usize = 256;
 
@@ -43,7 +54,7 @@ enum Job {
         labeller: i64,
         now: UnixMillis,
         lease: Duration,
-        reply: oneshot::Sender<anyhow::Result<Option<Lease>>>,
+        reply: oneshot::Sender<anyhow::Result<Option<LeasedQuery>>>,
     },
     Answer {
         labeller: i64,
@@ -57,8 +68,8 @@ enum Job {
 /// What one job produced, held until the batch commits.
 enum Done {
     Lease(
-        oneshot::Sender<anyhow::Result<Option<Lease>>>,
-        rusqlite::Result<Option<Lease>>,
+        oneshot::Sender<anyhow::Result<Option<LeasedQuery>>>,
+        rusqlite::Result<Option<LeasedQuery>>,
     ),
     Answer(
         oneshot::Sender<anyhow::Result<AnswerOutcome>>,
@@ -79,17 +90,29 @@ impl Writer {
         .await
         .context("the writer's start-up panicked")??;
         let (jobs, queue) = mpsc::channel(4 * MAX_BATCH);
-        let thread = tokio::task::spawn_blocking(move || run(conn, book, queue));
+        // A thread of its own, named so that profiles and `top -H` show it.
+        let (finished, on_finish) = oneshot::channel::<()>();
+        std::thread::Builder::new()
+            .name("rlhf-writer".to_owned())
+            .spawn(move || {
+                run(conn, book, queue);
+                let _ = finished.send(());
+            })
+            .context("starting the writer thread")?;
+        let thread = tokio::spawn(async move {
+            let _ = on_finish.await;
+        });
         Ok((Writer { jobs }, thread))
     }
 
-    /// [`Book::lease_next`], committed.
+    /// [`Book::lease_next`], committed, with the query's clips (read in the same
+    /// transaction: one hand-off instead of a second trip to a read connection).
     pub async fn lease_next(
         &self,
         labeller: i64,
         now: UnixMillis,
         lease: Duration,
-    ) -> anyhow::Result<Option<Lease>> {
+    ) -> anyhow::Result<Option<LeasedQuery>> {
         let (reply, result) = oneshot::channel();
         self.submit(Job::Lease {
             labeller,
@@ -189,7 +212,11 @@ fn run_batch(
                 now,
                 lease,
                 reply,
-            } => Done::Lease(reply, book.lease_next(&tx, labeller, now, lease)),
+            } => Done::Lease(
+                reply,
+                book.lease_next(&tx, labeller, now, lease)
+                    .and_then(|lease| lease.map(|lease| with_clips(&tx, lease)).transpose()),
+            ),
             Job::Answer {
                 labeller,
                 query_id,
@@ -216,6 +243,19 @@ fn run_batch(
         }
     }
     committed.context("committing a write batch")
+}
+
+/// The run and clips of a leased query (they never change once stored).
+fn with_clips(conn: &Connection, lease: Lease) -> rusqlite::Result<LeasedQuery> {
+    conn.prepare_cached("SELECT run_id, left_clip, right_clip FROM queries WHERE id = ?1")?
+        .query_row([lease.query_id], |row| {
+            Ok(LeasedQuery {
+                lease,
+                run_id: row.get(0)?,
+                left: row.get(1)?,
+                right: row.get(2)?,
+            })
+        })
 }
 
 fn outcome<T>(result: rusqlite::Result<T>, failure: Option<&str>) -> anyhow::Result<T> {

@@ -135,26 +135,20 @@ struct NextQueryBody {
 #[tracing::instrument(skip(state), fields(labeller_id = labeller.id))]
 async fn next(labeller: Labeller, State(state): State<AppState>) -> Result<Response, ApiError> {
     let now = UnixMillis::now();
-    let Some(lease) = state
+    let Some(leased) = state
         .writer
         .lease_next(labeller.id, now, state.lease)
         .await?
     else {
         return Ok(StatusCode::NO_CONTENT.into_response());
     };
-    // The clips never change once stored, so a read connection can fetch them after commit.
-    let (run_id, left, right): (i64, String, String) =
-        sqlx::query_as("SELECT run_id, left_clip, right_clip FROM queries WHERE id = ?1")
-            .bind(lease.query_id)
-            .fetch_one(&state.db.reader)
-            .await?;
     let raw = |json: String| RawValue::from_string(json).map_err(anyhow::Error::from);
     let body = NextQueryBody {
-        query_id: lease.query_id,
-        run_id,
-        left: raw(left)?,
-        right: raw(right)?,
-        lease_expires_at: lease.expires_at.rfc3339(),
+        query_id: leased.lease.query_id,
+        run_id: leased.run_id,
+        left: raw(leased.left)?,
+        right: raw(leased.right)?,
+        lease_expires_at: leased.lease.expires_at.rfc3339(),
     };
     Ok(Json(body).into_response())
 }
