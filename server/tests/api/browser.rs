@@ -413,7 +413,8 @@ async fn at_phone_width_the_clips_stack_and_other_envs_are_drawn() {
     session
         .wait_for(
             "the next (traces) query is shown",
-            "return document.getElementById('instruction').textContent.includes('does the task')",
+            // A MuJoCo clip without render rows: its task's instruction, drawn as traces.
+            "return document.getElementById('instruction').textContent.includes('pole stays upright')",
         )
         .await;
     assert_eq!(
