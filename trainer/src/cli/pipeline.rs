@@ -74,7 +74,13 @@ pub fn run(args: &PipelineArgs) -> Result<RlhfSummary> {
     });
     let admin = server::auth::Token::generate("adm")?.expose().to_string();
     let db = format!("sqlite://{}", out.join("labels.db").display());
-    let serve = server::config::ServeArgs::try_parse_from([
+    // The server's own flags and defaults, parsed as its command line would be.
+    #[derive(clap::Parser)]
+    struct Serve {
+        #[command(flatten)]
+        args: server::config::ServeArgs,
+    }
+    let serve = Serve::try_parse_from([
         "server",
         "--bind",
         &bind.to_string(),
@@ -83,7 +89,7 @@ pub fn run(args: &PipelineArgs) -> Result<RlhfSummary> {
         "--admin-token",
         &admin,
     ])?;
-    let server = EmbeddedServer::start(serve.settings())?;
+    let server = EmbeddedServer::start(serve.args.settings())?;
     let url = format!("http://{}", server.addr);
     tracing::info!(%url, database = %db, "labelling server up");
 
