@@ -382,6 +382,7 @@ struct Worker {
     cfg: ServerSourceConfig,
     shared: Arc<Shared>,
     cursor: i64,
+    metrics_refused: bool,
 }
 
 impl Worker {
@@ -391,6 +392,7 @@ impl Worker {
             cfg,
             shared,
             cursor: 0,
+            metrics_refused: false,
         }
     }
 
@@ -543,7 +545,10 @@ impl Worker {
                 // A server without the metrics endpoint, or one that refuses a point: metrics
                 // are for people watching, so say so once and drop them rather than stop.
                 Err(CallError::Refused { status, body }) => {
-                    tracing::warn!(%status, %body, "the server refused the metrics; dropping them");
+                    if !self.metrics_refused {
+                        tracing::warn!(%status, %body, "the server refused the metrics; dropping them (said once)");
+                        self.metrics_refused = true;
+                    }
                 }
                 Err(e) => return Err(e),
             }
