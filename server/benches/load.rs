@@ -45,7 +45,7 @@ struct Args {
     #[arg(long, default_value_t = 200)]
     labellers: usize,
     /// Queries posted before the crowd starts (each answered at most once).
-    #[arg(long, default_value_t = 40_000)]
+    #[arg(long, default_value_t = 80_000)]
     queries: usize,
     /// The crowd stops after this many seconds even if queries remain.
     #[arg(long, default_value_t = 10)]
@@ -61,6 +61,10 @@ struct Args {
     /// Worker threads of the server's runtime.
     #[arg(long, default_value_t = 2)]
     server_threads: usize,
+    /// Parse only `query_id` of each leased query (the clips are skipped, not decoded): how
+    /// much of the crowd's CPU goes to decoding ~150 numbers per clip.
+    #[arg(long)]
+    skip_clips: bool,
     /// Worker threads of the crowd's runtime.
     #[arg(long, default_value_t = 2)]
     client_threads: usize,
@@ -142,6 +146,7 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
     let deadline_after = Duration::from_secs(args.seconds);
     let interval =
         (args.rate > 0.0).then(|| Duration::from_secs_f64(args.labellers as f64 / args.rate));
+    let skip_clips = args.skip_clips;
     let mut tasks = tokio::task::JoinSet::new();
     for (labeller_id, token) in labellers {
         let client = client.clone();
@@ -149,7 +154,16 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
         let barrier = barrier.clone();
         tasks.spawn(async move {
             barrier.wait().await;
-            label(client, base, labeller_id, token, deadline_after, interval).await
+            label(
+                client,
+                base,
+                labeller_id,
+                token,
+                deadline_after,
+                interval,
+                skip_clips,
+            )
+            .await
         });
     }
     barrier.wait().await;
@@ -327,6 +341,7 @@ async fn label(
     token: String,
     run_for: Duration,
     interval: Option<Duration>,
+    skip_clips: bool,
 ) -> TaskLog {
     let mut log = TaskLog {
         labeller_id,
@@ -354,15 +369,20 @@ async fn label(
         if response.status() == StatusCode::NO_CONTENT {
             break;
         }
-        let Ok(next) = response.json::<wire::NextQuery>().await else {
+        let query_id = if skip_clips {
+            response.json::<QueryIdOnly>().await.map(|q| q.query_id)
+        } else {
+            response.json::<wire::NextQuery>().await.map(|q| q.query_id)
+        };
+        let Ok(query_id) = query_id else {
             log.errors += 1;
             continue;
         };
         log.next_latency.push(t0.elapsed());
-        let choice = choices[(next.query_id as usize) % choices.len()];
+        let choice = choices[(query_id as usize) % choices.len()];
         let t1 = Instant::now();
         let sent = client
-            .post(format!("{base}/api/v1/queries/{}/answer", next.query_id))
+            .post(format!("{base}/api/v1/queries/{}/answer", query_id))
             .bearer_auth(&token)
             .json(&wire::Answer { choice })
             .send()
@@ -372,7 +392,7 @@ async fn label(
                 // The answer counts once its body has arrived, as a client would see it.
                 if response.bytes().await.is_ok() {
                     log.answer_latency.push(t1.elapsed());
-                    log.accepted.push((next.query_id, choice));
+                    log.accepted.push((query_id, choice));
                 } else {
                     log.errors += 1;
                 }
@@ -381,6 +401,12 @@ async fn label(
         }
     }
     log
+}
+
+/// A leased query of which only the id is decoded (`--skip-clips`).
+#[derive(serde::Deserialize)]
+struct QueryIdOnly {
+    query_id: i64,
 }
 
 fn percentile(sorted: &[Duration], p: f64) -> Duration {

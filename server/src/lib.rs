@@ -4,16 +4,16 @@
 //! al. (2017), over HTTP.
 //!
 //! One preference through this crate: `routes::queries::create` stores a pair →
-//! `leasing::lease_next` hands it to a labeller → `leasing::answer` stores the choice and, at
-//! the last label, numbers the completion → `routes::preferences` returns it with μ
+//! `leasing::Book::lease_next` hands it to a labeller → `leasing::Book::answer` stores the
+//! choice and, at the last label, numbers the completion → `routes::preferences` returns it with μ
 //! (`wire::Counts::mu`).
 //!
 //! Modules:
 //! - [`config`]: flags and environment → [`config::Settings`].
 //! - [`startup`]: [`startup::Application`] (bind, migrate, serve, shut down), [`startup::app`].
 //! - [`routes`]: one module per slice of the API, each with `fn router()`.
-//! - [`leasing`]: the lease and answer statements, the rules of who labels what.
-//! - [`writer`]: the task that runs leases and answers in batches (group commit).
+//! - [`leasing`]: the lease book, the rules of who labels what, and its statements.
+//! - [`writer`]: the thread that runs leases and answers in batches (group commit).
 //! - [`auth`]: tokens, the [`auth::Admin`] and [`auth::Labeller`] extractors.
 //! - [`domain`]: request fields parsed into types at the boundary.
 //! - [`extract`]: JSON, path and query extractors that reject in our error shape.
