@@ -65,6 +65,11 @@ struct Args {
     /// much of the crowd's CPU goes to decoding ~150 numbers per clip.
     #[arg(long)]
     skip_clips: bool,
+    /// While the crowd labels, post 100 more queries every this many ms (0 = never), as a
+    /// trainer would, and report how long each post took: those writes take turns with the
+    /// writer thread for SQLite's lock.
+    #[arg(long, default_value_t = 0)]
+    post_every_ms: u64,
     /// Worker threads of the crowd's runtime.
     #[arg(long, default_value_t = 2)]
     client_threads: usize,
@@ -127,7 +132,7 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
     let client = reqwest::Client::builder()
         .pool_max_idle_per_host(args.labellers + 8)
         .build()?;
-    let labellers = set_up(&client, &base, &args).await?;
+    let (run_id, labellers) = set_up(&client, &base, &args).await?;
 
     println!(
         "load: {} labellers, {} queries of 2×{} steps, {} s at most, {}, synchronous={:?}",
@@ -166,11 +171,22 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
             .await
         });
     }
+    let poster = (args.post_every_ms > 0).then(|| {
+        let (client, base, steps) = (client.clone(), base.clone(), args.steps);
+        let every = Duration::from_millis(args.post_every_ms);
+        tokio::spawn(async move { post_while_labelling(client, base, run_id, steps, every).await })
+    });
     barrier.wait().await;
     let cpu_before = cpu_by_thread();
     let started = Instant::now();
     let logs = tasks.join_all().await;
     let elapsed = started.elapsed();
+    if let Some(poster) = poster {
+        poster.abort();
+        if let Ok(Err(err)) = poster.await.map_err(|_| ()) {
+            println!("posting during the crowd failed: {err:#}");
+        }
+    }
     let cpu = cpu_by_thread().since(&cpu_before);
 
     let _ = stop.send(());
@@ -254,12 +270,12 @@ impl CpuByThread {
     }
 }
 
-/// A run, the labellers (id, token) and the queries.
+/// A run, the labellers (id, token) and the queries; returns the run's id and the labellers.
 async fn set_up(
     client: &reqwest::Client,
     base: &str,
     args: &Args,
-) -> anyhow::Result<Vec<(i64, String)>> {
+) -> anyhow::Result<(i64, Vec<(i64, String)>)> {
     let run: wire::Run = client
         .post(format!("{base}/api/v1/runs"))
         .bearer_auth(ADMIN_TOKEN)
@@ -312,7 +328,48 @@ async fn set_up(
         args.queries,
         setup.elapsed().as_secs_f64()
     );
-    Ok(labellers)
+    Ok((run.id, labellers))
+}
+
+/// Post 100 new queries every `every` until aborted, printing the slowest post so far.
+async fn post_while_labelling(
+    client: reqwest::Client,
+    base: String,
+    run_id: i64,
+    steps: usize,
+    every: Duration,
+) -> anyhow::Result<()> {
+    let mut ticks = tokio::time::interval(every);
+    let mut slowest = Duration::ZERO;
+    for batch in 0.. {
+        ticks.tick().await;
+        let queries = (0..100)
+            .map(|i| NewQuery {
+                client_id: format!("live-{batch}-{i}"),
+                left: clip(steps, i as f64),
+                right: clip(steps, i as f64 + 0.5),
+                labels_required: None,
+                priority: None,
+            })
+            .collect();
+        let t0 = Instant::now();
+        client
+            .post(format!("{base}/api/v1/runs/{run_id}/queries"))
+            .bearer_auth(ADMIN_TOKEN)
+            .json(&NewQueries { queries })
+            .send()
+            .await?
+            .error_for_status()?;
+        let took = t0.elapsed();
+        if took > slowest {
+            slowest = took;
+            println!(
+                "posting: batch {batch} of 100 queries took {:.1} ms (slowest so far)",
+                took.as_secs_f64() * 1e3
+            );
+        }
+    }
+    Ok(())
 }
 
 /// A Pendulum-v1 clip with realistic (full-precision) numbers.
