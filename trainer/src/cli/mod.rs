@@ -1,9 +1,10 @@
-//! The `trainer` command line: `train`, `eval`, `replay`, `plot`, `bench`, `bench-rlhf`, `pipeline`.
+//! The `trainer` command line: `train`, `eval`, `replay`, `plot`, `bench`, `bench-rlhf`, `study`.
 
 pub mod bench;
 pub mod pipeline;
 pub mod plot;
 pub mod replay;
+pub mod study;
 pub mod train;
 pub mod train_rlhf;
 
@@ -39,6 +40,9 @@ pub enum Command {
     BenchRlhf(BenchRlhfArgs),
     /// Print speed figures: env steps/s, policy inference, PPO update, a short run.
     Bench(bench::BenchArgs),
+    /// Run a set of configurations × seeds (the seed's §4 experiments), then write figures and
+    /// a summary table; resumable (`trainer study --list` shows the shipped sets).
+    Study(study::StudyArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -93,6 +97,7 @@ pub fn run(cli: Cli) -> Result<()> {
         }
         Command::Bench(args) => bench::run(&args),
         Command::Plot(args) => plot::run(&args),
+        Command::Study(args) => study::run(&args),
         Command::BenchRlhf(args) => crate::rlhf::bench::run(args.run_steps),
     }
 }

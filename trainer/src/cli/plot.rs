@@ -35,7 +35,7 @@ pub struct PlotArgs {
 static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 
 /// One run's metrics: for each name, the (x, value) points in file order.
-struct Run {
+pub(crate) struct Run {
     metrics: Vec<serde_json::Map<String, serde_json::Value>>,
 }
 
@@ -51,13 +51,13 @@ impl Run {
 }
 
 /// Runs of one configuration.
-struct Group {
-    label: String,
-    runs: Vec<Run>,
+pub(crate) struct Group {
+    pub(crate) label: String,
+    pub(crate) runs: Vec<Run>,
 }
 
 /// A curve: mean and std across a group's runs, point by point.
-struct Curve {
+pub(crate) struct Curve {
     label: String,
     points: Vec<(f64, f64, f64)>,
 }
@@ -87,6 +87,22 @@ fn find_runs(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
     Ok(out)
 }
 
+/// A run folder's `metrics.jsonl`.
+pub(crate) fn load_run(dir: &Path) -> Result<Run> {
+    let text = std::fs::read_to_string(dir.join("metrics.jsonl"))
+        .with_context(|| format!("{}: no metrics.jsonl", dir.display()))?;
+    let metrics = text
+        .lines()
+        .filter_map(|l| {
+            serde_json::from_str::<serde_json::Value>(l)
+                .ok()?
+                .as_object()
+                .cloned()
+        })
+        .collect();
+    Ok(Run { metrics })
+}
+
 /// Groups runs by their config without the seed and folder; labels a group by its runs'
 /// common parent folder name (e.g. `runs/ensemble/s1`, `runs/ensemble/s2` → "ensemble").
 fn load_groups(paths: &[PathBuf]) -> Result<Vec<Group>> {
@@ -100,19 +116,10 @@ fn load_groups(paths: &[PathBuf]) -> Result<Vec<Group>> {
             o.remove("seed");
             o.remove("out");
         }
-        let text = std::fs::read_to_string(dir.join("metrics.jsonl"))?;
-        let metrics = text
-            .lines()
-            .filter_map(|l| {
-                serde_json::from_str::<serde_json::Value>(l)
-                    .ok()?
-                    .as_object()
-                    .cloned()
-            })
-            .collect();
+        let run = load_run(&dir)?;
         let e = groups.entry(cfg.to_string()).or_default();
         e.0.push(dir);
-        e.1.push(Run { metrics });
+        e.1.push(run);
     }
     Ok(groups
         .into_values()
@@ -139,7 +146,7 @@ fn load_groups(paths: &[PathBuf]) -> Result<Vec<Group>> {
 
 /// Mean ± std across runs of `y` against `x`, aligned by position (runs of one config log the
 /// same x sequence), after a trailing moving average of `smooth` points.
-fn curve(g: &Group, x: &str, y: &str, smooth: usize) -> Option<Curve> {
+pub(crate) fn curve(g: &Group, x: &str, y: &str, smooth: usize) -> Option<Curve> {
     let series: Vec<Vec<(f64, f64)>> = g
         .runs
         .iter()
@@ -176,11 +183,11 @@ fn moving_average(s: &[(f64, f64)], w: usize) -> Vec<(f64, f64)> {
 }
 
 /// One panel: a title, axis names, and curves.
-struct Panel {
-    title: String,
-    x_desc: &'static str,
-    y_desc: &'static str,
-    curves: Vec<Curve>,
+pub(crate) struct Panel {
+    pub(crate) title: String,
+    pub(crate) x_desc: &'static str,
+    pub(crate) y_desc: &'static str,
+    pub(crate) curves: Vec<Curve>,
 }
 
 fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> Result<()> {
@@ -267,7 +274,7 @@ fn draw_figure<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, panels: &[Panel
 }
 
 /// Writes `name.png` and `name.svg`; skips a figure with no data.
-fn write_figure(out: &Path, name: &str, panels: &[Panel]) -> Result<bool> {
+pub(crate) fn write_figure(out: &Path, name: &str, panels: &[Panel]) -> Result<bool> {
     if panels.iter().all(|p| p.curves.is_empty()) {
         return Ok(false);
     }
@@ -283,10 +290,14 @@ fn write_figure(out: &Path, name: &str, panels: &[Panel]) -> Result<bool> {
     Ok(true)
 }
 
-pub fn run(args: &PlotArgs) -> Result<()> {
-    // Registering twice (plot called again in one process) is harmless.
+/// Makes the vendored font plotters' "sans-serif" (registering twice is harmless).
+pub(crate) fn register_font() -> Result<()> {
     plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
-        .map_err(|_| anyhow!("the vendored font does not parse"))?;
+        .map_err(|_| anyhow!("the vendored font does not parse"))
+}
+
+pub fn run(args: &PlotArgs) -> Result<()> {
+    register_font()?;
     let groups = load_groups(&args.runs)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("--out {}", args.out.display()))?;
     let curves = |x: &str, y: &str, smooth: usize| -> Vec<Curve> {
