@@ -1,4 +1,5 @@
-//! The `trainer` command line: `train`, `eval`, `replay`, `plot`, `bench`, `bench-rlhf`, `study`.
+//! The `trainer` command line: `train`, `eval`, `replay`, `plot`, `bench`, `bench-rlhf`, `pipeline`,
+//! `study`.
 
 pub mod bench;
 pub mod pipeline;
