@@ -386,7 +386,7 @@ fn is_complete(dir: &Path, record: &RunRecord) -> bool {
         && std::fs::read_to_string(dir.join("study.json"))
             .ok()
             .and_then(|t| serde_json::from_str::<RunRecord>(&t).ok())
-            .is_some_and(|r| r.argv == record.argv && r.key == record.key)
+            .is_some_and(|r| r.argv == record.argv)
 }
 
 fn cost(argv: &[String]) -> f64 {
