@@ -156,8 +156,11 @@ pub struct Rlhf {
     episode_true: Vec<f64>,
     episode_pred: Vec<f64>,
     predict_nanos: Arc<AtomicU64>,
-    on_wait: Option<Box<dyn FnMut(&str) + Send>>,
+    on_wait: Option<OnWait>,
 }
+
+/// Where the loop says what it is waiting for.
+type OnWait = Box<dyn FnMut(&str) + Send>;
 
 /// How often the loop says what it waits for.
 const WAIT_REPORT_EVERY: Duration = Duration::from_secs(2);
