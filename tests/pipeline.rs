@@ -293,3 +293,133 @@ fn server_trainer_and_two_bots_survive_a_server_restart() -> Result<()> {
     );
     Ok(())
 }
+
+#[test]
+fn a_killed_trainer_resumes_its_run_and_adopts_its_unanswered_queries() -> Result<()> {
+    let dir = tempfile::tempdir()?;
+    let port = free_port();
+    let url = format!("http://127.0.0.1:{port}");
+    let client = Client::builder().timeout(Duration::from_secs(10)).build()?;
+    let _server = start_server(dir.path(), port);
+    wait_healthy(&client, &url)?;
+    let token = new_labeller(&client, &url, "bot")?;
+    let mut bot = Proc(
+        Command::new(bin("label-bot"))
+            .args([
+                "--server",
+                &url,
+                "--token",
+                &token,
+                "--poll-seconds",
+                "0.05",
+            ])
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .spawn()?,
+        "label-bot",
+    );
+    let out = dir.path().join("run");
+    let train = |extra: &[&str]| -> Result<Proc> {
+        Ok(Proc(
+            Command::new(bin("trainer"))
+                .args(["train", "--admin-token", ADMIN, "--poll-seconds", "0.05"])
+                .args(extra)
+                .env("RUST_LOG", "warn")
+                .stdout(Stdio::null())
+                .spawn()?,
+            "trainer",
+        ))
+    };
+    let out_s = out.to_string_lossy().into_owned();
+    let mut first = train(&[
+        "--env",
+        "Pendulum-v1",
+        "--reward",
+        "learned",
+        "--server",
+        &url,
+        "--seed",
+        "2",
+        "--total-steps",
+        "40960",
+        "--max-queries",
+        "400",
+        "--steps-per-query",
+        "100",
+        "--initial-queries",
+        "20",
+        "--checkpoint-every",
+        "8192",
+        "--eval-every",
+        "0",
+        "--final-eval-episodes",
+        "2",
+        "--out",
+        &out_s,
+    ])?;
+    // Kill it (SIGKILL) once a checkpoint exists and it has gone on past it.
+    let t = Instant::now();
+    while !out.join("checkpoints/state.json").exists() {
+        assert!(first.0.try_wait()?.is_none(), "the trainer ended early");
+        assert!(t.elapsed() < Duration::from_secs(300), "no checkpoint");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(100));
+    assert!(
+        first.0.try_wait()?.is_none(),
+        "the trainer finished before it could be killed"
+    );
+    first.0.kill()?;
+    first.0.wait()?;
+
+    let mut second = train(&["--resume", &out_s, "--total-steps", "40960"])?;
+    assert!(
+        wait_exit(&mut second, Duration::from_secs(600))?.success(),
+        "resume failed"
+    );
+    let _ = bot.0.kill();
+
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?;
+    assert!(summary["global_step"].as_u64().context("global_step")? >= 40960);
+    let asked = summary["queries"]["asked"].as_u64().context("asked")?;
+    // The journal: every query asked, once per id, none beyond the count.
+    let mut journal = std::collections::HashSet::new();
+    for line in std::io::BufReader::new(std::fs::File::open(out.join("queries.jsonl"))?).lines() {
+        let v: serde_json::Value = match serde_json::from_str(&line?) {
+            Ok(v) => v,
+            Err(_) => continue, // a line cut by the kill
+        };
+        let id = v["id"].as_u64().context("id")?;
+        assert!(id <= asked, "journal id {id} beyond {asked} asked");
+        assert!(journal.insert(id), "query {id} asked twice");
+    }
+    // The server holds exactly those queries: re-posting after the resume created none twice.
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("server.json"))?)?;
+    let run_id = run["run_id"].as_i64().context("run_id")?;
+    let stats: wire::RunStats = admin_get(&client, &format!("{url}/api/v1/runs/{run_id}/stats"))?;
+    let c = stats.counts;
+    assert_eq!(
+        c.pending + c.leased + c.complete + c.discarded,
+        journal.len() as u64
+    );
+    // Each answer the resumed run used is recorded once.
+    let mut seen = std::collections::HashSet::new();
+    for line in std::io::BufReader::new(std::fs::File::open(out.join("preferences.jsonl"))?).lines()
+    {
+        let rec: serde_json::Value = serde_json::from_str(&line?)?;
+        assert!(
+            seen.insert(rec["id"].as_u64().context("id")?),
+            "an answer used twice"
+        );
+    }
+    let used = summary["queries"]["labelled"].as_u64().unwrap_or(0)
+        + summary["queries"]["discarded"].as_u64().unwrap_or(0);
+    assert_eq!(seen.len() as u64, used);
+    eprintln!(
+        "resumed: {asked} asked, {used} used, {} on the server",
+        journal.len()
+    );
+    Ok(())
+}
