@@ -261,7 +261,13 @@ fn server_trainer_and_two_bots_survive_a_server_restart() -> Result<()> {
         "only {labelled} labels reached the reward model"
     );
     assert!(summary["reward_updates"].as_u64().unwrap_or(0) > 0);
-    assert!(spearman > 0.5, "late Spearman of r̂ vs r {spearman}");
+    // Pearson, not Spearman: once the policy holds the pendulum up, the batch's true rewards
+    // span a narrow range and their rank order is noise (Spearman 0.26–0.71 in repeated runs).
+    let pearson = summary["late_pearson"].as_f64().context("late_pearson")?;
+    assert!(
+        pearson > 0.5,
+        "late Pearson of r̂ vs r {pearson} (Spearman {spearman})"
+    );
 
     // Nothing accepted was lost: every answer a bot was told is stored is in the database, once.
     let stats: wire::RunStats = admin_get(&client, &format!("{url}/api/v1/runs/{run_id}/stats"))?;
