@@ -141,6 +141,7 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
         .pool_max_idle_per_host(args.labellers + 8)
         .build()?;
     let (run_id, labellers) = set_up(&client, &base, &args).await?;
+    let settled = settle(dir.path().join("load.db")).await?;
 
     println!(
         "load: {} labellers, {} queries of 2×{} steps, {} s at most, {}, synchronous={:?}",
@@ -155,6 +156,7 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
         },
         args.synchronous
     );
+    println!("settled: the set-up's WAL checkpointed in {settled:.2?} before the crowd starts");
     let barrier = Arc::new(Barrier::new(labellers.len() + 1));
     let deadline_after = Duration::from_secs(args.seconds);
     let interval =
@@ -305,6 +307,37 @@ impl CpuByThread {
             println!("  {g:<14} {s:6.2} s  {:6.0} µs per answer", per_answer(s));
         }
     }
+}
+
+/// Checkpoint the set-up's WAL and truncate it, so that the crowd starts on a settled store.
+///
+/// Posting 80,000 queries writes ~650 MB of clips into the WAL in a few seconds. Left alone,
+/// the server's background pass copies them into the database during the crowd's first
+/// seconds, and those seconds measure that copy (p99 up to 30 ms), not labelling; a server
+/// whose trainer posts a few hundred queries at a time never has that much to copy at once
+/// (`--post-every-ms` measures labelling while a trainer posts). Truncating also makes
+/// "WAL: at most" the crowd phase's own high-water mark.
+async fn settle(db_file: std::path::PathBuf) -> anyhow::Result<Duration> {
+    tokio::task::spawn_blocking(move || -> anyhow::Result<Duration> {
+        let started = Instant::now();
+        let conn = rusqlite::Connection::open(&db_file)?;
+        conn.busy_timeout(Duration::from_secs(30))?;
+        loop {
+            let (busy, log, copied): (i64, i64, i64) =
+                conn.query_row("PRAGMA wal_checkpoint(TRUNCATE)", [], |row| {
+                    Ok((row.get(0)?, row.get(1)?, row.get(2)?))
+                })?;
+            if busy == 0 && log == copied {
+                return Ok(started.elapsed());
+            }
+            ensure!(
+                started.elapsed() < Duration::from_secs(60),
+                "the set-up's WAL did not checkpoint within 60 s ({copied} of {log} frames)"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    })
+    .await?
 }
 
 /// A run, the labellers (id, token) and the queries; returns the run's id and the labellers.

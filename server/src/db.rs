@@ -32,6 +32,9 @@ use anyhow::Context;
 use sqlx::SqlitePool;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 
+/// The store's migrations (`migrations/`), embedded at build time and run at start-up.
+pub static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../migrations");
+
 /// A background pass that finds more frames than this in the WAL (64 MiB of 4 KiB pages: the
 /// WAL has not started over for a while) asks the writer to complete the checkpoint...
 pub const WAL_RESTART_FRAMES: i64 = 16 * 1024;
@@ -106,10 +109,7 @@ impl Db {
             .connect_with(options.clone().pragma("wal_autocheckpoint", "0"))
             .await
             .with_context(|| format!("opening {}", file.display()))?;
-        sqlx::migrate!("../migrations")
-            .run(&writer)
-            .await
-            .context("running migrations")?;
+        MIGRATOR.run(&writer).await.context("running migrations")?;
         let reader = SqlitePoolOptions::new()
             .max_connections(settings.readers.max(1))
             .acquire_timeout(Duration::from_secs(30))

@@ -34,6 +34,22 @@ use wire::Choice;
 
 use crate::clock::UnixMillis;
 
+/// The queries posted since the last look ([`Book::refresh`]).
+pub(crate) const NEW_QUERIES_SQL: &str =
+    "SELECT id, priority, labels_required FROM queries WHERE id > ?1 ORDER BY id";
+
+/// Grant or renew a lease ([`Book::lease_next`]).
+pub(crate) const LEASE_SQL: &str =
+    "INSERT INTO leases (query_id, labeller_id, leased_at, expires_at)
+     VALUES (?1, ?2, ?3, ?4)
+     ON CONFLICT (query_id, labeller_id) DO UPDATE SET
+       leased_at = excluded.leased_at, expires_at = excluded.expires_at";
+
+/// Store a label ([`Book::answer`]); the trigger `label_counted` does the bookkeeping.
+pub(crate) const LABEL_SQL: &str =
+    "INSERT INTO labels (query_id, labeller_id, choice, leased_at, answered_at, completes)
+     VALUES (?1, ?2, ?3, ?4, ?5, ?6)";
+
 /// A lease just granted or renewed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Lease {
@@ -188,9 +204,7 @@ impl Book {
     /// Take in the queries posted since the last look. Ids only grow (rows are never deleted)
     /// and a new query has no labels or leases yet: only the writer adds those.
     pub fn refresh(&mut self, conn: &Connection, now: UnixMillis) -> rusqlite::Result<()> {
-        let mut new = conn.prepare_cached(
-            "SELECT id, priority, labels_required FROM queries WHERE id > ?1 ORDER BY id",
-        )?;
+        let mut new = conn.prepare_cached(NEW_QUERIES_SQL)?;
         let mut rows = new.query([self.last_id])?;
         while let Some(row) = rows.next()? {
             let id = row.get(0)?;
@@ -244,13 +258,12 @@ impl Book {
             Some(held) if held.expires_at > now.0 => held.leased_at,
             _ => now.0,
         };
-        conn.prepare_cached(
-            "INSERT INTO leases (query_id, labeller_id, leased_at, expires_at)
-             VALUES (?1, ?2, ?3, ?4)
-             ON CONFLICT (query_id, labeller_id) DO UPDATE SET
-               leased_at = excluded.leased_at, expires_at = excluded.expires_at",
-        )?
-        .execute(params![query_id, labeller, leased_at, expires_at.0])?;
+        conn.prepare_cached(LEASE_SQL)?.execute(params![
+            query_id,
+            labeller,
+            leased_at,
+            expires_at.0
+        ])?;
 
         let held = HeldLease {
             labeller,
@@ -293,11 +306,7 @@ impl Book {
         let completes = query.answered_by.len() as i64 + 1 >= query.labels_required;
         // The trigger `label_counted` counts it, numbers the completion of the last label
         // and deletes the lease rows it releases.
-        conn.prepare_cached(
-            "INSERT INTO labels (query_id, labeller_id, choice, leased_at, answered_at, completes)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
-        )?
-        .execute(params![
+        conn.prepare_cached(LABEL_SQL)?.execute(params![
             query_id,
             labeller,
             choice.as_str(),
@@ -444,29 +453,19 @@ fn refusal(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     const MINUTE: Duration = Duration::from_secs(60);
 
     /// A store with the real schema, one run, `labellers` labellers and the given queries
     /// (labels required, priority).
-    fn store(labellers: i64, queries: &[(i64, f64)]) -> Connection {
+    pub(crate) fn store(labellers: i64, queries: &[(i64, f64)]) -> Connection {
         let conn = Connection::open_in_memory().expect("in-memory database");
-        conn.execute_batch(include_str!("../../migrations/20261213000001_initial.sql"))
-            .expect("schema");
-        conn.execute_batch(include_str!(
-            "../../migrations/20261213000002_lease_and_label_triggers.sql"
-        ))
-        .expect("triggers");
-        conn.execute_batch(include_str!(
-            "../../migrations/20261213000004_leases_in_memory.sql"
-        ))
-        .expect("leases in memory");
-        conn.execute_batch(include_str!(
-            "../../migrations/20261213000005_clips_table.sql"
-        ))
-        .expect("clips table");
+        for migration in crate::db::MIGRATOR.iter() {
+            conn.execute_batch(migration.sql.as_str())
+                .unwrap_or_else(|err| panic!("migration {}: {err}", migration.description));
+        }
         conn.execute(
             "INSERT INTO runs (name, env, created_at) VALUES ('r', 'Pendulum-v1', 0)",
             [],

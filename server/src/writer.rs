@@ -309,20 +309,24 @@ fn run_batch(
     committed.context("committing a write batch")
 }
 
+const CLIPS_SQL: &str = "SELECT (SELECT run_id FROM queries WHERE id = ?1), left_clip, right_clip
+     FROM query_clips WHERE query_id = ?1";
+
 /// The run and clips of a leased query (they never change once stored).
+///
+/// Not written as a join: SQLite re-prepares a join on `q.id = ?1` every time the bound id
+/// changes (the planner propagates the constant into the join, and the bundled build with
+/// STAT4 marks the statement for re-preparation), which cost a parse and a plan per lease.
 fn with_clips(conn: &Connection, lease: Lease) -> rusqlite::Result<LeasedQuery> {
-    conn.prepare_cached(
-        "SELECT q.run_id, c.left_clip, c.right_clip
-         FROM queries q JOIN query_clips c ON c.query_id = q.id WHERE q.id = ?1",
-    )?
-    .query_row([lease.query_id], |row| {
-        Ok(LeasedQuery {
-            lease,
-            run_id: row.get(0)?,
-            left: row.get(1)?,
-            right: row.get(2)?,
+    conn.prepare_cached(CLIPS_SQL)?
+        .query_row([lease.query_id], |row| {
+            Ok(LeasedQuery {
+                lease,
+                run_id: row.get(0)?,
+                left: row.get(1)?,
+                right: row.get(2)?,
+            })
         })
-    })
 }
 
 fn outcome<T>(result: rusqlite::Result<T>, failure: Option<&str>) -> anyhow::Result<T> {
@@ -345,6 +349,54 @@ impl Job {
             Job::Answer { reply, .. } => {
                 let _ = reply.send(Err(anyhow::anyhow!("{message}")));
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rusqlite::StatementStatus;
+
+    use super::*;
+    use crate::leasing::tests::store;
+    use crate::leasing::{LABEL_SQL, LEASE_SQL, NEW_QUERIES_SQL};
+
+    /// A statement that SQLite re-prepares costs a parse and a plan each time it runs (the
+    /// join that `with_clips` once was did so on every lease).
+    #[test]
+    fn the_hot_statements_are_prepared_once() {
+        let queries = vec![(1, 0.0); 40];
+        let mut conn = store(2, &queries);
+        let mut book = Book::load(&conn, UnixMillis(0)).expect("load");
+        for step in 0..40 {
+            let tx = conn.transaction().expect("transaction");
+            book.refresh(&tx, UnixMillis(step)).expect("refresh");
+            let labeller = 1 + step % 2;
+            let lease = book
+                .lease_next(&tx, labeller, UnixMillis(step), Duration::from_secs(60))
+                .expect("lease")
+                .expect("a query is free");
+            let leased = with_clips(&tx, lease).expect("clips");
+            assert_eq!(leased.run_id, 1);
+            let outcome = book
+                .answer(
+                    &tx,
+                    labeller,
+                    lease.query_id,
+                    Choice::Left,
+                    UnixMillis(step),
+                )
+                .expect("answer");
+            assert_eq!(outcome, AnswerOutcome::Stored { complete: true });
+            tx.commit().expect("commit");
+        }
+        for sql in [NEW_QUERIES_SQL, LEASE_SQL, CLIPS_SQL, LABEL_SQL] {
+            let statement = conn.prepare_cached(sql).expect("cached");
+            assert_eq!(
+                statement.get_status(StatementStatus::RePrepare),
+                0,
+                "re-prepared: {sql}"
+            );
         }
     }
 }

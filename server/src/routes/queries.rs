@@ -7,12 +7,10 @@
 //! The rules of leasing and answering live in [`crate::leasing`]; [`crate::writer`] runs them.
 
 use axum::extract::State;
-use axum::http::StatusCode;
+use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
-use serde::Serialize;
-use serde_json::value::RawValue;
 use wire::{Answer, AnswerReceipt, ErrorBody, NewQueries, NextQuery, QueryIds};
 
 use crate::auth::{Admin, Labeller};
@@ -23,6 +21,7 @@ use crate::extract::{ApiJson, ApiPath};
 use crate::leasing::AnswerOutcome;
 use crate::routes::runs::run_env;
 use crate::startup::AppState;
+use crate::writer::LeasedQuery;
 
 pub fn router() -> Router<AppState> {
     Router::new()
@@ -121,14 +120,24 @@ async fn create(
     Ok((status, Json(QueryIds { ids })))
 }
 
-/// [`wire::NextQuery`] with the stored clip JSON passed through unparsed.
-#[derive(Serialize)]
-struct NextQueryBody {
-    query_id: i64,
-    run_id: i64,
-    left: Box<RawValue>,
-    right: Box<RawValue>,
-    lease_expires_at: String,
+/// The body of [`wire::NextQuery`] with the stored clips spliced in as they are.
+///
+/// The clip JSON was serialised by this server when the query was posted (see
+/// [`QueryDraft`]), so it is passed through without parsing it again: checking it with
+/// `RawValue::from_string` was the most expensive part of serving a lease.
+fn next_query_body(leased: &LeasedQuery) -> String {
+    let LeasedQuery {
+        lease,
+        run_id,
+        left,
+        right,
+    } = leased;
+    // The time is RFC 3339 (digits, '-', ':', 'T', '.', 'Z'): nothing to escape.
+    format!(
+        r#"{{"query_id":{},"run_id":{run_id},"left":{left},"right":{right},"lease_expires_at":"{}"}}"#,
+        lease.query_id,
+        lease.expires_at.rfc3339()
+    )
 }
 
 /// Lease the next query to the calling labeller: highest priority first, then oldest; never
@@ -150,15 +159,11 @@ async fn next(labeller: Labeller, State(state): State<AppState>) -> Result<Respo
     else {
         return Ok(StatusCode::NO_CONTENT.into_response());
     };
-    let raw = |json: String| RawValue::from_string(json).map_err(anyhow::Error::from);
-    let body = NextQueryBody {
-        query_id: leased.lease.query_id,
-        run_id: leased.run_id,
-        left: raw(leased.left)?,
-        right: raw(leased.right)?,
-        lease_expires_at: leased.lease.expires_at.rfc3339(),
-    };
-    Ok(Json(body).into_response())
+    Ok((
+        [(header::CONTENT_TYPE, "application/json")],
+        next_query_body(&leased),
+    )
+        .into_response())
 }
 
 /// Answer a leased query. The same answer again is 200; a different one 409.
@@ -208,5 +213,38 @@ async fn answer(
             "this query was not leased to you; fetch it from /api/v1/queries/next first",
         )),
         AnswerOutcome::UnknownQuery => Err(ApiError::NotFound("query")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::leasing::Lease;
+
+    #[test]
+    fn a_leased_query_body_is_the_wire_type() {
+        let left = r#"{"env":"Pendulum-v1","fps":30.0,"observations":[[1.0,0.0,0.5],[0.9,0.1,-0.25]],"actions":[[2.0]]}"#;
+        let right = left.replace("2.0", "-1.5");
+        let leased = LeasedQuery {
+            lease: Lease {
+                query_id: 7,
+                expires_at: UnixMillis(1_765_000_000_123),
+            },
+            run_id: 3,
+            left: left.to_owned(),
+            right: right.clone(),
+        };
+        let body: NextQuery = serde_json::from_str(&next_query_body(&leased)).expect("JSON");
+        assert_eq!(body.query_id, 7);
+        assert_eq!(body.run_id, 3);
+        assert_eq!(
+            body.left,
+            serde_json::from_str::<wire::Clip>(left).expect("clip")
+        );
+        assert_eq!(body.right.actions, vec![vec![-1.5]]);
+        assert_eq!(
+            body.lease_expires_at,
+            UnixMillis(1_765_000_000_123).rfc3339()
+        );
     }
 }
