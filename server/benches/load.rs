@@ -5,12 +5,15 @@
 //! looping `GET /api/v1/queries/next` → `POST /api/v1/queries/{id}/answer` until the queries
 //! run out or the time is up. Prints answers/s and p50/p99 latencies, then stops the server
 //! and checks in the database that every answer that got a 201 is stored exactly once.
+//! Between the set-up and the crowd, the set-up's WAL is checkpointed (see [`settle`];
+//! `--no-settle` skips it).
 //!
 //! ```text
 //! cargo bench -p server --bench load                       # 200 labellers, unpaced
 //! cargo bench -p server --bench load -- --rate 5000        # paced to 5000 answers/s in all
 //! cargo bench -p server --bench load -- --synchronous full # fsync every commit
 //! cargo bench -p server --bench load -- --rate 5000 --timeline  # and p99 per second
+//! cargo bench -p server --bench load -- --rate 5000 --no-settle # crowd right after set-up
 //! ```
 //!
 //! The server runs on a runtime of its own (threads named `server`, as if it were another
@@ -23,6 +26,10 @@
 //! requests/s wait 20 ms each whatever the server does. The paced mode offers a fixed load
 //! instead and measures the latency at that load, which is what a crowd of people (or bots
 //! that think) produces.
+
+/// mimalloc instead of the system allocator: see `docs/SERVER.md` ("Allocator").
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -79,6 +86,10 @@ struct Args {
     /// tail is spread out or comes from a few stalls (start-up, checkpoints, other processes).
     #[arg(long)]
     timeline: bool,
+    /// Start the crowd right after the set-up, with its WAL (~650 MB of posted clips for
+    /// 80,000 queries) still to be copied by the server's checkpointer.
+    #[arg(long)]
+    no_settle: bool,
     /// Passed by `cargo bench`; ignored.
     #[arg(long, hide = true)]
     bench: bool,
@@ -99,6 +110,8 @@ struct TaskLog {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
+    // The server binary's logging, to a sink: its spans cost what they cost in production.
+    server::telemetry::init(server::telemetry::SERVER_FILTER, std::io::sink);
     let server = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(args.server_threads)
         .thread_name("server")
@@ -141,7 +154,11 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
         .pool_max_idle_per_host(args.labellers + 8)
         .build()?;
     let (run_id, labellers) = set_up(&client, &base, &args).await?;
-    let settled = settle(dir.path().join("load.db")).await?;
+    let settled = if args.no_settle {
+        None
+    } else {
+        Some(settle(dir.path().join("load.db")).await?)
+    };
 
     println!(
         "load: {} labellers, {} queries of 2×{} steps, {} s at most, {}, synchronous={:?}",
@@ -156,7 +173,12 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
         },
         args.synchronous
     );
-    println!("settled: the set-up's WAL checkpointed in {settled:.2?} before the crowd starts");
+    match settled {
+        Some(took) => {
+            println!("settled: the set-up's WAL checkpointed in {took:.2?} before the crowd starts")
+        }
+        None => println!("not settled: the crowd starts with the set-up's WAL uncopied"),
+    }
     let barrier = Arc::new(Barrier::new(labellers.len() + 1));
     let deadline_after = Duration::from_secs(args.seconds);
     let interval =

@@ -1,5 +1,9 @@
 //! `server`: run the labelling service, or manage its labellers. See `docs/SERVER.md`.
 
+/// mimalloc instead of the system allocator: see `docs/SERVER.md` ("Allocator").
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use anyhow::Context;
 use clap::Parser;
 use server::config::{Cli, Command, LabellerCommand};
@@ -11,7 +15,7 @@ use server::startup::{Application, shutdown_signal};
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    server::telemetry::init("info,tower_http=info,sqlx=warn", std::io::stderr);
+    server::telemetry::init(server::telemetry::SERVER_FILTER, std::io::stderr);
     match cli.into_command() {
         Command::Serve(args) => {
             let app = Application::build(args.settings()).await?;

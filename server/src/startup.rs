@@ -6,6 +6,8 @@
 
 use std::future::Future;
 use std::net::SocketAddr;
+use std::ops::Deref;
+use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::Context;
@@ -25,9 +27,28 @@ use crate::error::ApiError;
 use crate::routes;
 use crate::writer::Writer;
 
-/// What every handler can reach.
+/// What every handler can reach. axum clones the state for every request, so it is one
+/// `Arc` around [`Shared`] (cloning the fields themselves cost an allocation per request).
 #[derive(Debug, Clone)]
-pub struct AppState {
+pub struct AppState(Arc<Shared>);
+
+impl AppState {
+    pub fn new(shared: Shared) -> AppState {
+        AppState(Arc::new(shared))
+    }
+}
+
+impl Deref for AppState {
+    type Target = Shared;
+
+    fn deref(&self) -> &Shared {
+        &self.0
+    }
+}
+
+/// The state's contents.
+#[derive(Debug)]
+pub struct Shared {
     pub db: Db,
     /// The batching writer for leases and answers.
     pub writer: Writer,
@@ -78,13 +99,13 @@ impl Application {
         let (admin, generated_admin_token) =
             auth::admin_token(&db.writer, settings.admin_token.as_deref()).await?;
         let (writer, writer_task) = Writer::spawn(&db).await?;
-        let state = AppState {
+        let state = AppState::new(Shared {
             db: db.clone(),
             writer: writer.clone(),
             admin,
             lease: settings.lease,
             known_labellers: KnownLabellers::load(&db.reader).await?,
-        };
+        });
         Ok(Application {
             listener,
             router: app(state, &settings),

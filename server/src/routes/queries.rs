@@ -149,7 +149,10 @@ fn next_query_body(leased: &LeasedQuery) -> String {
         (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
     ),
     security(("labeller_token" = []), ("labeller_cookie" = [])))]
-#[tracing::instrument(skip(state), fields(labeller_id = labeller.id))]
+// The labellers' two calls come thousands of times a second: their spans are at debug
+// level, off under the default filter (an info span per request, which the fmt subscriber
+// formats and stores, cost ~10 µs of the server's CPU per answer in the load bench).
+#[tracing::instrument(level = "debug", skip_all, fields(labeller_id = labeller.id))]
 async fn next(labeller: Labeller, State(state): State<AppState>) -> Result<Response, ApiError> {
     let now = UnixMillis::now();
     let Some(leased) = state
@@ -181,7 +184,8 @@ async fn next(labeller: Labeller, State(state): State<AppState>) -> Result<Respo
         (status = 422, body = ErrorBody),
     ),
     security(("labeller_token" = []), ("labeller_cookie" = [])))]
-#[tracing::instrument(skip(state, body), fields(labeller_id = labeller.id, choice = body.choice.as_str()))]
+#[tracing::instrument(level = "debug", skip_all,
+    fields(labeller_id = labeller.id, query_id = id, choice = body.choice.as_str()))]
 async fn answer(
     labeller: Labeller,
     State(state): State<AppState>,

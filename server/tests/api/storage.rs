@@ -5,7 +5,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use server::clock::UnixMillis;
-use server::db::{DatabaseSettings, Db, Synchronous};
+use server::db::{
+    CheckpointOutcome, CheckpointPolicy, DatabaseSettings, Db, Synchronous, checkpoint_pass,
+};
 use server::writer::Writer;
 use sqlx::SqlitePool;
 use sqlx::sqlite::SqliteConnectOptions;
@@ -77,12 +79,9 @@ async fn moving_the_clips_to_their_own_table_keeps_every_clip() {
     assert_eq!(app.count("query_clips").await, 1);
 }
 
-/// Under sustained load no checkpoint from another connection can complete (the writer keeps
-/// appending), and SQLite starts the WAL over only after a complete one; the writer's own
-/// checkpoint, between two batches, does complete, and the next write starts the WAL over.
-#[tokio::test]
-async fn the_writer_completes_a_checkpoint_and_the_wal_starts_over() {
-    let dir = TempDir::new().expect("temp dir");
+/// A store at `dir` with one run, one labeller (id 1) and `queries` one-label queries of
+/// 25-step clips, and its writer thread.
+async fn store_with_queries(dir: &TempDir, queries: usize) -> (Db, Writer) {
     let db = Db::connect(&DatabaseSettings {
         url: format!("sqlite://{}", dir.path().join("wal.db").display()),
         synchronous: Synchronous::Normal,
@@ -100,7 +99,6 @@ async fn the_writer_completes_a_checkpoint_and_the_wal_starts_over() {
     .execute(&db.writer)
     .await
     .expect("labeller");
-    let queries = 101;
     for k in 0..queries {
         let id: i64 = sqlx::query_scalar(
             "INSERT INTO queries (run_id, client_id, labels_required, created_at)
@@ -120,6 +118,14 @@ async fn the_writer_completes_a_checkpoint_and_the_wal_starts_over() {
         .expect("clips");
     }
     let (writer, _task) = Writer::spawn(&db).await.expect("writer");
+    (db, writer)
+}
+
+#[tokio::test]
+async fn the_writer_completes_a_checkpoint_and_the_wal_starts_over() {
+    let dir = TempDir::new().expect("temp dir");
+    let queries = 101;
+    let (db, writer) = store_with_queries(&dir, queries).await;
     let lease = Duration::from_secs(60);
     for _ in 1..queries {
         let leased = writer
@@ -152,4 +158,62 @@ async fn the_writer_completes_a_checkpoint_and_the_wal_starts_over() {
         log_frames < 20,
         "the WAL did not start over: {log_frames} frames after {done:?}"
     );
+}
+
+/// While a labeller keeps answering, the checkpointer's catch-up passes shrink what is left
+/// to copy until the writer can complete the checkpoint with a short pause.
+#[tokio::test]
+async fn the_checkpointer_catches_up_with_a_busy_writer_and_hands_over() {
+    let dir = TempDir::new().expect("temp dir");
+    let queries = 400;
+    let (db, writer) = store_with_queries(&dir, queries).await;
+    let lease = Duration::from_secs(60);
+    // Enough answers for a WAL over the (test's small) restart size.
+    for _ in 0..100 {
+        let leased = writer
+            .lease_next(1, UnixMillis::now(), lease)
+            .await
+            .expect("lease")
+            .expect("a query");
+        writer
+            .answer(1, leased.lease.query_id, Choice::Left, UnixMillis::now())
+            .await
+            .expect("answer");
+    }
+    let busy = tokio::spawn({
+        let writer = writer.clone();
+        async move {
+            let mut answered = 0;
+            while let Some(leased) = writer
+                .lease_next(1, UnixMillis::now(), lease)
+                .await
+                .expect("lease")
+            {
+                writer
+                    .answer(1, leased.lease.query_id, Choice::Left, UnixMillis::now())
+                    .await
+                    .expect("answer");
+                answered += 1;
+            }
+            answered
+        }
+    });
+    let policy = CheckpointPolicy {
+        restart_frames: 50,
+        writer_max_frames: 64,
+        catch_up_passes: 16,
+    };
+    let outcome = checkpoint_pass(&db.reader, &writer, &policy)
+        .await
+        .expect("checkpoint");
+    let CheckpointOutcome::WriterCompleted(done) = outcome else {
+        panic!("the writer was not handed the checkpoint: {outcome:?}");
+    };
+    assert!(
+        done.complete(),
+        "the writer's checkpoint was partial: {done:?}"
+    );
+    assert!(done.log_frames > 50, "the WAL held {done:?}");
+    let answered = busy.await.expect("labeller task");
+    assert!(answered > 0, "nothing was written during the catch-up");
 }
