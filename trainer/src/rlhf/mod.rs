@@ -21,12 +21,14 @@
 //! - [`refit`]: publishing r̂ to the wrappers; inline (`--sync-reward`) or on its own thread.
 //! - [`correlation`]: Pearson and Spearman of r̂ against r, the seed's §4.3 diagnostics.
 //! - [`trainer`]: the loop tying it together, one PPO batch at a time.
+//! - [`metrics`]: what the loop reports per batch, under docs/RLHF.md's names.
 //! - [`bench`]: the speed split of a whole RLHF run.
 
 pub mod bench;
 pub mod config;
 pub mod correlation;
 pub mod fit;
+pub mod metrics;
 pub mod refit;
 pub mod reward_model;
 pub mod schedule;
@@ -42,7 +44,8 @@ pub mod true_reward;
 pub mod wrapper;
 
 pub use config::RlhfConfig;
+pub use metrics::{IterationMetrics, QueryCounts};
 pub use reward_model::{Pair, RewardModel};
 pub use source::{PreferenceSource, TeacherSource};
 pub use teacher::{Teacher, TeacherKind};
-pub use trainer::{IterationMetrics, QueryCounts, Rlhf};
+pub use trainer::Rlhf;

@@ -1,0 +1,129 @@
+//! `--server`: the labelling server as the preference source (docs/SERVER.md) — its flags,
+//! creating (or, with `--resume`, finding) the run there, and pushing the training curves to
+//! its index page.
+
+use crate::cli::train::TrainArgs;
+use crate::rlhf::server_client::{ServerClient, with_retry};
+use crate::rlhf::server_source::{MetricsPusher, ServerRun, ServerSource, ServerSourceConfig};
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Where the preferences come from when they are not the in-process teacher's: a labelling
+/// server (docs/SERVER.md), whose labellers are people in a browser or `label-bot`s.
+#[derive(clap::Args, Clone, Debug, Default, Serialize, Deserialize)]
+pub struct ServerArgs {
+    /// Base URL of a labelling server to ask instead of the in-process teacher: queries are
+    /// posted to a new run there (or, with --resume, the run's own), answers polled.
+    #[arg(long)]
+    pub server: Option<String>,
+    /// The server's admin token (with --server). Never written to the run folder.
+    #[arg(long, env = "RLHF_ADMIN_TOKEN", hide_env_values = true)]
+    #[serde(skip)]
+    pub admin_token: Option<String>,
+    /// With --server: labels each query needs, from different labellers (1–9); μ averages them.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=9))]
+    #[serde(default = "one")]
+    pub labels_required: u8,
+    /// With --server: the run's name there (default: the run folder's name).
+    #[arg(long)]
+    pub run_name: Option<String>,
+    /// With --server: seconds between polls for answers.
+    #[arg(long, default_value_t = 0.5)]
+    #[serde(default = "half")]
+    pub poll_seconds: f64,
+    /// With --server: don't push the training curves to the server's index page.
+    #[arg(long)]
+    #[serde(default)]
+    pub no_push_metrics: bool,
+}
+
+fn one() -> u8 {
+    1
+}
+
+fn half() -> f64 {
+    0.5
+}
+
+/// Connects to the labelling server: creates the run there (or finds the run folder's own with
+/// --resume), then starts the source on the folder's query journal.
+pub(super) fn connect(
+    args: &TrainArgs,
+    url: &str,
+    out: &Path,
+    resume: bool,
+    answered: &std::collections::HashSet<u64>,
+) -> Result<(ServerSource, u64)> {
+    let Some(token) = &args.server.admin_token else {
+        bail!("--server needs --admin-token (or RLHF_ADMIN_TOKEN): the server's admin token");
+    };
+    let client = ServerClient::new(url, token)?;
+    let path = ServerRun::path(out);
+    let name = args.server.run_name.clone().unwrap_or_else(|| {
+        out.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "run".into())
+    });
+    // What creates the run, here or (by the source) again on a server that lost it.
+    let mut new_run = wire::NewRun {
+        name: name.clone(),
+        env: args.env.clone(),
+        config: Some(serde_json::to_value(args)?),
+    };
+    let run = if resume {
+        let text = std::fs::read_to_string(&path).with_context(|| {
+            format!("--resume: no {} (was the run on a server?)", path.display())
+        })?;
+        let mut run: ServerRun = serde_json::from_str(&text)
+            .with_context(|| format!("{}: unreadable", path.display()))?;
+        let found = with_retry(&format!("finding run {} at {url}", run.run_id), || {
+            client.find_run(run.run_id)
+        })?;
+        if found.is_none() {
+            bail!(
+                "--resume: the server at {url} has no run {} (is it the same database?)",
+                run.run_id
+            );
+        }
+        run.server = url.to_string();
+        new_run.name = run.name.clone();
+        run
+    } else {
+        let created = with_retry(&format!("creating the run at {url}"), || {
+            client.create_run(&new_run)
+        })?;
+        ServerRun {
+            server: url.to_string(),
+            run_id: created.id,
+            name,
+            previous_run_ids: Vec::new(),
+        }
+    };
+    run.save(&path)?;
+    tracing::info!(server = url, run_id = run.run_id, name = %run.name, "asking the labelling server");
+    let cfg = ServerSourceConfig {
+        run,
+        run_file: path,
+        new_run,
+        labels_required: args.server.labels_required,
+        poll_interval: std::time::Duration::from_secs_f64(args.server.poll_seconds.max(0.01)),
+        journal: out.join("queries.jsonl"),
+    };
+    ServerSource::open(client, cfg, answered)
+}
+
+/// Queues a metrics line for the server's index page.
+pub(super) fn push_metrics(
+    pusher: Option<&MetricsPusher>,
+    step: usize,
+    line: &serde_json::Map<String, serde_json::Value>,
+) {
+    if let Some(p) = pusher {
+        p.push(
+            step as u64,
+            line.iter()
+                .filter_map(|(k, v)| v.as_f64().map(|x| (k.clone(), x))),
+        );
+    }
+}
