@@ -12,6 +12,8 @@
 //!   `classic_control/continuous_mountain_car.py`.
 //! - [`vec_env`]: N copies stepped together with auto-reset.
 //! - `mujoco` (feature `mujoco`): Gymnasium's MuJoCo v5 tasks on MuJoCo 3.17.0 (docs/MUJOCO.md).
+//! - [`mujoco_reward`]: their reward terms and health checks, which need no MuJoCo library (the
+//!   env ports and [`crate::rlhf::true_reward`] share them).
 //!
 //! "Exact" includes the arithmetic types: under numpy 2 a float32 array times a Python float
 //! stays float32, and both ports reproduce which intermediate values are float32 (see each file).
@@ -19,6 +21,7 @@
 pub mod mountain_car;
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
+pub mod mujoco_reward;
 pub mod pendulum;
 pub mod vec_env;
 

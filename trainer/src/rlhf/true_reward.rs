@@ -8,11 +8,11 @@
 //!   agrees with the env's to ~1e-6 (the env uses its float64 state).
 //! - `MountainCarContinuous-v0`: `−0.1·a²` of the unclipped action, plus 100 when the next
 //!   observation is at the goal (position ≥ 0.45 and velocity ≥ 0, compared in float32).
-//! - The eight MuJoCo v5 tasks ([`mujoco_reward`]): Gymnasium 1.4.0's reward terms with the v5
-//!   defaults, from the float64 numbers each task puts at the head of its render row (x
-//!   positions, the inputs of the health checks, the pendulum's tip, the fingertip and target,
-//!   Ant's contact forces; layouts in docs/MUJOCO.md) and the float32 action, with the env's
-//!   arithmetic (numpy 2's types and summation order): the result equals the env's reward to
+//! - The eight MuJoCo v5 tasks ([`mujoco_reward`]): the env ports' own reward terms and health
+//!   checks ([`crate::env::mujoco_reward`], one definition for both), fed with the float64
+//!   numbers each task puts at the head of its render row (x positions, the inputs of the
+//!   health checks, the pendulum's tip, the fingertip and target, Ant's contact forces;
+//!   layouts in docs/MUJOCO.md) and the float32 action: the result equals the env's reward to
 //!   the last bit. No MuJoCo library is needed here, so the label-bot scores MuJoCo clips
 //!   without the `mujoco` feature.
 //!
@@ -24,6 +24,10 @@
 //! MountainCar's goal bonus or InvertedDoublePendulum's distance penalty from being counted
 //! again on every padded step.
 
+use crate::env::mujoco_reward::{
+    ant, half_cheetah, hopper, inverted_double_pendulum, inverted_pendulum, reacher, swimmer,
+    walker2d,
+};
 use crate::env::{mountain_car, pendulum};
 
 /// Why a clip's true reward cannot be computed.
@@ -184,28 +188,22 @@ impl MujocoTask {
     }
 
     /// Whether the state of observation `obs` and render row `row` is healthy, i.e. the env
-    /// does not terminate there (always, for the tasks that never terminate). Each arm is the
-    /// `*_v5.py` condition the reward's healthy term uses.
+    /// does not terminate there (always, for the tasks that never terminate): the env's own
+    /// `is_healthy`, on the row's numbers.
     pub fn healthy(self, obs: &[f64], row: &[f64]) -> bool {
         let finite = || obs.iter().all(|x| x.is_finite());
         match self {
-            // terminated = not finite(obs) or |qpos[1]| > 0.2.
-            Self::InvertedPendulum => finite() && row[1].abs() <= 0.2,
-            // terminated = y ≤ 1 (the tip's height).
-            Self::InvertedDoublePendulum => row[2] > 1.0,
+            Self::InvertedPendulum => inverted_pendulum::is_healthy(finite(), row[1]),
+            Self::InvertedDoublePendulum => inverted_double_pendulum::is_healthy(row[2]),
             Self::Reacher | Self::Swimmer | Self::HalfCheetah => true,
-            // (qpos++qvel)[2:] in (−100, 100) (the row's max |·|), 0.7 < z, −0.2 < angle < 0.2.
+            // The row's max |·| of (qpos ++ qvel)[2:] (NaN if any is NaN) stands for the range.
             Self::Hopper => {
-                let (z, angle, max_abs) = (row[1], row[2], row[3]);
-                max_abs < 100.0 && 0.7 < z && z < f64::INFINITY && -0.2 < angle && angle < 0.2
+                let state_ok = row[3] < hopper::HEALTHY_STATE_RANGE.1;
+                hopper::is_healthy(row[1], row[2], state_ok)
             }
-            // 0.8 < z < 2, −1 < angle < 1.
-            Self::Walker2d => {
-                let (z, angle) = (row[1], row[2]);
-                0.8 < z && z < 2.0 && -1.0 < angle && angle < 1.0
-            }
-            // the state finite and 0.2 ≤ z ≤ 1 (z of the torso, the first body's position).
-            Self::Ant => finite() && (0.2..=1.0).contains(&row[2 + 2]),
+            Self::Walker2d => walker2d::is_healthy(row[1], row[2]),
+            // z of the torso, the first body's position.
+            Self::Ant => ant::is_healthy(finite(), row[2 + 2]),
         }
     }
 
@@ -218,119 +216,56 @@ impl MujocoTask {
     /// `model.opt.timestep · frame_skip`, as `MujocoEnv.dt` (timesteps of the XML files).
     fn dt(self) -> f64 {
         let (timestep, frame_skip) = match self {
-            Self::InvertedPendulum => (0.02, 2),
-            Self::InvertedDoublePendulum => (0.01, 5),
-            Self::Reacher => (0.01, 2),
-            Self::Swimmer => (0.01, 4),
-            Self::HalfCheetah => (0.01, 5),
-            Self::Hopper => (0.002, 4),
-            Self::Walker2d => (0.002, 4),
-            Self::Ant => (0.01, 5),
+            Self::InvertedPendulum => (inverted_pendulum::TIMESTEP, inverted_pendulum::FRAME_SKIP),
+            Self::InvertedDoublePendulum => (
+                inverted_double_pendulum::TIMESTEP,
+                inverted_double_pendulum::FRAME_SKIP,
+            ),
+            Self::Reacher => (reacher::TIMESTEP, reacher::FRAME_SKIP),
+            Self::Swimmer => (swimmer::TIMESTEP, swimmer::FRAME_SKIP),
+            Self::HalfCheetah => (half_cheetah::TIMESTEP, half_cheetah::FRAME_SKIP),
+            Self::Hopper => (hopper::TIMESTEP, hopper::FRAME_SKIP),
+            Self::Walker2d => (walker2d::TIMESTEP, walker2d::FRAME_SKIP),
+            Self::Ant => (ant::TIMESTEP, ant::FRAME_SKIP),
         };
         timestep * frame_skip as f64
     }
 }
 
 /// Gymnasium v5's reward of one step of `task` (default arguments), from the render rows
-/// `before` and `after` the step, the action and the next observation. Each arm names its
-/// `*_v5.py` terms; the env files in `env/mujoco/` compute the same from the simulator.
+/// `before` and `after` the step, the action and the next observation: the terms of
+/// [`crate::env::mujoco_reward`], which the env files in `env/mujoco/` feed from the simulator.
 pub fn mujoco_reward(task: MujocoTask, step: &ClipStep, before: &[f64], after: &[f64]) -> f64 {
     let action: Vec<f32> = step.action.iter().map(|&a| a as f32).collect();
     // `(x_after − x_before) / dt` of the root's (Ant: the torso's) x, the row's first number.
     let x_velocity = (after[0] - before[0]) / task.dt();
-    let healthy = |ok: bool| if ok { 1.0 } else { 0.0 };
+    let healthy = task.healthy(step.next_obs, after);
     match task {
-        // reward = int(not terminated); terminated = not finite(obs) or |qpos[1]| > 0.2.
-        MujocoTask::InvertedPendulum => healthy(task.healthy(step.next_obs, after)),
-        // 10·(not terminated) − (0.01 x² + (y − 2)²) − (1e-3 v1² + 5e-3 v2²), y ≤ 1 terminates;
-        // numpy's scalar `**` is libm pow (black_box keeps LLVM from turning it into x*x).
+        MujocoTask::InvertedPendulum => inverted_pendulum::reward(healthy),
+        // The tip's x and height, then qvel[1], qvel[2].
         MujocoTask::InvertedDoublePendulum => {
-            let (x, y, v1, v2) = (after[1], after[2], after[3], after[4]);
-            let two = std::hint::black_box(2.0f64);
-            let dist_penalty = 0.01 * x.powf(two) + (y - 2.0).powf(two);
-            let vel_penalty = 0.001 * v1.powf(two) + 0.005 * v2.powf(two);
-            10.0 * healthy(task.healthy(step.next_obs, after)) - dist_penalty - vel_penalty
+            inverted_double_pendulum::reward(healthy, after[1], after[2], after[3], after[4])
         }
-        // −‖fingertip − target‖ − Σa² (after the step); the norm is OpenBLAS's ddot (FMA chain).
-        MujocoTask::Reacher => {
-            let v = [
+        // The fingertip's then the target's position.
+        MujocoTask::Reacher => reacher::reward(
+            [
                 after[0] - after[3],
                 after[1] - after[4],
                 after[2] - after[5],
-            ];
-            let sq = v[2].mul_add(v[2], v[1].mul_add(v[1], v[0] * v[0]));
-            let reward_dist = -sq.sqrt() * 1.0;
-            let reward_ctrl = -np_sum_f32(&squares(&action)) * 1.0f32;
-            reward_dist + f64::from(reward_ctrl)
-        }
-        // forward − 1e-4 Σa².
-        MujocoTask::Swimmer => 1.0 * x_velocity - f64::from(ctrl_cost_f32(1e-4, &action)),
-        // forward − 0.1 Σa².
-        MujocoTask::HalfCheetah => 1.0 * x_velocity - f64::from(ctrl_cost_f32(0.1, &action)),
-        // forward + 1·healthy − 1e-3 Σa²; healthy: (qpos++qvel)[2:] in (−100, 100) (the row's
-        // max |·|), 0.7 < z, −0.2 < angle < 0.2.
-        MujocoTask::Hopper | MujocoTask::Walker2d => {
-            let ok = task.healthy(step.next_obs, after);
-            1.0 * x_velocity + healthy(ok) - f64::from(ctrl_cost_f32(1e-3, &action))
-        }
-        // forward + 1·healthy − (0.5 Σa² + 5e-4 Σ clip(cfrc_ext, −1, 1)²); healthy: the state
-        // finite and 0.2 ≤ z ≤ 1 (z of the torso, the first body's position).
+            ],
+            &action,
+        ),
+        MujocoTask::Swimmer => swimmer::reward(x_velocity, &action),
+        MujocoTask::HalfCheetah => half_cheetah::reward(x_velocity, &action),
+        MujocoTask::Hopper => hopper::reward(x_velocity, healthy, &action),
+        MujocoTask::Walker2d => walker2d::reward(x_velocity, healthy, &action),
+        // The row ends with clip(cfrc_ext, −1, 1) of every body.
         MujocoTask::Ant => {
-            let ok = task.healthy(step.next_obs, after);
             let forces = &after[2 + 13 * 7..2 + 13 * 7 + ANT_BODIES * 6];
-            let contact_cost = 5e-4 * np_sum_f64(&squares(forces));
-            let ctrl_cost = f64::from(ctrl_cost_f32(0.5, &action));
-            x_velocity * 1.0 + healthy(ok) - (ctrl_cost + contact_cost)
+            ant::reward(x_velocity, healthy, &action, forces)
         }
     }
 }
-
-fn squares<T: Copy + std::ops::Mul<Output = T>>(x: &[T]) -> Vec<T> {
-    x.iter().map(|&v| v * v).collect()
-}
-
-/// `weight * np.sum(np.square(action))`, float32 throughout (NEP 50), as the envs' own.
-fn ctrl_cost_f32(weight: f64, action: &[f32]) -> f32 {
-    weight as f32 * np_sum_f32(&squares(action))
-}
-
-/// numpy's `np.sum` of a short contiguous array: `-0.0 +` the pairwise sum (fewer than 8 items
-/// left to right; up to 128, eight interleaved accumulators). The same as
-/// `env::mujoco::model::np_sum_*`, which is behind the `mujoco` feature (a test compares).
-macro_rules! np_sum {
-    ($name:ident, $t:ty) => {
-        pub fn $name(a: &[$t]) -> $t {
-            let n = a.len();
-            assert!(
-                n <= 128,
-                "np_sum: numpy splits arrays over 128 items further"
-            );
-            let res = if n < 8 {
-                a.iter().fold(-0.0, |acc, &x| acc + x)
-            } else {
-                let mut r = [0.0; 8];
-                r.copy_from_slice(&a[..8]);
-                let mut i = 8;
-                while i < n - n % 8 {
-                    for j in 0..8 {
-                        r[j] += a[i + j];
-                    }
-                    i += 8;
-                }
-                let mut res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
-                while i < n {
-                    res += a[i];
-                    i += 1;
-                }
-                res
-            };
-            -0.0 + res
-        }
-    };
-}
-
-np_sum!(np_sum_f32, f32);
-np_sum!(np_sum_f64, f64);
 
 #[cfg(test)]
 mod tests {
@@ -490,14 +425,5 @@ mod tests {
             assert!(wire::is_known_env(t.id()), "{t:?}");
             assert_eq!(MujocoTask::from_id(t.id()), Some(t));
         }
-    }
-
-    #[test]
-    fn np_sum_orders_like_numpy() {
-        let a = [1e8f32, 1.0, -1e8, 1.0, 3.0, 0.5, 0.25, 7.0];
-        let pw = ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]));
-        assert_eq!(np_sum_f32(&a), pw);
-        assert_ne!(a.iter().sum::<f32>(), pw);
-        assert_eq!(np_sum_f64(&[]), -0.0);
     }
 }

@@ -9,7 +9,7 @@
 //! - reward = `vx + 1.0 · is_healthy − (ctrl_cost + contact_cost)`, with vx from the torso's
 //!   (body 1's) `xpos` before and after, `ctrl_cost = 0.5 · Σ a²` in float32 and
 //!   `contact_cost = 5e-4 · Σ clip(cfrc_ext, −1, 1)²` over all bodies (float64; both sums in
-//!   numpy's pairwise order, see [`np_sum_f64`]).
+//!   numpy's pairwise order, see [`np_sum_f64`](crate::env::mujoco_reward::np_sum_f64)).
 //! - `is_healthy`: `qpos ++ qvel` all finite and `0.2 <= z <= 1.0` (inclusive);
 //!   `terminated = not is_healthy`.
 //! - reset: `init_qpos + U(−0.1, 0.1)`, `init_qvel + 0.1 · N(0, 1)`.
@@ -20,20 +20,14 @@
 //! forward and healthy terms, the forces the contact cost (the observation has them in
 //! float32 only, and not the world's row that numpy's sum starts with).
 
-use super::model::{Sim, ctrl_cost_f32, np_sum_f64};
+use super::model::Sim;
 use super::{MujocoEnv, clip, common_env_methods, spec_of};
+use crate::env::mujoco_reward::ant::{CONTACT_FORCE_RANGE, FRAME_SKIP, is_healthy, reward};
 use crate::env::{Env, EnvSpec, Step};
 
 pub const ID: &str = "Ant-v5";
 const XML: &str = include_str!("../../../assets/mujoco/ant.xml");
-const FRAME_SKIP: usize = 5;
-const FORWARD_REWARD_WEIGHT: f64 = 1.0;
-const CTRL_COST_WEIGHT: f64 = 0.5;
-const CONTACT_COST_WEIGHT: f64 = 5e-4;
-const HEALTHY_REWARD: f64 = 1.0;
 const MAIN_BODY: usize = 1;
-const HEALTHY_Z_RANGE: (f64, f64) = (0.2, 1.0);
-const CONTACT_FORCE_RANGE: (f64, f64) = (-1.0, 1.0);
 const RESET_NOISE_SCALE: f64 = 0.1;
 
 pub struct Ant {
@@ -84,7 +78,7 @@ impl Ant {
 
     pub fn is_healthy(&self) -> bool {
         let s = self.sim.state_vector();
-        s.iter().all(|x| x.is_finite()) && HEALTHY_Z_RANGE.0 <= s[2] && s[2] <= HEALTHY_Z_RANGE.1
+        is_healthy(s.iter().all(|x| x.is_finite()), s[2])
     }
 }
 
@@ -123,15 +117,9 @@ impl Env for Ant {
         let x_velocity = (after[0] - before[0]) / self.sim.dt;
         self.obs = self.get_obs();
         let healthy = self.is_healthy();
-        let forward = x_velocity * FORWARD_REWARD_WEIGHT;
-        let healthy_reward = if healthy { HEALTHY_REWARD } else { 0.0 };
-        let rewards = forward + healthy_reward;
-        let ctrl_cost = f64::from(ctrl_cost_f32(CTRL_COST_WEIGHT, action));
-        let sq: Vec<f64> = self.contact_forces().iter().map(|f| f * f).collect();
-        let contact_cost = CONTACT_COST_WEIGHT * np_sum_f64(&sq);
         Step {
             obs: super::to_f32(&self.obs),
-            reward: rewards - (ctrl_cost + contact_cost),
+            reward: reward(x_velocity, healthy, action, &self.contact_forces()),
             terminated: !healthy,
             truncated: false,
         }

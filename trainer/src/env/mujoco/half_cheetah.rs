@@ -5,21 +5,19 @@
 //!   Observation (17, float64): `qpos[1:] ++ qvel` (no clipping).
 //! - frame skip 5 (dt 0.05 s, 20 fps); actions in [-1, 1]⁶, clamped by MuJoCo.
 //! - reward = `(x_after − x_before)/dt − 0.1 · Σ a²` (the control cost in float32, see
-//!   [`ctrl_cost_f32`]); never terminates (only the 1000-step time limit).
+//!   [`ctrl_cost_f32`](crate::env::mujoco_reward::ctrl_cost_f32)); never terminates (only the 1000-step time limit).
 //! - reset: `init_qpos + U(−0.1, 0.1)`, `init_qvel + 0.1 · N(0, 1)`.
 //!
 //! `render_state()`: `[x, z, angle, then the geoms' segments in the x–z plane]` (floor
 //! skipped, see [`Sim::segments`]).
 
-use super::model::{Sim, ctrl_cost_f32};
+use super::model::Sim;
 use super::{MujocoEnv, common_env_methods, spec_of};
+use crate::env::mujoco_reward::half_cheetah::{FRAME_SKIP, reward};
 use crate::env::{Env, EnvSpec, Step};
 
 pub const ID: &str = "HalfCheetah-v5";
 const XML: &str = include_str!("../../../assets/mujoco/half_cheetah.xml");
-const FRAME_SKIP: usize = 5;
-const FORWARD_REWARD_WEIGHT: f64 = 1.0;
-const CTRL_COST_WEIGHT: f64 = 0.1;
 const RESET_NOISE_SCALE: f64 = 0.1;
 
 pub struct HalfCheetah {
@@ -84,8 +82,7 @@ impl Env for HalfCheetah {
         let x_after = self.sim.data().qpos()[0];
         let x_velocity = (x_after - x_before) / self.sim.dt;
         self.obs = self.get_obs();
-        let forward = FORWARD_REWARD_WEIGHT * x_velocity;
-        let reward = forward - f64::from(ctrl_cost_f32(CTRL_COST_WEIGHT, action));
+        let reward = reward(x_velocity, action);
         Step {
             obs: super::to_f32(&self.obs),
             reward,

@@ -6,7 +6,7 @@
 //! - frame skip 4 (dt 0.008 s, 125 fps); actions in `ctrlrange` [-1, 1]³, clamped by MuJoCo.
 //! - reward = `(x_after − x_before)/dt + healthy_reward − ctrl_cost`, with
 //!   `healthy_reward = 1.0 · is_healthy` and `ctrl_cost = 0.001 · Σ a²` in float32 (numpy's
-//!   types, see [`ctrl_cost_f32`]).
+//!   types, see [`ctrl_cost_f32`](crate::env::mujoco_reward::ctrl_cost_f32)).
 //! - `is_healthy`: every entry of `(qpos ++ qvel)[2:]` in (−100, 100), `0.7 < z` and
 //!   `−0.2 < angle < 0.2` (z = qpos[1], angle = qpos[2]; all strict; NaN is unhealthy);
 //!   `terminated = not is_healthy` (`terminate_when_unhealthy=True`).
@@ -17,19 +17,13 @@
 //! [`Sim::segments`]). x at every frame of a clip gives the forward reward; z, angle and the
 //! max the healthy term (the observation clips the velocities to ±10).
 
-use super::model::{Sim, ctrl_cost_f32};
+use super::model::Sim;
 use super::{MujocoEnv, clip, common_env_methods, spec_of};
+use crate::env::mujoco_reward::hopper::{FRAME_SKIP, HEALTHY_STATE_RANGE, is_healthy, reward};
 use crate::env::{Env, EnvSpec, Step};
 
 pub const ID: &str = "Hopper-v5";
 const XML: &str = include_str!("../../../assets/mujoco/hopper.xml");
-const FRAME_SKIP: usize = 4;
-const FORWARD_REWARD_WEIGHT: f64 = 1.0;
-const CTRL_COST_WEIGHT: f64 = 0.001;
-const HEALTHY_REWARD: f64 = 1.0;
-const HEALTHY_STATE_RANGE: (f64, f64) = (-100.0, 100.0);
-const HEALTHY_Z_RANGE: (f64, f64) = (0.7, f64::INFINITY);
-const HEALTHY_ANGLE_RANGE: (f64, f64) = (-0.2, 0.2);
 const RESET_NOISE_SCALE: f64 = 0.005;
 
 pub struct Hopper {
@@ -71,11 +65,7 @@ impl Hopper {
         let state_ok = self.sim.state_vector()[2..]
             .iter()
             .all(|&s| lo < s && s < hi);
-        state_ok
-            && HEALTHY_Z_RANGE.0 < z
-            && z < HEALTHY_Z_RANGE.1
-            && HEALTHY_ANGLE_RANGE.0 < angle
-            && angle < HEALTHY_ANGLE_RANGE.1
+        is_healthy(z, angle, state_ok)
     }
 }
 
@@ -117,9 +107,7 @@ impl Env for Hopper {
         let x_velocity = (x_after - x_before) / self.sim.dt;
         self.obs = self.get_obs();
         let healthy = self.is_healthy();
-        let healthy_reward = if healthy { HEALTHY_REWARD } else { 0.0 };
-        let rewards = FORWARD_REWARD_WEIGHT * x_velocity + healthy_reward;
-        let reward = rewards - f64::from(ctrl_cost_f32(CTRL_COST_WEIGHT, action));
+        let reward = reward(x_velocity, healthy, action);
         Step {
             obs: super::to_f32(&self.obs),
             reward,

@@ -17,12 +17,11 @@
 
 use super::model::Sim;
 use super::{MujocoEnv, clip, common_env_methods, spec_of};
+use crate::env::mujoco_reward::inverted_double_pendulum::{FRAME_SKIP, is_healthy, reward};
 use crate::env::{Env, EnvSpec, Step};
 
 pub const ID: &str = "InvertedDoublePendulum-v5";
 const XML: &str = include_str!("../../../assets/mujoco/inverted_double_pendulum.xml");
-const FRAME_SKIP: usize = 5;
-const HEALTHY_REWARD: f64 = 10.0;
 const RESET_NOISE_SCALE: f64 = 0.1;
 
 pub struct InvertedDoublePendulum {
@@ -93,17 +92,11 @@ impl Env for InvertedDoublePendulum {
         let (x, y) = (tip[0], tip[2]);
         let (v1, v2) = (d.qvel()[1], d.qvel()[2]);
         self.obs = self.get_obs();
-        let terminated = y <= 1.0;
-        // numpy's `**` on float64 scalars is libm's pow, not always the rounded x*x;
-        // black_box keeps LLVM from rewriting pow(x, 2) into x*x.
-        let two = std::hint::black_box(2.0f64);
-        let dist_penalty = 0.01 * x.powf(two) + (y - 2.0).powf(two);
-        let vel_penalty = 0.001 * v1.powf(two) + 0.005 * v2.powf(two);
-        let alive_bonus = if terminated { 0.0 } else { HEALTHY_REWARD };
+        let healthy = is_healthy(y);
         Step {
             obs: super::to_f32(&self.obs),
-            reward: alive_bonus - dist_penalty - vel_penalty,
-            terminated,
+            reward: reward(healthy, x, y, v1, v2),
+            terminated: !healthy,
             truncated: false,
         }
     }

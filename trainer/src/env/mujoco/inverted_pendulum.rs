@@ -13,11 +13,11 @@
 
 use super::model::Sim;
 use super::{MujocoEnv, common_env_methods, spec_of};
+use crate::env::mujoco_reward::inverted_pendulum::{FRAME_SKIP, is_healthy, reward};
 use crate::env::{Env, EnvSpec, Step};
 
 pub const ID: &str = "InvertedPendulum-v5";
 const XML: &str = include_str!("../../../assets/mujoco/inverted_pendulum.xml");
-const FRAME_SKIP: usize = 2;
 const RESET_NOISE_SCALE: f64 = 0.01;
 
 pub struct InvertedPendulum {
@@ -76,11 +76,11 @@ impl Env for InvertedPendulum {
     fn step(&mut self, action: &[f32]) -> Step {
         self.sim.do_simulation(action);
         self.obs = self.get_obs();
-        let terminated = !self.obs.iter().all(|x| x.is_finite()) || self.obs[1].abs() > 0.2;
+        let healthy = is_healthy(self.obs.iter().all(|x| x.is_finite()), self.obs[1]);
         Step {
             obs: super::to_f32(&self.obs),
-            reward: if terminated { 0.0 } else { 1.0 },
-            terminated,
+            reward: reward(healthy),
+            terminated: !healthy,
             truncated: false,
         }
     }

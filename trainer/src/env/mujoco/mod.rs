@@ -339,6 +339,41 @@ mod tests {
     }
 
     #[test]
+    fn the_reward_terms_dt_is_the_models() {
+        // rlhf::true_reward computes x velocities with env::mujoco_reward's timestep and frame
+        // skip; the envs with the loaded model's.
+        use crate::env::mujoco_reward as r;
+        let want = [
+            (
+                inverted_pendulum::ID,
+                r::inverted_pendulum::TIMESTEP,
+                r::inverted_pendulum::FRAME_SKIP,
+            ),
+            (
+                inverted_double_pendulum::ID,
+                r::inverted_double_pendulum::TIMESTEP,
+                r::inverted_double_pendulum::FRAME_SKIP,
+            ),
+            (reacher::ID, r::reacher::TIMESTEP, r::reacher::FRAME_SKIP),
+            (swimmer::ID, r::swimmer::TIMESTEP, r::swimmer::FRAME_SKIP),
+            (
+                half_cheetah::ID,
+                r::half_cheetah::TIMESTEP,
+                r::half_cheetah::FRAME_SKIP,
+            ),
+            (hopper::ID, r::hopper::TIMESTEP, r::hopper::FRAME_SKIP),
+            (walker2d::ID, r::walker2d::TIMESTEP, r::walker2d::FRAME_SKIP),
+            (ant::ID, r::ant::TIMESTEP, r::ant::FRAME_SKIP),
+        ];
+        assert_eq!(want.len(), IDS.len());
+        for (id, timestep, frame_skip) in want {
+            let env = make_mujoco(id).unwrap();
+            assert_eq!(env.sim().model().opt().timestep, timestep, "{id}");
+            assert_eq!(env.sim().dt, timestep * frame_skip as f64, "{id}");
+        }
+    }
+
+    #[test]
     fn ctrl_is_not_clipped_by_the_env_but_by_mujoco() {
         // An action beyond ctrlrange acts as the bound (MuJoCo clamps), so both give the
         // same dynamics; the control cost still sees the raw action, as in Gymnasium.

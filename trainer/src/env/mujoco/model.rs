@@ -1,5 +1,6 @@
 //! What every MuJoCo task shares: Gymnasium 1.4.0's `gymnasium/envs/mujoco/mujoco_env.py`
-//! (`MujocoEnv`) over mujoco-rs, plus numpy's float32/float64 sums that the reward terms use.
+//! (`MujocoEnv`) over mujoco-rs. The reward terms, and the numpy sums they use, are in
+//! [`crate::env::mujoco_reward`].
 //!
 //! Exactness, step by step as `MujocoEnv` does it:
 //! - `reset`: `mj_resetData`, then the task's `reset_model` draws noise and calls `set_state`.
@@ -204,68 +205,5 @@ impl Sim {
             ]);
         }
         out
-    }
-}
-
-/// numpy's `add.reduce` of a contiguous 1-D array (`np.sum`), for float32 or float64: the
-/// identity `-0.0` plus numpy's `pairwise_sum` (fewer than 8 items: left to right; up to 128:
-/// eight interleaved accumulators combined as `((r0+r1)+(r2+r3))+((r4+r5)+(r6+r7))`, then the
-/// rest left to right). Longer arrays recurse in numpy; our arrays have at most 84 items.
-macro_rules! np_sum {
-    ($name:ident, $t:ty) => {
-        pub fn $name(a: &[$t]) -> $t {
-            let n = a.len();
-            assert!(
-                n <= 128,
-                "np_sum: numpy splits arrays over 128 items further"
-            );
-            let res = if n < 8 {
-                a.iter().fold(-0.0, |acc, &x| acc + x)
-            } else {
-                let mut r = [0.0; 8];
-                r.copy_from_slice(&a[..8]);
-                let mut i = 8;
-                while i < n - n % 8 {
-                    for j in 0..8 {
-                        r[j] += a[i + j];
-                    }
-                    i += 8;
-                }
-                let mut res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
-                while i < n {
-                    res += a[i];
-                    i += 1;
-                }
-                res
-            };
-            -0.0 + res
-        }
-    };
-}
-
-np_sum!(np_sum_f32, f32);
-np_sum!(np_sum_f64, f64);
-
-/// `weight * np.sum(np.square(action))` with a float32 `action` and a Python-float `weight`:
-/// float32 throughout (NEP 50), widened to float64 where it meets the float64 reward terms.
-pub fn ctrl_cost_f32(weight: f64, action: &[f32]) -> f32 {
-    let sq: Vec<f32> = action.iter().map(|a| a * a).collect();
-    weight as f32 * np_sum_f32(&sq)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn np_sum_orders_like_numpy() {
-        // 8 items: pairwise, which differs from left to right for these values.
-        let a = [1e8f32, 1.0, -1e8, 1.0, 3.0, 0.5, 0.25, 7.0];
-        let left: f32 = a.iter().sum();
-        let pw = ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]));
-        assert_eq!(np_sum_f32(&a), pw);
-        assert_ne!(left, pw);
-        assert_eq!(np_sum_f64(&[1.0, 2.0, 3.0]), 6.0);
-        assert_eq!(np_sum_f64(&[]), -0.0);
     }
 }

@@ -15,15 +15,13 @@
 //! plane]` (the arm moves in the horizontal plane; see [`Sim::segments`]); the two body
 //! positions give the distance term (the norm is over all three coordinates).
 
-use super::model::{Sim, np_sum_f32};
+use super::model::Sim;
 use super::{MujocoEnv, common_env_methods, spec_of};
+use crate::env::mujoco_reward::reacher::{FRAME_SKIP, reward};
 use crate::env::{Env, EnvSpec, Step};
 
 pub const ID: &str = "Reacher-v5";
 const XML: &str = include_str!("../../../assets/mujoco/reacher.xml");
-const FRAME_SKIP: usize = 2;
-const REWARD_DIST_WEIGHT: f64 = 1.0;
-const REWARD_CONTROL_WEIGHT: f64 = 1.0;
 
 pub struct Reacher {
     spec: EnvSpec,
@@ -122,17 +120,11 @@ impl Env for Reacher {
 
     fn step(&mut self, action: &[f32]) -> Step {
         self.sim.do_simulation(action);
-        let v = self.vec();
-        // np.linalg.norm = sqrt(x.dot(x)); numpy's OpenBLAS ddot sums a 3-vector as a chain of
-        // fused multiply-adds on x86-64 with FMA.
-        let sq = v[2].mul_add(v[2], v[1].mul_add(v[1], v[0] * v[0]));
-        let reward_dist = -sq.sqrt() * REWARD_DIST_WEIGHT;
-        let sq: Vec<f32> = action.iter().map(|a| a * a).collect();
-        let reward_ctrl = -np_sum_f32(&sq) * REWARD_CONTROL_WEIGHT as f32;
+        let reward = reward(self.vec(), action);
         self.obs = self.get_obs();
         Step {
             obs: super::to_f32(&self.obs),
-            reward: reward_dist + f64::from(reward_ctrl),
+            reward,
             terminated: false,
             truncated: false,
         }

@@ -5,21 +5,19 @@
 //!   float64): `qpos[2:] ++ qvel`.
 //! - frame skip 4 (dt 0.04 s, 25 fps); actions in [-1, 1]², clamped by MuJoCo.
 //! - reward = `(x_after − x_before)/dt − 1e-4 · Σ a²` (x = qpos[0]; the control cost in float32,
-//!   see [`ctrl_cost_f32`]); never terminates.
+//!   see [`ctrl_cost_f32`](crate::env::mujoco_reward::ctrl_cost_f32)); never terminates.
 //! - reset: `init_qpos + U(−0.1, 0.1)`, `init_qvel + U(−0.1, 0.1)`.
 //!
 //! `render_state()`: `[x, y, then the geoms' segments in the x–y plane]` (the swimmer moves
 //! in the horizontal plane; floor skipped, see [`Sim::segments`]).
 
-use super::model::{Sim, ctrl_cost_f32};
+use super::model::Sim;
 use super::{MujocoEnv, common_env_methods, spec_of};
+use crate::env::mujoco_reward::swimmer::{FRAME_SKIP, reward};
 use crate::env::{Env, EnvSpec, Step};
 
 pub const ID: &str = "Swimmer-v5";
 const XML: &str = include_str!("../../../assets/mujoco/swimmer.xml");
-const FRAME_SKIP: usize = 4;
-const FORWARD_REWARD_WEIGHT: f64 = 1.0;
-const CTRL_COST_WEIGHT: f64 = 1e-4;
 const RESET_NOISE_SCALE: f64 = 0.1;
 
 pub struct Swimmer {
@@ -84,8 +82,7 @@ impl Env for Swimmer {
         let x_after = self.sim.data().qpos()[0];
         let x_velocity = (x_after - x_before) / self.sim.dt;
         self.obs = self.get_obs();
-        let forward = FORWARD_REWARD_WEIGHT * x_velocity;
-        let reward = forward - f64::from(ctrl_cost_f32(CTRL_COST_WEIGHT, action));
+        let reward = reward(x_velocity, action);
         Step {
             obs: super::to_f32(&self.obs),
             reward,

@@ -5,7 +5,7 @@
 //!   Observation (17, float64): `qpos[1:] ++ clip(qvel, -10, 10)`.
 //! - frame skip 4 (dt 0.008 s, 125 fps); actions in [-1, 1]⁶, clamped by MuJoCo.
 //! - reward = `(x_after − x_before)/dt + 1.0 · is_healthy − 0.001 · Σ a²` (the control cost in
-//!   float32, see [`ctrl_cost_f32`]).
+//!   float32, see [`ctrl_cost_f32`](crate::env::mujoco_reward::ctrl_cost_f32)).
 //! - `is_healthy`: `0.8 < z < 2.0` and `−1 < angle < 1` (z = qpos[1], angle = qpos[2]);
 //!   `terminated = not is_healthy`.
 //! - reset: `init_qpos + U(−0.005, 0.005)`, `init_qvel + U(−0.005, 0.005)`.
@@ -13,18 +13,13 @@
 //! `render_state()`: `[x, z, angle, then the geoms' segments in the x–z plane]` (floor
 //! skipped, see [`Sim::segments`]).
 
-use super::model::{Sim, ctrl_cost_f32};
+use super::model::Sim;
 use super::{MujocoEnv, clip, common_env_methods, spec_of};
+use crate::env::mujoco_reward::walker2d::{FRAME_SKIP, is_healthy, reward};
 use crate::env::{Env, EnvSpec, Step};
 
 pub const ID: &str = "Walker2d-v5";
 const XML: &str = include_str!("../../../assets/mujoco/walker2d_v5.xml");
-const FRAME_SKIP: usize = 4;
-const FORWARD_REWARD_WEIGHT: f64 = 1.0;
-const CTRL_COST_WEIGHT: f64 = 1e-3;
-const HEALTHY_REWARD: f64 = 1.0;
-const HEALTHY_Z_RANGE: (f64, f64) = (0.8, 2.0);
-const HEALTHY_ANGLE_RANGE: (f64, f64) = (-1.0, 1.0);
 const RESET_NOISE_SCALE: f64 = 5e-3;
 
 pub struct Walker2d {
@@ -62,10 +57,7 @@ impl Walker2d {
     pub fn is_healthy(&self) -> bool {
         let q = self.sim.data().qpos();
         let (z, angle) = (q[1], q[2]);
-        HEALTHY_Z_RANGE.0 < z
-            && z < HEALTHY_Z_RANGE.1
-            && HEALTHY_ANGLE_RANGE.0 < angle
-            && angle < HEALTHY_ANGLE_RANGE.1
+        is_healthy(z, angle)
     }
 }
 
@@ -99,9 +91,7 @@ impl Env for Walker2d {
         let x_velocity = (x_after - x_before) / self.sim.dt;
         self.obs = self.get_obs();
         let healthy = self.is_healthy();
-        let healthy_reward = if healthy { HEALTHY_REWARD } else { 0.0 };
-        let rewards = FORWARD_REWARD_WEIGHT * x_velocity + healthy_reward;
-        let reward = rewards - f64::from(ctrl_cost_f32(CTRL_COST_WEIGHT, action));
+        let reward = reward(x_velocity, healthy, action);
         Step {
             obs: super::to_f32(&self.obs),
             reward,
