@@ -1,5 +1,6 @@
 //! `train --reward learned` end to end through the binary: the run folder, `--resume DIR`
-//! continuing from the latest checkpoint, and `plot` drawing PNG and SVG figures of it.
+//! continuing from the latest checkpoint, and `plot` drawing PNG and SVG figures of it; with
+//! the `mujoco` feature, `--never-terminate` on Hopper-v5.
 
 use std::path::Path;
 use std::process::Command;
@@ -144,4 +145,52 @@ fn learned_run_resumes_and_plots() {
         let svg = std::fs::read_to_string(figs.join(format!("{f}.svg"))).unwrap();
         assert!(svg.contains("<svg") && svg.contains("Spearman") == (f == "correlation"));
     }
+}
+
+/// `--never-terminate` reaches the policy's envs: on Hopper-v5, where this policy falls within
+/// a few dozen steps, every training episode lasts the 1000-step time limit.
+#[cfg(feature = "mujoco")]
+#[test]
+fn never_terminate_runs_hopper_episodes_to_the_time_limit() {
+    let dir = std::env::temp_dir().join(format!("rlhf-cli-never-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let episode_lengths = |name: &str, flags: &[&str]| -> Vec<f64> {
+        let run = dir.join(name);
+        let out = Command::new(env!("CARGO_BIN_EXE_trainer"))
+            .args(["train", "--reward", "learned", "--env", "Hopper-v5"])
+            .args([
+                "--total-steps",
+                "2048",
+                "--num-envs",
+                "2",
+                "--num-steps",
+                "512",
+            ])
+            .args(["--initial-queries", "2", "--steps-per-query", "1000"])
+            .args(["--reward-updates-every", "1000", "--sync-reward"])
+            .args(["--eval-every", "0", "--checkpoint-every", "0"])
+            .args(["--final-eval-episodes", "1", "--seed", "1"])
+            .args(["--out", run.to_str().unwrap()])
+            .args(flags)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        lines(&run.join("metrics.jsonl"))
+            .iter()
+            .filter_map(|l| l.get("charts/episodic_length").and_then(|v| v.as_f64()))
+            .collect()
+    };
+    let falls = episode_lengths("terminating", &[]);
+    assert!(falls.iter().any(|&l| l < 1000.0), "{falls:?}");
+    let never = episode_lengths("never", &["--never-terminate"]);
+    assert!(
+        !never.is_empty(),
+        "no episode ended within 1024 steps per env"
+    );
+    assert!(never.iter().all(|&l| l == 1000.0), "{never:?}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,6 +1,8 @@
 //! The RLHF loop end to end on Pendulum-v1, kept short: query counts follow the schedule,
 //! `--sync-reward` runs are reproducible, the asynchronous refit publishes models the
-//! wrappers pick up, and a brief run already learns a reward that tracks the true one.
+//! wrappers pick up, and a brief run already learns a reward that tracks the true one. With
+//! the `mujoco` feature: `absorbing_reward` reaches the policy's envs, with PPO's γ and the
+//! env's time limit.
 
 use std::time::{Duration, Instant};
 use trainer::ppo::PpoConfig;
@@ -98,4 +100,50 @@ fn a_short_run_learns_a_reward_that_tracks_the_true_one() {
     r.finish();
     let late: f64 = sp[sp.len() - 10..].iter().sum::<f64>() / 10.0;
     assert!(late > 0.5, "late Spearman {late} (all: {sp:?})");
+}
+
+/// On Hopper-v5, falling on purpose: the falling step pays r̂ of the step plus r̂ of the terminal
+/// state for each of the H − t steps left, discounted by PPO's γ; other steps pay r̂ alone.
+#[cfg(feature = "mujoco")]
+#[test]
+fn absorbing_reward_reaches_the_policys_envs() {
+    let fall = |absorbing_reward: bool| {
+        let cfg = RlhfConfig {
+            absorbing_reward,
+            ..Default::default()
+        };
+        let ppo = PpoConfig {
+            num_envs: 2,
+            ..Default::default()
+        };
+        let gamma = ppo.gamma;
+        let teacher = TeacherSource::new(cfg.teacher.clone(), 3);
+        let mut r = Rlhf::new(cfg, ppo, "Hopper-v5", 3, 1000, Box::new(teacher)).unwrap();
+        let model = r.snapshot().load().model.clone();
+        let a = [-1.0f32, 1.0, -1.0];
+        let actions: Vec<f32> = a.iter().chain(&a).copied().collect();
+        for t in 1..=1000usize {
+            let obs = r.envs.obs().to_vec();
+            let s = r.envs.step(&actions);
+            for i in 0..2 {
+                let r_hat = model.predict(&obs[i * 11..(i + 1) * 11], &a);
+                if !s.terminated[i] {
+                    assert_eq!(s.rewards[i], r_hat, "step {t}");
+                    continue;
+                }
+                let terminal = s.final_obs[i].as_ref().unwrap();
+                let tail: f64 = (1..=(1000 - t) as i32).map(|k| gamma.powi(k)).sum();
+                return (t, s.rewards[i], r_hat, model.predict(terminal, &a) * tail);
+            }
+        }
+        panic!("Hopper did not fall");
+    };
+    let (t, reward, r_hat, tail) = fall(true);
+    assert!(tail.abs() > 1e-3, "a zero tail would hide the term");
+    assert!(
+        (reward - (r_hat + tail)).abs() < 1e-9 * (1.0 + tail.abs()),
+        "falling at step {t}: reward {reward}, r̂ {r_hat}, tail {tail}"
+    );
+    let (_, reward, r_hat, _) = fall(false);
+    assert_eq!(reward, r_hat);
 }

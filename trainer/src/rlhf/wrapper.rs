@@ -170,7 +170,176 @@ impl Env for RewardWrapper {
 
 #[cfg(test)]
 mod tests {
-    use super::discounted_steps;
+    use super::*;
+    use crate::env::TimeLimit;
+    use crate::rlhf::RewardModel;
+    use rand::SeedableRng;
+    use std::sync::mpsc::{Receiver, channel};
+
+    /// A 1-d walker that falls at step `falls_at` and stays fallen (every later step reports
+    /// termination again, as Hopper's health check does); true reward 1 a step.
+    struct Falls {
+        spec: EnvSpec,
+        t: usize,
+        falls_at: usize,
+    }
+
+    impl Env for Falls {
+        fn spec(&self) -> &EnvSpec {
+            &self.spec
+        }
+        fn reset(&mut self, _seed: Option<u64>) -> Vec<f32> {
+            self.t = 0;
+            vec![0.0, 1.0]
+        }
+        fn step(&mut self, _action: &[f32]) -> Step {
+            self.t += 1;
+            let fallen = self.t >= self.falls_at;
+            Step {
+                obs: vec![self.t as f32, if fallen { 0.0 } else { 1.0 }],
+                reward: 1.0,
+                terminated: fallen,
+                truncated: false,
+            }
+        }
+        fn state(&self) -> Vec<f64> {
+            vec![self.t as f64]
+        }
+        fn set_state(&mut self, _state: &[f64]) -> Result<(), EnvError> {
+            Ok(())
+        }
+    }
+
+    const HORIZON: usize = 10;
+    const FALLS_AT: usize = 3;
+
+    /// `Falls` under its time limit, wrapped; the model the wrapper predicts with; the
+    /// transitions it reports.
+    fn wrapped() -> (RewardWrapper, RewardModel, Receiver<Transition>) {
+        let spec = EnvSpec {
+            id: "Falls",
+            obs_dim: 2,
+            act_dim: 1,
+            action_low: vec![-1.0],
+            action_high: vec![1.0],
+            max_episode_steps: Some(HORIZON),
+            fps: 1.0,
+            state_dim: 1,
+        };
+        let env = Falls {
+            spec,
+            t: 0,
+            falls_at: FALLS_AT,
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let model = RewardModel::new(2, 1, 8, 2, &mut rng);
+        let (tx, rx) = channel();
+        let wrapper = RewardWrapper::new(
+            Box::new(TimeLimit::new(Box::new(env), HORIZON)),
+            0,
+            Snapshot::new(model.clone()),
+            tx,
+            Arc::new(AtomicU64::new(0)),
+        );
+        (wrapper, model, rx)
+    }
+
+    /// Steps until the episode ends (at most 2·HORIZON steps): the steps and the observations
+    /// their actions were taken at.
+    fn episode(env: &mut RewardWrapper, action: &[f32]) -> Vec<(Vec<f32>, Step)> {
+        let mut obs = env.reset(Some(0));
+        let mut steps = Vec::new();
+        for _ in 0..2 * HORIZON {
+            let s = env.step(action);
+            let next = s.obs.clone();
+            let done = s.terminated || s.truncated;
+            steps.push((std::mem::replace(&mut obs, next), s));
+            if done {
+                break;
+            }
+        }
+        steps
+    }
+
+    #[test]
+    fn without_the_flags_the_episode_ends_at_the_fall_and_pays_only_r_hat() {
+        let (mut env, model, rx) = wrapped();
+        let a = [0.5f32];
+        let steps = episode(&mut env, &a);
+        assert_eq!(steps.len(), FALLS_AT);
+        let (obs, last) = steps.last().unwrap();
+        assert!(last.terminated && !last.truncated);
+        assert_eq!(last.reward, model.predict(obs, &a));
+        let sent: Vec<Transition> = rx.try_iter().collect();
+        assert!(sent[FALLS_AT - 1].terminated && sent[FALLS_AT - 1].done);
+    }
+
+    #[test]
+    fn never_terminating_runs_to_the_time_limit_past_the_fall() {
+        let (env, model, rx) = wrapped();
+        let mut env = env.never_terminating();
+        let a = [0.5f32];
+        let steps = episode(&mut env, &a);
+        // The env reports termination from step FALLS_AT on; the episode still lasts H steps.
+        assert_eq!(steps.len(), HORIZON);
+        assert!(steps.iter().all(|(_, s)| !s.terminated));
+        assert!(steps[..HORIZON - 1].iter().all(|(_, s)| !s.truncated));
+        assert!(steps[HORIZON - 1].1.truncated);
+        // The fallen steps are ordinary steps to the policy: r̂ of each, from the fallen state.
+        let (fallen, s) = &steps[FALLS_AT];
+        assert_eq!(fallen, &vec![FALLS_AT as f32, 0.0]);
+        assert_eq!(s.reward, model.predict(fallen, &a));
+        // The collector is not told of the termination either, only of the time limit.
+        let sent: Vec<Transition> = rx.try_iter().collect();
+        assert_eq!(sent.len(), HORIZON);
+        assert!(sent.iter().all(|t| !t.terminated));
+        assert!(sent[..HORIZON - 1].iter().all(|t| !t.done) && sent[HORIZON - 1].done);
+        // A reset starts the next episode with the whole horizon again.
+        assert_eq!(episode(&mut env, &a).len(), HORIZON);
+    }
+
+    #[test]
+    fn absorbing_reward_pays_the_terminal_states_r_hat_until_the_time_limit() {
+        let gamma = 0.9;
+        let (env, model, rx) = wrapped();
+        let mut env = env.with_absorbing_reward(gamma, Some(HORIZON));
+        let a = [0.5f32];
+        let steps = episode(&mut env, &a);
+        assert_eq!(steps.len(), FALLS_AT);
+        // Before the fall: r̂ of the step, nothing more.
+        for (obs, s) in &steps[..FALLS_AT - 1] {
+            assert!(!s.terminated);
+            assert_eq!(s.reward, model.predict(obs, &a));
+        }
+        // The falling step t = 3 of H = 10: r̂(o, a) + r̂(o_T, a)·Σ_{k=1}^{7} γᵏ.
+        let (obs, last) = &steps[FALLS_AT - 1];
+        assert!(last.terminated);
+        let tail: f64 = (1..=(HORIZON - FALLS_AT) as i32)
+            .map(|k| gamma.powi(k))
+            .sum();
+        let r_hat_terminal = model.predict(&last.obs, &a);
+        assert!(r_hat_terminal.abs() > 1e-3, "a zero r̂ would hide the term");
+        let want = model.predict(obs, &a) + r_hat_terminal * tail;
+        assert!(
+            (last.reward - want).abs() < 1e-12,
+            "{} vs {want}",
+            last.reward
+        );
+        // The collector still gets r̂ of the step alone (segments score steps, not the tail).
+        let sent: Vec<Transition> = rx.try_iter().collect();
+        assert_eq!(sent[FALLS_AT - 1].predicted_reward, model.predict(obs, &a));
+    }
+
+    #[test]
+    fn absorbing_reward_without_a_time_limit_changes_nothing() {
+        let (env, model, _rx) = wrapped();
+        let mut env = env.with_absorbing_reward(0.9, None);
+        let a = [0.5f32];
+        let steps = episode(&mut env, &a);
+        let (obs, last) = steps.last().unwrap();
+        assert!(last.terminated);
+        assert_eq!(last.reward, model.predict(obs, &a));
+    }
 
     #[test]
     fn discounted_steps_sums_the_powers() {
