@@ -1,55 +1,16 @@
-//! The `label-bot` binary against the real labelling server (run in-process on 127.0.0.1:0 with
-//! a fresh SQLite file): it fetches every waiting query, answers as the oracle would, and the
-//! trainer-side view (`preferences`) gets exactly those answers as μ.
+//! The `label-bot` binary against the real labelling server (`common::Server`: in-process on
+//! 127.0.0.1:0 with a fresh SQLite file): it fetches every waiting query, answers as the oracle
+//! would, and the trainer-side view (`preferences`) gets exactly those answers as μ.
 
+mod common;
+
+use common::Server;
 use serde_json::{Value, json};
 use std::process::Command;
 use std::time::Duration;
 use trainer::env::make;
 use trainer::rlhf::teacher::Teacher;
 use wire::{Choice, Clip};
-
-const ADMIN: &str = "adm_label-bot-test-token-0123456789";
-
-/// Starts the server on its own runtime thread; returns its base URL and a stopper.
-fn start_server(
-    dir: &std::path::Path,
-) -> (
-    String,
-    tokio::sync::oneshot::Sender<()>,
-    std::thread::JoinHandle<()>,
-) {
-    let settings = server::config::Settings {
-        bind: "127.0.0.1:0".parse().unwrap(),
-        database: server::db::DatabaseSettings {
-            url: format!("sqlite://{}", dir.join("bot.db").display()),
-            synchronous: server::db::Synchronous::Normal,
-            readers: 2,
-        },
-        lease: Duration::from_secs(120),
-        admin_token: Some(ADMIN.to_string()),
-        max_body_bytes: 4 * 1024 * 1024,
-        web_dir: concat!(env!("CARGO_MANIFEST_DIR"), "/../web").into(),
-        request_timeout: Duration::from_secs(30),
-    };
-    let (addr_tx, addr_rx) = std::sync::mpsc::channel();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let handle = std::thread::spawn(move || {
-        let rt = tokio::runtime::Runtime::new().unwrap();
-        rt.block_on(async move {
-            let app = server::startup::Application::build(settings).await.unwrap();
-            addr_tx
-                .send(format!("http://127.0.0.1:{}", app.port().unwrap()))
-                .unwrap();
-            app.run_until(async {
-                let _ = stop_rx.await;
-            })
-            .await
-            .unwrap();
-        });
-    });
-    (addr_rx.recv().unwrap(), stop_tx, handle)
-}
 
 /// A 25-step Pendulum-v1 clip under constant torque `u` from state `[th, 0]`.
 fn clip(th: f64, u: f32) -> Clip {
@@ -72,42 +33,16 @@ fn clip(th: f64, u: f32) -> Clip {
     }
 }
 
-fn admin(
-    client: &reqwest::blocking::Client,
-    method: reqwest::Method,
-    url: String,
-    body: Value,
-) -> Value {
-    let r = client
-        .request(method, url)
-        .bearer_auth(ADMIN)
-        .json(&body)
-        .send()
-        .unwrap();
-    assert!(r.status().is_success(), "{}", r.status());
-    r.json().unwrap()
-}
-
 #[test]
 fn label_bot_answers_every_query_as_the_oracle() {
     let dir = tempfile::tempdir().unwrap();
-    let (base, stop, handle) = start_server(dir.path());
-    let client = reqwest::blocking::Client::new();
-    let token = admin(
-        &client,
-        reqwest::Method::POST,
-        format!("{base}/api/v1/labellers"),
-        json!({"name": "bot"}),
-    )["token"]
+    let server = Server::start(&dir.path().join("bot.db"), 0, Duration::from_secs(120));
+    let base = server.base.clone();
+    let token = server.post("/api/v1/labellers", json!({"name": "bot"}))["token"]
         .as_str()
         .unwrap()
         .to_string();
-    let run = admin(
-        &client,
-        reqwest::Method::POST,
-        format!("{base}/api/v1/runs"),
-        json!({"name": "t", "env": "Pendulum-v1"}),
-    )["id"]
+    let run = server.post("/api/v1/runs", json!({"name": "t", "env": "Pendulum-v1"}))["id"]
         .as_i64()
         .unwrap();
     let pairs: Vec<(Clip, Clip)> = vec![
@@ -122,10 +57,8 @@ fn label_bot_answers_every_query_as_the_oracle() {
         .enumerate()
         .map(|(i, (l, r))| json!({"client_id": format!("q{i}"), "left": l, "right": r}))
         .collect();
-    admin(
-        &client,
-        reqwest::Method::POST,
-        format!("{base}/api/v1/runs/{run}/queries"),
+    server.post(
+        &format!("/api/v1/runs/{run}/queries"),
         json!({ "queries": queries }),
     );
 
@@ -150,12 +83,7 @@ fn label_bot_answers_every_query_as_the_oracle() {
     let summary: Value = serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
     assert_eq!(summary["answered"], 5);
 
-    let prefs = admin(
-        &client,
-        reqwest::Method::GET,
-        format!("{base}/api/v1/runs/{run}/preferences?after=0&limit=100"),
-        json!({}),
-    );
+    let prefs = server.get(&format!("/api/v1/runs/{run}/preferences?after=0&limit=100"));
     let prefs = prefs["preferences"].as_array().unwrap();
     assert_eq!(
         prefs.len(),
@@ -209,6 +137,5 @@ fn label_bot_answers_every_query_as_the_oracle() {
         String::from_utf8_lossy(&bad.stderr)
     );
 
-    stop.send(()).unwrap();
-    handle.join().unwrap();
+    server.stop();
 }

@@ -7,9 +7,12 @@
 //!   run again, records the new id in `server.json` and re-posts the queries not answered yet;
 //!   the run ends with all its labels, and no answered query is asked again.
 //!
-//! The real server runs in-process (a runtime thread per start, 127.0.0.1); the fake one is a
-//! few lines over a `TcpListener`.
+//! The real server runs in-process (a runtime thread per start, 127.0.0.1; `common::Server`);
+//! the fake one is a few lines over a `TcpListener`.
 
+mod common;
+
+use common::{ADMIN, Server};
 use std::collections::HashSet;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpListener;
@@ -21,7 +24,8 @@ use std::time::{Duration, Instant};
 use trainer::label_bot::{self, BotArgs};
 use trainer::rlhf::teacher::Teacher;
 
-const ADMIN: &str = "adm_server-failures-test-token-0123456789";
+/// How long a leased query stays leased: short, so a bot that stops frees its queries soon.
+const LEASE: Duration = Duration::from_secs(5);
 
 /// The trainer's flags: every query asked up front (`--initial-queries` = `--max-queries`),
 /// so the run cannot start PPO before all of them are answered, then a tiny PPO budget.
@@ -169,81 +173,8 @@ fn a_server_answering_html_stops_the_trainer_naming_the_endpoint() {
     }
 }
 
-/// The labelling server on its own runtime thread, until `stop` is sent.
-struct Server {
-    base: String,
-    stop: Option<tokio::sync::oneshot::Sender<()>>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
+/// What these tests ask of the server beyond [`common::Server`]'s admin calls.
 impl Server {
-    /// Serves the database file `db` on 127.0.0.1:`port` (0: any free port).
-    fn start(db: &Path, port: u16) -> Self {
-        let settings = server::config::Settings {
-            bind: format!("127.0.0.1:{port}").parse().unwrap(),
-            database: server::db::DatabaseSettings {
-                url: format!("sqlite://{}", db.display()),
-                synchronous: server::db::Synchronous::Normal,
-                readers: 2,
-            },
-            lease: Duration::from_secs(5),
-            admin_token: Some(ADMIN.to_string()),
-            max_body_bytes: 4 * 1024 * 1024,
-            web_dir: concat!(env!("CARGO_MANIFEST_DIR"), "/../web").into(),
-            request_timeout: Duration::from_secs(30),
-        };
-        let (addr_tx, addr_rx) = std::sync::mpsc::channel();
-        let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
-        let thread = std::thread::spawn(move || {
-            let rt = tokio::runtime::Runtime::new().unwrap();
-            rt.block_on(async move {
-                let app = server::startup::Application::build(settings).await.unwrap();
-                addr_tx
-                    .send(format!("http://127.0.0.1:{}", app.port().unwrap()))
-                    .unwrap();
-                app.run_until(async {
-                    let _ = stop_rx.await;
-                })
-                .await
-                .unwrap();
-            });
-        });
-        let base = addr_rx.recv().expect("the server started");
-        Self {
-            base,
-            stop: Some(stop),
-            thread: Some(thread),
-        }
-    }
-
-    fn port(&self) -> u16 {
-        self.base.rsplit(':').next().unwrap().parse().unwrap()
-    }
-
-    fn admin(
-        &self,
-        method: reqwest::Method,
-        path: &str,
-        body: serde_json::Value,
-    ) -> serde_json::Value {
-        let r = reqwest::blocking::Client::new()
-            .request(method, format!("{}{path}", self.base))
-            .bearer_auth(ADMIN)
-            .json(&body)
-            .send()
-            .unwrap();
-        assert!(r.status().is_success(), "{path}: {}", r.status());
-        r.json().unwrap()
-    }
-
-    fn post(&self, path: &str, body: serde_json::Value) -> serde_json::Value {
-        self.admin(reqwest::Method::POST, path, body)
-    }
-
-    fn get(&self, path: &str) -> serde_json::Value {
-        self.admin(reqwest::Method::GET, path, serde_json::json!({}))
-    }
-
     /// A label-bot answering as the oracle, `max` answers at most (0: until stopped).
     fn bot(&self, name: &str, max: usize, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<usize> {
         let token = self.post("/api/v1/labellers", serde_json::json!({ "name": name }))["token"]
@@ -278,15 +209,6 @@ impl Server {
     fn runs(&self) -> Vec<serde_json::Value> {
         self.get("/api/v1/runs")["runs"].as_array().unwrap().clone()
     }
-
-    fn stop(mut self) {
-        let _ = self.stop.take().unwrap().send(());
-        self.thread
-            .take()
-            .unwrap()
-            .join()
-            .expect("the server stopped");
-    }
 }
 
 #[test]
@@ -295,7 +217,7 @@ fn a_server_that_lost_its_database_gets_the_run_again() {
     const BEFORE: usize = 8;
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let first = Server::start(&dir.path().join("first.db"), 0);
+    let first = Server::start(&dir.path().join("first.db"), 0, LEASE);
     // Another run first, so the trainer's id (2) differs from the one it gets on a fresh file (1).
     first.post(
         "/api/v1/runs",
@@ -327,7 +249,7 @@ fn a_server_that_lost_its_database_gets_the_run_again() {
     // The server comes back on the same port with an empty database.
     let port = first.port();
     first.stop();
-    let second = Server::start(&dir.path().join("second.db"), port);
+    let second = Server::start(&dir.path().join("second.db"), port, LEASE);
     let bot = second.bot("bot-2", 0, stop.clone());
     let (output, took) = child.wait(Duration::from_secs(240));
     stop.store(true, Ordering::Relaxed);
