@@ -27,10 +27,6 @@
 //! instead and measures the latency at that load, which is what a crowd of people (or bots
 //! that think) produces.
 
-/// mimalloc instead of the system allocator: see `docs/SERVER.md` ("Allocator").
-#[global_allocator]
-static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
-
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::{Duration, Instant};

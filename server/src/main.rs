@@ -1,9 +1,5 @@
 //! `server`: run the labelling service, or manage its labellers. See `docs/SERVER.md`.
 
-/// mimalloc instead of the system allocator: see `docs/SERVER.md` ("Allocator").
-#[global_allocator]
-static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
-
 use anyhow::Context;
 use clap::Parser;
 use server::config::{Cli, Command, LabellerCommand};
