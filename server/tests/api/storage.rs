@@ -121,13 +121,9 @@ async fn store_with_queries(dir: &TempDir, queries: usize) -> (Db, Writer) {
     (db, writer)
 }
 
-#[tokio::test]
-async fn the_writer_completes_a_checkpoint_and_the_wal_starts_over() {
-    let dir = TempDir::new().expect("temp dir");
-    let queries = 101;
-    let (db, writer) = store_with_queries(&dir, queries).await;
-    let lease = Duration::from_secs(60);
-    for _ in 1..queries {
+/// Labeller 1 leases and answers `n` queries, one after the other.
+async fn lease_and_answer(writer: &Writer, n: usize, lease: Duration) {
+    for _ in 0..n {
         let leased = writer
             .lease_next(1, UnixMillis::now(), lease)
             .await
@@ -138,6 +134,18 @@ async fn the_writer_completes_a_checkpoint_and_the_wal_starts_over() {
             .await
             .expect("answer");
     }
+}
+
+/// Under sustained load no checkpoint from another connection can complete (the writer keeps
+/// appending), and SQLite starts the WAL over only after a complete one; the writer's own
+/// checkpoint, between two batches, does complete, and the next write starts the WAL over.
+#[tokio::test]
+async fn the_writer_completes_a_checkpoint_and_the_wal_starts_over() {
+    let dir = TempDir::new().expect("temp dir");
+    let queries = 101;
+    let (db, writer) = store_with_queries(&dir, queries).await;
+    let lease = Duration::from_secs(60);
+    lease_and_answer(&writer, queries - 1, lease).await;
 
     let done = writer.checkpoint().await.expect("checkpoint");
     assert!(done.log_frames > 100, "the WAL held {done:?}");
@@ -169,17 +177,7 @@ async fn the_checkpointer_catches_up_with_a_busy_writer_and_hands_over() {
     let (db, writer) = store_with_queries(&dir, queries).await;
     let lease = Duration::from_secs(60);
     // Enough answers for a WAL over the (test's small) restart size.
-    for _ in 0..100 {
-        let leased = writer
-            .lease_next(1, UnixMillis::now(), lease)
-            .await
-            .expect("lease")
-            .expect("a query");
-        writer
-            .answer(1, leased.lease.query_id, Choice::Left, UnixMillis::now())
-            .await
-            .expect("answer");
-    }
+    lease_and_answer(&writer, 100, lease).await;
     let busy = tokio::spawn({
         let writer = writer.clone();
         async move {
