@@ -107,7 +107,7 @@ struct TaskLog {
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     // The server binary's logging, to a sink: its spans cost what they cost in production.
-    server::telemetry::init(server::telemetry::SERVER_FILTER, std::io::sink);
+    server::telemetry::init(server::telemetry::SERVER_FILTER, std::io::sink, false);
     let server = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(args.server_threads)
         .thread_name("server")
@@ -136,7 +136,7 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
         lease: Duration::from_secs(120),
         admin_token: Some(ADMIN_TOKEN.to_owned()),
         max_body_bytes: 4 * 1024 * 1024,
-        web_dir: std::env::temp_dir(),
+        web_dir: None,
         request_timeout: Duration::from_secs(30),
     };
     let app = server_runtime.spawn(Application::build(settings)).await??;

@@ -43,13 +43,61 @@ pub enum Command {
 
 #[derive(Debug, Subcommand)]
 pub enum LabellerCommand {
-    /// Create a labeller and print its token (shown only once).
+    /// Create a labeller: print its token (shown only once) on stdout, and its sign-in link.
     Add {
         /// The labeller's display name.
         name: String,
         #[command(flatten)]
         database: DatabaseArgs,
+        #[command(flatten)]
+        address: AddressArgs,
     },
+}
+
+/// Where labellers reach the server, for the sign-in link `labeller add` prints.
+#[derive(Debug, Clone, Args)]
+pub struct AddressArgs {
+    /// The address the server listens on (as `serve --bind`); the link uses it unless
+    /// `--public-url` is given.
+    #[arg(long, env = "RLHF_BIND", default_value = "127.0.0.1:8080")]
+    pub bind: SocketAddr,
+    /// The server's address as labellers reach it (behind a proxy, or another host name),
+    /// e.g. `https://label.example.org`.
+    #[arg(long, env = "RLHF_PUBLIC_URL", value_parser = parse_public_url)]
+    pub public_url: Option<String>,
+}
+
+impl AddressArgs {
+    /// The base URL labellers open, without a trailing slash.
+    pub fn base_url(&self) -> String {
+        if let Some(url) = &self.public_url {
+            return url.clone();
+        }
+        // An address that listens on every interface is not one to browse to.
+        let host = match self.bind.ip() {
+            ip if ip.is_unspecified() => "localhost".to_owned(),
+            std::net::IpAddr::V6(ip) => format!("[{ip}]"),
+            ip => ip.to_string(),
+        };
+        format!("http://{host}:{}", self.bind.port())
+    }
+
+    /// The link that signs a labeller in with `token` (`GET /label?token=…`).
+    pub fn sign_in_link(&self, token: &str) -> String {
+        format!("{}/label?token={token}", self.base_url())
+    }
+}
+
+fn parse_public_url(text: &str) -> Result<String, String> {
+    let url = text.trim().trim_end_matches('/');
+    let rest = url
+        .strip_prefix("http://")
+        .or_else(|| url.strip_prefix("https://"))
+        .ok_or("must start with http:// or https://")?;
+    if rest.is_empty() || rest.contains(char::is_whitespace) {
+        return Err("must name a host, e.g. https://label.example.org".to_owned());
+    }
+    Ok(url.to_owned())
 }
 
 #[derive(Debug, Clone, Args)]
@@ -93,13 +141,10 @@ pub struct ServeArgs {
     /// Larger request bodies get 413.
     #[arg(long, env = "RLHF_MAX_BODY_BYTES", default_value_t = 4 * 1024 * 1024)]
     pub max_body_bytes: usize,
-    /// Folder holding `static/` (served at /static).
-    #[arg(long, env = "RLHF_WEB_DIR", default_value = default_web_dir())]
-    pub web_dir: PathBuf,
-}
-
-fn default_web_dir() -> &'static str {
-    concat!(env!("CARGO_MANIFEST_DIR"), "/../web")
+    /// Serve `static/` of this folder at /static instead of the copy built into the binary
+    /// (for working on the pages' scripts and styles: `--web-dir web`).
+    #[arg(long, env = "RLHF_WEB_DIR")]
+    pub web_dir: Option<PathBuf>,
 }
 
 impl ServeArgs {
@@ -124,7 +169,8 @@ pub struct Settings {
     pub lease: Duration,
     pub admin_token: Option<String>,
     pub max_body_bytes: usize,
-    pub web_dir: PathBuf,
+    /// `Some(dir)`: serve `dir/static/` at /static; `None`: the files built into the binary.
+    pub web_dir: Option<PathBuf>,
     pub request_timeout: Duration,
 }
 
@@ -155,6 +201,41 @@ mod tests {
             panic!("expected labeller add");
         };
         assert_eq!(name, "ada");
+    }
+
+    fn address(args: &[&str]) -> AddressArgs {
+        let mut argv = vec!["server", "labeller", "add", "ada"];
+        argv.extend_from_slice(args);
+        let cli = Cli::try_parse_from(argv).expect("parses");
+        let Command::Labeller {
+            command: LabellerCommand::Add { address, .. },
+        } = cli.into_command()
+        else {
+            panic!("expected labeller add");
+        };
+        address
+    }
+
+    #[test]
+    fn the_sign_in_link_uses_the_bind_address_or_the_public_url() {
+        assert_eq!(
+            address(&[]).sign_in_link("lab_x"),
+            "http://127.0.0.1:8080/label?token=lab_x"
+        );
+        assert_eq!(
+            address(&["--bind", "0.0.0.0:9000"]).sign_in_link("lab_x"),
+            "http://localhost:9000/label?token=lab_x"
+        );
+        assert_eq!(
+            address(&["--bind", "[::1]:9000"]).base_url(),
+            "http://[::1]:9000"
+        );
+        assert_eq!(
+            address(&["--public-url", "https://label.example.org/"]).sign_in_link("lab_x"),
+            "https://label.example.org/label?token=lab_x"
+        );
+        assert!(parse_public_url("label.example.org").is_err());
+        assert!(parse_public_url("https://").is_err());
     }
 
     #[test]

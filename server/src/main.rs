@@ -11,7 +11,11 @@ use server::startup::{Application, shutdown_signal};
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    server::telemetry::init(server::telemetry::SERVER_FILTER, std::io::stderr);
+    server::telemetry::init(
+        server::telemetry::SERVER_FILTER,
+        std::io::stderr,
+        server::telemetry::colour_stderr(),
+    );
     match cli.into_command() {
         Command::Serve(args) => {
             let app = Application::build(args.settings()).await?;
@@ -22,7 +26,12 @@ async fn main() -> anyhow::Result<()> {
             app.run_until(shutdown_signal()).await
         }
         Command::Labeller {
-            command: LabellerCommand::Add { name, database },
+            command:
+                LabellerCommand::Add {
+                    name,
+                    database,
+                    address,
+                },
         } => {
             let name = LabellerName::parse(&name).map_err(|err| anyhow::anyhow!("{err}"))?;
             let db = Db::connect(&database.settings()).await?;
@@ -30,10 +39,12 @@ async fn main() -> anyhow::Result<()> {
                 .await
                 .context("creating the labeller")?;
             db.close().await;
-            println!(
-                "labeller {id} {:?}, token (shown once): {}",
+            // The token alone on stdout (`TOKEN=$(server labeller add ada)`), the rest for people.
+            println!("{}", token.expose());
+            eprintln!(
+                "labeller {id} {:?} added; its token (above) is shown only once. Its sign-in link:\n  {}",
                 name.as_str(),
-                token.expose()
+                address.sign_in_link(token.expose())
             );
             Ok(())
         }

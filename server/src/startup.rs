@@ -62,8 +62,11 @@ pub struct Shared {
 
 /// The router with its layers, static files and fallbacks.
 pub fn app(state: AppState, settings: &Settings) -> Router {
-    routes::router()
-        .nest_service("/static", ServeDir::new(settings.web_dir.join("static")))
+    let router = match &settings.web_dir {
+        Some(dir) => routes::router().nest_service("/static", ServeDir::new(dir.join("static"))),
+        None => routes::router().merge(routes::assets::router()),
+    };
+    router
         .fallback(|| async { ApiError::NotFound("route") })
         .method_not_allowed_fallback(|| async {
             ApiError::BadRequest("this method is not allowed on this path".to_owned())

@@ -8,8 +8,11 @@
 //! - [`metrics`]: the trainer pushes a run's metrics (admin); anyone reads them as series
 //!   (the index page's live charts).
 //! - [`pages`]: the HTML index at `/` and the labelling page at `/label` (sign-in by link).
+//! - [`assets`]: `/static/…`, the pages' scripts and styles built into the binary
+//!   (`--web-dir` serves a folder instead).
 //! - `/healthz` and `/api/v1/openapi.json` are here.
 
+pub mod assets;
 pub mod labellers;
 pub mod metrics;
 pub mod pages;

@@ -193,7 +193,7 @@ async fn answers_survive_killing_the_process() {
 }
 
 #[tokio::test]
-async fn the_first_start_prints_an_admin_token_once_and_labeller_add_prints_a_token() {
+async fn the_first_start_prints_an_admin_token_once_and_labeller_add_prints_a_token_and_its_link() {
     let dir = tempfile::tempdir().expect("temp dir");
     let db_url = format!("sqlite://{}", dir.path().join("nested/first.db").display());
 
@@ -209,16 +209,23 @@ async fn the_first_start_prints_an_admin_token_once_and_labeller_add_prints_a_to
 
     let output = Command::new(env!("CARGO_BIN_EXE_server"))
         .args(["labeller", "add", "ada", "--database-url", &db_url])
+        .args(["--bind", "127.0.0.1:9123"])
         .env("RUST_LOG", "warn")
+        .env_remove("RLHF_PUBLIC_URL")
         .output()
         .expect("labeller add runs");
     assert!(output.status.success());
+    // stdout is the token alone, for `TOKEN=$(server labeller add ada)`.
     let stdout = String::from_utf8(output.stdout).expect("utf-8");
-    let token = stdout
-        .split_whitespace()
-        .find(|w| w.starts_with("lab_"))
-        .unwrap_or_else(|| panic!("no token in {stdout:?}"))
-        .to_owned();
+    let token = stdout.trim_end().to_owned();
+    assert!(
+        token.starts_with("lab_") && !token.contains(char::is_whitespace),
+        "stdout is not a token alone: {stdout:?}"
+    );
+    // stderr has the sign-in link a labeller needs, on the bound address.
+    let stderr = String::from_utf8(output.stderr).expect("utf-8");
+    let link = format!("http://127.0.0.1:9123/label?token={token}");
+    assert!(stderr.contains(&link), "no {link} in {stderr:?}");
 
     let mut server = start_binary(&db_url, None);
     assert_eq!(

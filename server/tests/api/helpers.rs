@@ -2,7 +2,6 @@
 //!
 //! Logs are printed only when `TEST_LOG` is set (`TEST_LOG=1 cargo test -p server --test api`).
 
-use std::path::PathBuf;
 use std::sync::{Arc, LazyLock};
 use std::time::Duration;
 
@@ -20,9 +19,9 @@ pub const ADMIN_TOKEN: &str = "adm_test-admin-token-0123456789";
 
 static TRACING: LazyLock<()> = LazyLock::new(|| {
     if std::env::var_os("TEST_LOG").is_some() {
-        server::telemetry::init("info,sqlx=warn", std::io::stdout);
+        server::telemetry::init("info,sqlx=warn", std::io::stdout, true);
     } else {
-        server::telemetry::init("off", std::io::sink);
+        server::telemetry::init("off", std::io::sink, false);
     }
 });
 
@@ -49,7 +48,7 @@ pub fn test_settings(dir: &TempDir) -> Settings {
         lease: Duration::from_secs(120),
         admin_token: Some(ADMIN_TOKEN.to_owned()),
         max_body_bytes: 4 * 1024 * 1024,
-        web_dir: PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../web"),
+        web_dir: None,
         request_timeout: Duration::from_secs(30),
     }
 }

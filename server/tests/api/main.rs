@@ -15,5 +15,6 @@ mod metrics;
 mod preferences;
 mod queries;
 mod runs;
+mod standalone;
 mod storage;
 mod validation;

@@ -3,7 +3,7 @@
 use reqwest::StatusCode;
 use serde_json::json;
 
-use crate::helpers::{ADMIN_TOKEN, spawn_app};
+use crate::helpers::{ADMIN_TOKEN, spawn_app, spawn_app_with};
 
 #[tokio::test]
 async fn health_is_ok() {
@@ -75,6 +75,36 @@ async fn static_files_are_served() {
     let response = app.get("/static/style.css", None).await;
     assert_eq!(response.status(), StatusCode::OK);
     let response = app.get("/static/nope.css", None).await;
+    assert_eq!(response.status(), StatusCode::NOT_FOUND);
+}
+
+#[tokio::test]
+async fn static_files_carry_an_etag_and_a_match_is_304() {
+    let app = spawn_app().await;
+    let response = app.get("/static/label.js", None).await;
+    assert_eq!(response.status(), StatusCode::OK);
+    let etag = response.headers()["etag"].clone();
+    let again = app
+        .client
+        .get(format!("{}/static/label.js", app.address))
+        .header("if-none-match", etag)
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(again.status(), StatusCode::NOT_MODIFIED);
+}
+
+#[tokio::test]
+async fn web_dir_serves_a_folder_instead_of_the_built_in_files() {
+    let web = tempfile::tempdir().expect("temp dir");
+    std::fs::create_dir(web.path().join("static")).expect("static/");
+    std::fs::write(web.path().join("static/style.css"), "body { color: red }").expect("write");
+    let dir = web.path().to_owned();
+    let app = spawn_app_with(move |settings| settings.web_dir = Some(dir)).await;
+    let response = app.get("/static/style.css", None).await;
+    assert_eq!(response.status(), StatusCode::OK);
+    assert_eq!(response.text().await.expect("text"), "body { color: red }");
+    let response = app.get("/static/label.js", None).await;
     assert_eq!(response.status(), StatusCode::NOT_FOUND);
 }
 

@@ -31,7 +31,7 @@ impl Server {
             lease,
             admin_token: Some(ADMIN.to_string()),
             max_body_bytes: 4 * 1024 * 1024,
-            web_dir: concat!(env!("CARGO_MANIFEST_DIR"), "/../web").into(),
+            web_dir: None,
             request_timeout: Duration::from_secs(30),
         };
         let (addr_tx, addr_rx) = std::sync::mpsc::channel();
