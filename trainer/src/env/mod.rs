@@ -72,6 +72,12 @@ pub struct Step {
 pub enum EnvError {
     #[error("unknown environment id {0:?} (known: {known})", known = KNOWN_IDS.join(", "))]
     UnknownId(String),
+    #[error(
+        "{0:?} is a MuJoCo task, and this build has no MuJoCo: run `bash scripts/fetch_mujoco.sh`, \
+         then build with `--features trainer/mujoco` \
+         (`cargo run --release -p trainer --features trainer/mujoco -- …`)"
+    )]
+    NeedsMujoco(String),
     #[error("{env}: state must have {expected} values, got {got}")]
     StateLength {
         env: &'static str,
@@ -189,6 +195,19 @@ pub const KNOWN_IDS: &[&str] = &[
     mujoco::ant::ID,
 ];
 
+/// The MuJoCo tasks' ids, with or without the `mujoco` feature (a build without it says how to
+/// get them).
+pub const MUJOCO_IDS: &[&str] = &[
+    "InvertedPendulum-v5",
+    "InvertedDoublePendulum-v5",
+    "Reacher-v5",
+    "Swimmer-v5",
+    "HalfCheetah-v5",
+    "Hopper-v5",
+    "Walker2d-v5",
+    "Ant-v5",
+];
+
 /// Makes an environment by its Gymnasium id, with its registered time limit, as `gym.make`.
 pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
     let raw: Box<dyn Env> = match id {
@@ -196,6 +215,9 @@ pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
         mountain_car::ID => Box::new(mountain_car::MountainCarContinuous::new()),
         #[cfg(feature = "mujoco")]
         other if mujoco::IDS.contains(&other) => mujoco::make_raw(other).expect("a MuJoCo id"),
+        other if !cfg!(feature = "mujoco") && MUJOCO_IDS.contains(&other) => {
+            return Err(EnvError::NeedsMujoco(id.to_string()));
+        }
         _ => return Err(EnvError::UnknownId(id.to_string())),
     };
     Ok(match raw.spec().max_episode_steps {
@@ -220,6 +242,24 @@ mod tests {
         }
         let err = make("CartPole-v1").err().unwrap();
         assert!(err.to_string().contains("CartPole-v1") && err.to_string().contains("Pendulum-v1"));
+    }
+
+    #[test]
+    fn a_mujoco_id_without_the_feature_says_how_to_get_it() {
+        let message = EnvError::NeedsMujoco("Hopper-v5".into()).to_string();
+        assert!(
+            message.contains("\"Hopper-v5\"")
+                && message.contains("bash scripts/fetch_mujoco.sh")
+                && message.contains("--features trainer/mujoco"),
+            "{message}"
+        );
+        #[cfg(not(feature = "mujoco"))]
+        assert_eq!(
+            make("Hopper-v5").err(),
+            Some(EnvError::NeedsMujoco("Hopper-v5".into()))
+        );
+        #[cfg(feature = "mujoco")]
+        assert_eq!(MUJOCO_IDS, mujoco::IDS);
     }
 
     #[test]
