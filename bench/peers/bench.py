@@ -66,16 +66,12 @@ def ours_command(trainer: str, task: str, seed: int, out: Path, b: dict, seg: in
     if task == "ppo":
         return [trainer, "train", "--total-steps", str(b["ppo_steps"])] + common
     steps, queries = b["rlhf_steps"], b["queries"]
-    # docs/RLHF.md's command is for 1M steps and 1000 queries: 100 initial queries, then one
-    # per 1000 steps, one reward-model update per 1000 steps. At a smaller budget the same
-    # number of queries and updates is spread over it: one of each per steps/queries steps.
-    every = max(1, steps // queries)
+    # The learned-reward defaults, as a user runs them (docs/RLHF.md, "Defaults"): 20% of the
+    # queries before PPO starts, the rest over the first half of the steps, the paper's
+    # ensemble; only the budget and the segment length (imitation's fragment) are set.
     return [
         trainer, "train", "--reward", "learned", "--teacher", "oracle",
-        "--total-steps", str(steps), "--max-queries", str(queries),
-        "--initial-queries", str(max(1, queries // 10)), "--steps-per-query", str(every),
-        "--reward-updates-every", str(every), "--segment-len", str(seg),
-        "--ent-coef", "0.05", "--sync-reward",
+        "--total-steps", str(steps), "--max-queries", str(queries), "--segment-len", str(seg),
     ] + common  # fmt: skip
 
 

@@ -13,6 +13,63 @@ fn lines(p: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
+/// `config.json` of a 1-batch run with these flags.
+fn config_of(name: &str, flags: &[&str]) -> serde_json::Value {
+    let dir = std::env::temp_dir().join(format!("rlhf-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = Command::new(env!("CARGO_BIN_EXE_trainer"))
+        .args(["train", "--total-steps", "1024", "--max-queries", "10"])
+        .args(["--eval-every", "0", "--final-eval-episodes", "1"])
+        .args(["--out", dir.to_str().unwrap()])
+        .args(flags)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let cfg = serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap());
+    let _ = std::fs::remove_dir_all(&dir);
+    cfg.unwrap()
+}
+
+#[test]
+fn learned_runs_get_the_learned_defaults_unless_a_flag_says_otherwise() {
+    let c = config_of("defaults", &["--reward", "learned"]);
+    assert_eq!(c["ppo"]["ent_coef"], 0.05, "{c}");
+    assert_eq!(c["rlhf"]["query_until"], 0.5);
+    assert_eq!(c["rlhf"]["ensemble"], 3);
+    assert_eq!(c["rlhf"]["adaptive_l2"], true);
+    assert_eq!(c["rlhf"]["assume_random_labeller"], true);
+    let c = config_of(
+        "explicit",
+        &[
+            "--reward",
+            "learned",
+            "--ent-coef",
+            "0",
+            "--steps-per-query",
+            "100",
+            "--adaptive-l2=false",
+            "--assume-random-labeller=false",
+        ],
+    );
+    assert_eq!(c["ppo"]["ent_coef"], 0.0);
+    assert_eq!(
+        c["rlhf"]["query_until"], 0.0,
+        "--steps-per-query alone is the rate"
+    );
+    assert_eq!(c["rlhf"]["steps_per_query"], 100);
+    assert_eq!(c["rlhf"]["adaptive_l2"], false);
+    assert_eq!(c["rlhf"]["assume_random_labeller"], false);
+    let c = config_of("true", &[]);
+    assert_eq!(
+        c["ppo"]["ent_coef"], 0.0,
+        "PPO on the true reward keeps its own"
+    );
+}
+
 #[test]
 fn learned_run_resumes_and_plots() {
     let dir = std::env::temp_dir().join(format!("rlhf-cli-{}", std::process::id()));

@@ -13,8 +13,9 @@ fn small(sync: bool) -> (RlhfConfig, PpoConfig) {
     let cfg = RlhfConfig {
         steps_per_query: 100,
         reward_updates_every: 200,
-        initial_queries: 10,
+        initial_queries: Some(10),
         max_queries: 10_000,
+        query_until: 0.0, // one query per steps_per_query
         sync_reward: sync,
         ..Default::default()
     };
@@ -86,6 +87,62 @@ fn async_refit_publishes_models_that_the_wrappers_use() {
     let learner = r.finish();
     assert!(learner.stats.updates > 0);
     assert_eq!(learner.pairs().len(), m.queries.labelled);
+}
+
+#[test]
+fn async_refit_never_falls_more_than_max_lag_updates_behind() {
+    for lag in [0, 2] {
+        let (mut cfg, ppo) = small(false);
+        cfg.reward_max_lag = lag;
+        // Eight Adam steps per update: the thread is slower than PPO's batches.
+        cfg.reward_minibatches = 8;
+        let mut r = make(cfg, ppo, 5, 8192);
+        r.initial_queries().unwrap();
+        assert!(
+            r.snapshot().version() as usize + lag >= 10,
+            "the 10 initial updates are done (but for {lag}) before PPO starts"
+        );
+        for _ in 0..4 {
+            r.iterate().unwrap();
+            let asked = 10 + r.ppo.global_step / 200;
+            let done = r.snapshot().version() as usize;
+            assert!(
+                done + lag >= asked,
+                "lag {lag}: {done} updates published of {asked} asked"
+            );
+        }
+        r.finish();
+    }
+}
+
+#[test]
+fn reward_tail_stops_updates_after_the_last_label_and_resumes_with_new_ones() {
+    let (mut cfg, ppo) = small(true);
+    // 10 initial queries + 2 online ones (at 100 and 200 steps), then no more labels.
+    cfg.max_queries = 12;
+    cfg.reward_tail = 3;
+    let mut r = make(cfg, ppo, 2, 6 * 1024);
+    r.initial_queries().unwrap();
+    let mut updates = Vec::new();
+    while r.ppo.global_step < 6 * 1024 {
+        let m = r.iterate().unwrap();
+        assert_eq!(m.queries.asked, 12);
+        updates.push(m.fit.updates);
+    }
+    r.finish();
+    // Batch 1 (1024 steps) brings the 2 online labels and asks its 5 updates, of which the
+    // tail allows 3; no label arrives afterwards, so no update either.
+    assert_eq!(updates, vec![13; 6], "10 initial + the tail of 3");
+
+    // Without a tail the schedule goes on: one update per 200 steps.
+    let (mut cfg, ppo) = small(true);
+    cfg.max_queries = 12;
+    let mut r = make(cfg, ppo, 2, 2048);
+    r.initial_queries().unwrap();
+    r.iterate().unwrap();
+    let m = r.iterate().unwrap();
+    assert_eq!(m.fit.updates, 10 + 2048 / 200);
+    r.finish();
 }
 
 #[test]

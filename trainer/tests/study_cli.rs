@@ -244,6 +244,8 @@ fn shipped_sets_list_and_plan() {
         "s4.4-mujoco",
         "features",
         "teachers",
+        "robust",
+        "robust-extra",
     ] {
         assert!(t.contains(name), "--list lacks {name}: {t}");
     }

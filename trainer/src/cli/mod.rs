@@ -66,6 +66,41 @@ pub struct BenchRlhfArgs {
     pub run_steps: usize,
 }
 
+impl Cli {
+    /// Parses a command line (`argv[0]` first) and applies the learned-reward defaults
+    /// ([`train::TrainArgs::apply_learned_defaults`]) to the PPO flags the user left unset.
+    pub fn parse_args<I, T>(argv: I) -> Result<Self, clap::Error>
+    where
+        I: IntoIterator<Item = T>,
+        T: Into<std::ffi::OsString> + Clone,
+    {
+        use clap::{CommandFactory, FromArgMatches};
+        let matches = Self::command().try_get_matches_from(argv)?;
+        let mut cli = Self::from_arg_matches(&matches)?;
+        let explicit = |sub: &str, id: &str| {
+            matches.subcommand_matches(sub).is_some_and(|m| {
+                m.value_source(id)
+                    .is_some_and(|s| s != clap::parser::ValueSource::DefaultValue)
+            })
+        };
+        match &mut cli.command {
+            Command::Train(args) => args.apply_learned_defaults(|id| explicit("train", id)),
+            Command::Pipeline(args) => {
+                args.train.reward = train::RewardSource::Learned;
+                args.train
+                    .apply_learned_defaults(|id| explicit("pipeline", id));
+            }
+            _ => {}
+        }
+        Ok(cli)
+    }
+
+    /// [`Cli::parse_args`] on the process's arguments; prints the error and exits on bad input.
+    pub fn parse_env() -> Self {
+        Self::parse_args(std::env::args_os()).unwrap_or_else(|e| e.exit())
+    }
+}
+
 /// Logs to stderr, at `info` unless `RUST_LOG` says otherwise (stdout is for results).
 pub fn init_logging() {
     tracing_subscriber::fmt()

@@ -79,6 +79,52 @@ pub struct TrainArgs {
     pub server: super::train_rlhf::ServerArgs,
 }
 
+/// PPO settings that a learned-reward run uses unless its command line sets them: PPO's own
+/// defaults are for the true reward (docs/RLHF.md, "Defaults").
+pub mod learned_defaults {
+    /// Entropy bonus: a policy chasing a changing reward needs to keep exploring (seed §4.1).
+    pub const ENT_COEF: f64 = 0.05;
+}
+
+impl TrainArgs {
+    /// With `--reward learned`, the PPO flags for which `explicit(id)` is false (left at PPO's
+    /// defaults by the user) take the learned-reward values of [`learned_defaults`]; and a
+    /// `--steps-per-query` given without `--query-until` turns the spread schedule off, so the
+    /// rate asked for is the rate used.
+    pub fn apply_learned_defaults(&mut self, explicit: impl Fn(&str) -> bool) {
+        if self.reward != RewardSource::Learned {
+            return;
+        }
+        if !explicit("ent_coef") {
+            self.ppo.ent_coef = learned_defaults::ENT_COEF;
+        }
+        if self.rlhf.seed_defaults {
+            let seed = crate::rlhf::RlhfConfig::seed();
+            let r = &mut self.rlhf;
+            // Every RLHF field whose default differs from the seed's.
+            macro_rules! seed_value {
+                ($($field:ident),*) => {$(
+                    if !explicit(stringify!($field)) {
+                        r.$field = seed.$field;
+                    }
+                )*};
+            }
+            seed_value!(
+                initial_queries,
+                query_until,
+                reward_tail,
+                reward_minibatches,
+                ensemble,
+                adaptive_l2,
+                assume_random_labeller
+            );
+        }
+        if explicit("steps_per_query") && !explicit("query_until") {
+            self.rlhf.query_until = 0.0;
+        }
+    }
+}
+
 /// What `summary.json` holds.
 #[derive(Debug, Serialize, Deserialize)]
 pub struct Summary {

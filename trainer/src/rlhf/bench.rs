@@ -33,17 +33,15 @@ pub struct RunSplit {
     pub late_spearman: f64,
 }
 
-/// Runs the configuration (oracle, 1000 queries, segment 25, an update per 1000 steps,
-/// entropy bonus 0.05, 100 of the queries initial) for `steps` env
-/// steps and returns the split.
+/// Runs the learned-reward defaults (oracle, 1000 queries, the entropy bonus of
+/// `trainer train --reward learned`) for `steps` env steps and returns the split.
 pub fn whole_run(steps: usize, sync: bool, seed: u64) -> Result<RunSplit> {
     let cfg = RlhfConfig {
         sync_reward: sync,
-        initial_queries: 100,
         ..Default::default()
     };
     let ppo = PpoConfig {
-        ent_coef: 0.05,
+        ent_coef: crate::cli::train::learned_defaults::ENT_COEF,
         ..Default::default()
     };
     let teacher = TeacherSource::new(cfg.teacher.clone(), seed ^ seeds::TEACHER);

@@ -1,8 +1,11 @@
 //! The RLHF loop's hyperparameters, in one documented place (the doc line of each field is its
-//! `--help` text). Defaults follow the seed replication report (§3–§4): one reward predictor, a
-//! query every 1000 steps, segments of 25 steps, a reward-model update every 1000 steps. The
-//! paper's additions (ensemble, disagreement queries, adaptive L2, the 10% random-labeller
-//! assumption, the decaying schedule) are each off by default and on by one flag.
+//! `--help` text). The defaults are the configuration that holds up on every seed and with
+//! noisy labellers (docs/RLHF.md, "Defaults"): the paper's ensemble of 3 on bootstrap
+//! resamples, adaptive L2 and the 10% random-labeller assumption, 20% of the budget asked about
+//! a random policy before PPO starts, the rest spread over the first half of training, and r̂
+//! frozen 50 updates after the last label, so the second half optimises a fixed reward.
+//! `--seed-defaults` ([`RlhfConfig::seed`]) gives back the seed's configuration, which
+//! docs/REPLICATION.md's study runs.
 
 use super::schedule::ScheduleKind;
 use super::segment::TerminatedSegments;
@@ -45,10 +48,18 @@ pub struct RlhfConfig {
     /// Env steps per query at the start of training (the seed's 1 per 1000).
     #[arg(long, default_value_t = 1000)]
     pub steps_per_query: usize,
+    /// Spread the online queries (--max-queries less --initial-queries) evenly over the first
+    /// this fraction of --total-steps, instead of one per --steps-per-query (0 = off; giving
+    /// --steps-per-query alone turns it off too). Half: the reward is learned while the policy
+    /// still explores, and then held still.
+    #[arg(long, default_value_t = 0.5)]
+    #[serde(default)]
+    pub query_until: f64,
     /// Queries asked about segments of a uniformly random policy before PPO starts (seed:
     /// 0/50/200; the paper: 25% of the budget). They count against --max-queries.
-    #[arg(long, default_value_t = 0)]
-    pub initial_queries: usize,
+    /// Default: 20% of --max-queries (200 initial queries made seeds agree, docs/REPLICATION.md).
+    #[arg(long)]
+    pub initial_queries: Option<usize>,
     /// Query pairs are drawn from the most recent this many segments.
     #[arg(long, default_value_t = 400)]
     pub query_pool: usize,
@@ -77,12 +88,20 @@ pub struct RlhfConfig {
     /// Train the reward model once per this many env steps (seed §4.3.2: 1000 ≫ 100).
     #[arg(long, default_value_t = 1000)]
     pub reward_updates_every: usize,
-    /// Adam steps (minibatches) per member in each reward-model update.
-    #[arg(long, default_value_t = 1)]
+    /// After the last labelled answer so far, at most this many more reward-model updates; then
+    /// r̂ stays fixed until new labels arrive, so PPO optimises a stationary reward
+    /// (0 = update on schedule forever; the seed's). 50 updates are 50k env steps at the default
+    /// rate: enough to fit the last labels, too few to drift.
+    #[arg(long, default_value_t = 50)]
+    #[serde(default)]
+    pub reward_tail: usize,
+    /// Adam steps (minibatches) per member in each reward-model update (the seed's 1 leaves the
+    /// model undertrained; 4 held up with 300 labels and with a labeller's mistakes, 2 did not).
+    #[arg(long, default_value_t = 4)]
     pub reward_minibatches: usize,
     /// Ensemble members K (paper: 3), each trained on its own bootstrap resample; r̂ is the
     /// mean of the normalised members. 1 = a single predictor, as the seed.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 3)]
     pub ensemble: usize,
     /// Ask about the candidate pairs with the largest variance of P̂ across ensemble members
     /// (paper §2.2.4; needs --ensemble ≥ 2) instead of uniformly random pairs.
@@ -92,8 +111,8 @@ pub struct RlhfConfig {
     #[arg(long, default_value_t = 10)]
     pub candidates_per_query: usize,
     /// Hold out 1/e of the labels and adapt the L2 penalty so the validation loss stays between
-    /// 1.1× and 1.5× the training loss (paper §2.2.3).
-    #[arg(long)]
+    /// 1.1× and 1.5× the training loss (paper §2.2.3). On by default; `=false` to turn off.
+    #[arg(long, default_value_t = true, num_args = 0..=1, require_equals = true, default_missing_value = "true", action = clap::ArgAction::Set)]
     pub adaptive_l2: bool,
     /// L2 penalty on the reward model's weights (the starting value with --adaptive-l2).
     #[arg(long, default_value_t = 0.0)]
@@ -103,9 +122,23 @@ pub struct RlhfConfig {
     #[arg(long)]
     pub reward_input_norm: bool,
     /// Assume the labeller answers uniformly at random 10% of the time:
-    /// P = 0.1·0.5 + 0.9·P̂ in the loss (paper §2.2.3).
-    #[arg(long)]
+    /// P = 0.1·0.5 + 0.9·P̂ in the loss (paper §2.2.3): one wrong answer in ten then costs
+    /// little. On by default; `=false` to turn off.
+    #[arg(long, default_value_t = true, num_args = 0..=1, require_equals = true, default_missing_value = "true", action = clap::ArgAction::Set)]
     pub assume_random_labeller: bool,
+    /// Asynchronous refit: the policy waits for the reward-model thread whenever more than this
+    /// many asked updates are undone, so r̂ is never more than that many updates stale however
+    /// busy the machine is (the first lag-many updates overlap PPO's next batches).
+    #[arg(long, default_value_t = 2)]
+    #[serde(default = "default_max_lag")]
+    pub reward_max_lag: usize,
+    /// The seed replication's RLHF defaults for every RLHF flag not given (one predictor, one
+    /// Adam step per update, no adaptive L2 or random-labeller assumption, no initial queries,
+    /// one query per --steps-per-query to the end, r̂ refitted to the end): how the runs of
+    /// docs/REPLICATION.md and docs/MUJOCO.md were made.
+    #[arg(long)]
+    #[serde(default)]
+    pub seed_defaults: bool,
     /// Train the reward model inline at the update points (reproducible: the same seed gives the
     /// same metrics) instead of on its own thread while PPO collects (the default).
     #[arg(long)]
@@ -122,7 +155,8 @@ impl Default for RlhfConfig {
             max_queries: 1000,
             schedule: ScheduleKind::Constant,
             steps_per_query: 1000,
-            initial_queries: 0,
+            query_until: 0.5,
+            initial_queries: None,
             query_pool: 400,
             max_pending: default_max_pending(),
             teacher: Teacher::default(),
@@ -130,17 +164,43 @@ impl Default for RlhfConfig {
             reward_lr: 1e-3,
             reward_batch_size: 64,
             reward_updates_every: 1000,
-            reward_minibatches: 1,
-            ensemble: 1,
+            reward_tail: 50,
+            reward_minibatches: 4,
+            ensemble: 3,
             disagreement: false,
             candidates_per_query: 10,
-            adaptive_l2: false,
+            adaptive_l2: true,
             reward_l2: 0.0,
             reward_input_norm: false,
-            assume_random_labeller: false,
+            assume_random_labeller: true,
+            reward_max_lag: default_max_lag(),
+            seed_defaults: false,
             sync_reward: false,
         }
     }
+}
+
+impl RlhfConfig {
+    /// The seed replication's pipeline (`--seed-defaults`): what the defaults were before the
+    /// robust-learning study (docs/RLHF.md, "Defaults").
+    pub fn seed() -> Self {
+        Self {
+            initial_queries: Some(0),
+            query_until: 0.0,
+            reward_tail: 0,
+            reward_minibatches: 1,
+            ensemble: 1,
+            adaptive_l2: false,
+            assume_random_labeller: false,
+            seed_defaults: true,
+            ..Self::default()
+        }
+    }
+}
+
+/// The default lag bound (also for a `config.json` written before `--reward-max-lag`).
+fn default_max_lag() -> usize {
+    2
 }
 
 fn default_max_pending() -> usize {
@@ -155,7 +215,18 @@ fn default_terminated_segments() -> TerminatedSegments {
 /// The probability that the labeller answers at random, under `--assume-random-labeller`.
 pub const RANDOM_LABELLER_RATE: f64 = 0.1;
 
+/// The share of the query budget asked about a random policy's segments before PPO starts,
+/// unless --initial-queries says otherwise.
+pub const INITIAL_FRACTION: f64 = 0.2;
+
 impl RlhfConfig {
+    /// Queries asked before PPO starts: --initial-queries, or [`INITIAL_FRACTION`] of the
+    /// budget.
+    pub fn initial(&self) -> usize {
+        self.initial_queries
+            .unwrap_or((INITIAL_FRACTION * self.max_queries as f64).round() as usize)
+    }
+
     /// The rate the loss assumes the labeller answers at random (0 or [`RANDOM_LABELLER_RATE`]).
     pub fn random_rate(&self) -> f64 {
         if self.assume_random_labeller {
@@ -167,17 +238,21 @@ impl RlhfConfig {
 
     /// Checks the values make sense, naming the flag that doesn't.
     pub fn validate(&self) -> Result<(), String> {
-        let checks: [(bool, &str); 10] = [
+        let checks: [(bool, &str); 11] = [
             (self.segment_len >= 1, "--segment-len must be at least 1"),
             (
                 self.steps_per_query >= 1,
                 "--steps-per-query must be at least 1",
             ),
             (
-                self.initial_queries <= self.max_queries,
+                self.initial() <= self.max_queries,
                 "--initial-queries must not exceed --max-queries",
             ),
             (self.query_pool >= 2, "--query-pool must be at least 2"),
+            (
+                (0.0..=1.0).contains(&self.query_until),
+                "--query-until must be a fraction in [0, 1]",
+            ),
             (
                 self.reward_batch_size >= 1,
                 "--reward-batch-size must be at least 1",

@@ -40,6 +40,9 @@ pub struct IterationMetrics {
     pub time_rlhf: Duration,
     /// Wall time spent waiting for labels at the `--max-pending` bound.
     pub time_waiting: Duration,
+    /// Wall time spent waiting for the reward-model thread at the `--reward-max-lag` bound
+    /// (part of `time_rlhf`).
+    pub time_reward_wait: Duration,
     /// Queries asked and not yet answered, after the iteration.
     pub pending: usize,
 }
@@ -90,6 +93,10 @@ impl IterationMetrics {
             (
                 "time/waiting_seconds".into(),
                 self.time_waiting.as_secs_f64(),
+            ),
+            (
+                "time/reward_wait_seconds".into(),
+                self.time_reward_wait.as_secs_f64(),
             ),
         ]);
         m

@@ -86,12 +86,20 @@ pub enum Refit {
         tx: Sender<Msg>,
         handle: Option<JoinHandle<RewardLearner>>,
         snapshot: Arc<Snapshot>,
+        /// Updates asked so far (the thread publishes once per update done).
+        asked: u64,
+        /// At most this many asked updates may be undone when [`Refit::update`] returns.
+        max_lag: u64,
     },
 }
 
+/// How often [`Refit::update`] looks whether the thread has caught up.
+const LAG_POLL: std::time::Duration = std::time::Duration::from_micros(200);
+
 impl Refit {
-    /// Publishes the learner's initial model and, unless `sync`, starts the training thread.
-    pub fn start(learner: RewardLearner, sync: bool) -> Self {
+    /// Publishes the learner's initial model and, unless `sync`, starts the training thread,
+    /// which may fall at most `max_lag` updates behind the updates asked.
+    pub fn start(learner: RewardLearner, sync: bool, max_lag: usize) -> Self {
         let snapshot = Snapshot::new(learner.model.clone());
         if sync {
             return Refit::Sync {
@@ -109,6 +117,8 @@ impl Refit {
             tx,
             handle: Some(handle),
             snapshot,
+            asked: 0,
+            max_lag: max_lag as u64,
         }
     }
 
@@ -131,21 +141,39 @@ impl Refit {
         }
     }
 
-    /// Asks for `n` updates: done now (sync) or queued for the thread (async).
-    pub fn update(&mut self, n: usize) {
-        if n == 0 {
-            return;
-        }
+    /// Asks for `n` updates: done now (sync) or queued for the thread (async). Async, it then
+    /// waits while more than `max_lag` asked updates are undone, so a slow learner (a busy
+    /// machine) slows the policy down instead of leaving it on a stale reward; returns the
+    /// time waited.
+    pub fn update(&mut self, n: usize) -> std::time::Duration {
+        let start = std::time::Instant::now();
         match self {
             Refit::Sync { learner, snapshot } => {
-                for _ in 0..n {
-                    learner.update();
+                if n > 0 {
+                    for _ in 0..n {
+                        learner.update();
+                    }
+                    snapshot.publish(learner);
                 }
-                snapshot.publish(learner);
+                std::time::Duration::ZERO
             }
-            Refit::Async { tx, .. } => tx
-                .send(Msg::Update(n))
-                .expect("the reward-model thread stopped"),
+            Refit::Async {
+                tx,
+                snapshot,
+                asked,
+                max_lag,
+                ..
+            } => {
+                if n > 0 {
+                    *asked += n as u64;
+                    tx.send(Msg::Update(n))
+                        .expect("the reward-model thread stopped");
+                }
+                while asked.saturating_sub(snapshot.version()) > *max_lag {
+                    std::thread::sleep(LAG_POLL);
+                }
+                start.elapsed()
+            }
         }
     }
 

@@ -28,11 +28,22 @@ pub struct QuerySchedule {
 }
 
 impl QuerySchedule {
-    pub fn from_config(cfg: &super::RlhfConfig) -> Self {
+    /// The schedule of a run of `total_steps` env steps: with `--query-until F` the online
+    /// queries (the budget less the initial ones) are spread over the first F·total_steps,
+    /// otherwise one per `--steps-per-query`.
+    pub fn from_config(cfg: &super::RlhfConfig, total_steps: usize) -> Self {
+        let online = cfg.max_queries.saturating_sub(cfg.initial()).max(1);
+        let steps_per_query = if cfg.query_until > 0.0 {
+            ((cfg.query_until * total_steps as f64) / online as f64)
+                .floor()
+                .max(1.0) as usize
+        } else {
+            cfg.steps_per_query
+        };
         Self {
             kind: cfg.schedule,
-            steps_per_query: cfg.steps_per_query,
-            initial_queries: cfg.initial_queries,
+            steps_per_query,
+            initial_queries: cfg.initial(),
             max_queries: cfg.max_queries,
         }
     }
@@ -85,6 +96,30 @@ mod tests {
             1000,
             "the budget caps it"
         );
+    }
+
+    #[test]
+    fn query_until_spends_the_online_budget_by_that_fraction_of_training() {
+        let cfg = |max, initial, until| crate::rlhf::RlhfConfig {
+            max_queries: max,
+            initial_queries: Some(initial),
+            query_until: until,
+            ..Default::default()
+        };
+        // 900 online queries over the first 500k of 1M steps: one per 555 steps.
+        let s = QuerySchedule::from_config(&cfg(1000, 100, 0.5), 1_000_000);
+        assert_eq!(s.steps_per_query, 555);
+        assert_eq!(s.due(0), 100);
+        assert_eq!(s.due(250_000), 100 + 450);
+        // Spent by the fraction (555 × 900 = 499,500), not before.
+        assert!(s.due(499_499) < 1000 && s.due(499_500) == 1000);
+        // The same fraction of a shorter run and a smaller budget.
+        let s = QuerySchedule::from_config(&cfg(300, 25, 0.5), 249_856);
+        assert_eq!(s.due(124_928), 300);
+        assert!(s.due(120_000) < 300);
+        // Off: --steps-per-query as given.
+        let s = QuerySchedule::from_config(&cfg(1000, 0, 0.0), 1_000_000);
+        assert_eq!(s.steps_per_query, 1000);
     }
 
     #[test]

@@ -64,6 +64,8 @@ pub struct Rlhf {
     rng: ChaCha8Rng,
     pub queries: QueryCounts,
     reward_updates_asked: usize,
+    /// Reward-model updates asked since the last labelled answer arrived (for --reward-tail).
+    updates_since_label: usize,
     /// Per env copy: the running true and predicted returns of the current episode.
     episode_true: Vec<f64>,
     episode_pred: Vec<f64>,
@@ -119,7 +121,7 @@ impl Rlhf {
         learner: RewardLearner,
     ) -> Result<Self> {
         let spec = crate::env::spec(env_id)?;
-        let refit = Refit::start(learner, cfg.sync_reward);
+        let refit = Refit::start(learner, cfg.sync_reward, cfg.reward_max_lag);
         let (tx, transitions) = channel();
         let predict_nanos = Arc::new(AtomicU64::new(0));
         let envs = (0..ppo_cfg.num_envs)
@@ -162,12 +164,13 @@ impl Rlhf {
                 cfg.terminated_segments,
             ),
             pool: VecDeque::new(),
-            schedule: QuerySchedule::from_config(&cfg),
+            schedule: QuerySchedule::from_config(&cfg, total_steps),
             source,
             refit: Some(refit),
             rng: ChaCha8Rng::seed_from_u64(seed ^ seeds::QUERIES),
             queries: QueryCounts::default(),
             reward_updates_asked: 0,
+            updates_since_label: 0,
             episode_true: vec![0.0; ppo_cfg.num_envs],
             episode_pred: vec![0.0; ppo_cfg.num_envs],
             predict_nanos,
@@ -221,7 +224,7 @@ impl Rlhf {
     /// Before PPO starts: segments of a uniformly random policy, `initial_queries` about them,
     /// and one reward-model update per answered query. Returns the answers.
     pub fn initial_queries(&mut self) -> Result<Vec<Answered>> {
-        let n = self.cfg.initial_queries.saturating_sub(self.queries.asked);
+        let n = self.cfg.initial().saturating_sub(self.queries.asked);
         if n == 0 {
             return Ok(Vec::new());
         }
@@ -323,11 +326,23 @@ impl Rlhf {
         m.answers = answers;
         m.time_waiting = time_waiting;
 
-        // 5. Reward-model updates due.
+        // 5. Reward-model updates due: one per --reward-updates-every steps, but no more than
+        //    --reward-tail after the last new label (then r̂ stays fixed until labels arrive).
+        if m.answers.iter().any(|a| a.mu.is_some()) {
+            self.updates_since_label = 0;
+        }
         let target = self.ppo.global_step / self.cfg.reward_updates_every;
-        let n = target.saturating_sub(self.reward_updates_asked);
+        let mut n = target.saturating_sub(self.reward_updates_asked);
         self.reward_updates_asked = target;
-        self.refit().update(n);
+        if self.cfg.reward_tail > 0 {
+            n = n.min(
+                self.cfg
+                    .reward_tail
+                    .saturating_sub(self.updates_since_label),
+            );
+        }
+        self.updates_since_label += n;
+        m.time_reward_wait = self.refit().update(n);
 
         let p = self.snapshot().load();
         m.model_version = p.version;

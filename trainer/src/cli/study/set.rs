@@ -22,6 +22,11 @@ pub(super) const SHIPPED: &[(&str, &str)] = &[
     ),
     ("features", include_str!("../../../studies/features.toml")),
     ("teachers", include_str!("../../../studies/teachers.toml")),
+    ("robust", include_str!("../../../studies/robust.toml")),
+    (
+        "robust-extra",
+        include_str!("../../../studies/robust-extra.toml"),
+    ),
 ];
 
 /// A set's TOML file as written.
@@ -252,8 +257,7 @@ pub(super) fn to_argv(flags: &BTreeMap<String, serde_json::Value>) -> Result<Vec
 
 /// Parses `trainer train ARGV` with the command line's own parser and checks the values.
 pub(super) fn parse_train(argv: &[String]) -> Result<TrainArgs, String> {
-    use clap::Parser;
-    let cli = super::super::Cli::try_parse_from(
+    let cli = super::super::Cli::parse_args(
         ["trainer", "train"]
             .into_iter()
             .map(String::from)

@@ -105,9 +105,9 @@ pub fn run(args: &TrainArgs) -> Result<RlhfSummary> {
 
     if args.ppo.ent_coef == 0.0 {
         // Seed §4.1: without an entropy bonus the policy rarely recovers from a bad phase of
-        // the changing reward; docs/RLHF.md's Pendulum-v1 results use 0.05.
+        // the changing reward; the learned-reward default is 0.05 (an explicit 0 gets here).
         tracing::warn!(
-            "--ent-coef is 0: learning from a changing reward needs an entropy bonus (seed §4.1; docs/RLHF.md uses 0.05)"
+            "--ent-coef 0: learning from a changing reward needs an entropy bonus (seed §4.1); the learned-reward default is 0.05"
         );
     }
     let start = Instant::now();
