@@ -34,14 +34,26 @@ fn the_pipeline_with_bots_ends_with_a_summary_and_figures() {
         .args(TINY)
         .arg("--out")
         .arg(&out)
-        .env("RUST_LOG", "warn")
+        .env("RUST_LOG", "warn,trainer=info")
+        .env_remove("NO_COLOR")
         .output()
         .expect("runs");
     let stdout = String::from_utf8_lossy(&output.stdout);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stdout}\n{stderr}");
+    // The log names who answers (the server's labellers, here the bots), not a teacher of the
+    // trainer's own; and a pipe gets no colour codes.
+    let start = stderr
+        .lines()
+        .find(|l| l.contains("training from preferences"))
+        .unwrap_or_else(|| panic!("no start line in {stderr}"));
     assert!(
-        output.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&output.stderr)
+        start.contains("labels=\"the labellers of http://127.0.0.1:") && !start.contains("teacher"),
+        "{start}"
+    );
+    assert!(
+        !stderr.contains('\u{1b}'),
+        "escape codes in a pipe: {stderr:?}"
     );
     assert!(stdout.contains("final eval on the true reward"), "{stdout}");
     assert!(stdout.contains("40 asked"), "{stdout}");

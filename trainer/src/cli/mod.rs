@@ -66,7 +66,8 @@ pub struct BenchRlhfArgs {
     pub run_steps: usize,
 }
 
-/// Logs to stderr, at `info` unless `RUST_LOG` says otherwise (stdout is for results).
+/// Logs to stderr, at `info` unless `RUST_LOG` says otherwise (stdout is for results); in
+/// colour only on a terminal without `NO_COLOR` (a log file gets no escape codes).
 pub fn init_logging() {
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -74,6 +75,7 @@ pub fn init_logging() {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(server::telemetry::colour_stderr())
         .init();
 }
 

@@ -101,7 +101,13 @@ pub fn run(args: &TrainArgs) -> Result<RlhfSummary> {
     rlhf.queries.asked = rlhf.queries.asked.max(journal_max as usize);
     let mut metrics = append("metrics.jsonl")?;
     let mut prefs = append("preferences.jsonl")?;
-    tracing::info!(env = %args.env, seed = args.seed, total_steps = args.total_steps, teacher = ?args.rlhf.teacher.kind, out = %out.display(), "training from preferences");
+    // Who answers: the synthetic teacher in this process, or whoever labels on the server
+    // (people in the browser, label-bots with teachers of their own).
+    let labels = match &args.server.server {
+        None => format!("the {} teacher, in process", teacher_name(&args)),
+        Some(url) => format!("the labellers of {url}"),
+    };
+    tracing::info!(env = %args.env, seed = args.seed, total_steps = args.total_steps, labels = ?labels, out = %out.display(), "training from preferences");
 
     if args.ppo.ent_coef == 0.0 {
         // Seed §4.1: without an entropy bonus the policy rarely recovers from a bad phase of
@@ -255,6 +261,13 @@ pub fn run(args: &TrainArgs) -> Result<RlhfSummary> {
 }
 
 /// The first multiple of `every` above `step` (`usize::MAX` when `every` is 0: never).
+/// The `--teacher` value, as typed (`oracle`, `mistake`, …).
+fn teacher_name(args: &TrainArgs) -> String {
+    clap::ValueEnum::to_possible_value(&args.rlhf.teacher.kind)
+        .map(|v| v.get_name().to_owned())
+        .unwrap_or_else(|| format!("{:?}", args.rlhf.teacher.kind))
+}
+
 fn next_multiple(step: usize, every: usize) -> usize {
     step.checked_div(every)
         .map_or(usize::MAX, |k| (k + 1) * every)
