@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Runs every command of the ```sh blocks of README.md and docs/*.md as written, in a copy of
-# the checkout, and fails on the first one that fails (docs/CHECKS.md has the rules; CI calls
-# this after the tests).
+# the checkout, and fails on the first one that fails (the rules: README, "The commands in these
+# docs run as written"; CI calls this after the tests).
 #
 # - Each file is one bash session (`set -euo pipefail`), its blocks in order, as a reader who
 #   follows the file in one terminal would: a variable set in one block serves the next, and a
