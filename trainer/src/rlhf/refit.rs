@@ -10,7 +10,8 @@
 //!   run is a pure function of its seed.
 //! - [`Refit::Async`] (the default): a thread owns the [`RewardLearner`]; the loop sends it new
 //!   pairs and "n updates are due"; it trains while PPO collects and publishes after each
-//!   update. A slow learner makes the policy see an older model, never a blocked env.
+//!   update. A slow learner makes the policy see an older model, never a blocked env, and at
+//!   most `max_lag` updates older: past that, [`Refit::update`] waits for the thread.
 
 use super::fit::{FitStats, RewardLearner};
 use super::reward_model::{Pair, RewardModel};

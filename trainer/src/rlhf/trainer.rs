@@ -10,8 +10,10 @@
 //!    most up to `--max-pending` unanswered ones: at the bound, the loop waits for labels
 //!    before the next batch instead of running ahead of a slow crowd;
 //! 4. answered pairs (μ from the seed's table; incomparable discarded) go to the reward model;
-//! 5. the reward-model updates due (one per `reward_updates_every` env steps) run inline
-//!    (`--sync-reward`) or on the refit thread, which publishes each new model to the wrappers.
+//! 5. the reward-model updates due (one per `reward_updates_every` env steps, at most
+//!    `--reward-tail` after the last label) run inline (`--sync-reward`) or on the refit
+//!    thread, which publishes each new model to the wrappers; the loop waits for that thread
+//!    when it is more than `--reward-max-lag` updates behind.
 //!
 //! The caller owns the outer loop (logging, evaluation, checkpoints), as with [`Ppo`].
 
