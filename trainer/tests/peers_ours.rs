@@ -70,8 +70,17 @@ fn benchmark_driver_runs_our_side_and_fills_the_table_fields() {
         .iter()
         .map(|v| v.as_str().unwrap())
         .collect();
-    for flag in ["--reward", "--teacher", "--segment-len", "--sync-reward"] {
+    for flag in ["--reward", "--teacher", "--segment-len", "--max-queries"] {
         assert!(cmd.contains(&flag), "{flag} not in {cmd:?}");
+    }
+    // The learned-reward defaults as a user runs them: no tuning flag.
+    for flag in [
+        "--ent-coef",
+        "--initial-queries",
+        "--steps-per-query",
+        "--sync-reward",
+    ] {
+        assert!(!cmd.contains(&flag), "{flag} in {cmd:?}");
     }
 
     // The summary has every metric for our side and none for theirs (not run).
