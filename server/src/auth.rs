@@ -1,7 +1,8 @@
 //! Tokens and the two roles: [`Admin`] (trainers, set-up) and [`Labeller`].
 //!
-//! A token is 32 random bytes in hex behind a role prefix (`adm_…`, `lab_…`). The store keeps
-//! only its SHA-256. The admin hash lives in [`AppState`] and is compared in constant time; a
+//! A token ([`crate::token`]) is 32 random bytes in hex behind a role prefix (`adm_…`, `lab_…`).
+//! The store keeps only its SHA-256. The admin hash lives in [`AppState`] and is compared in
+//! constant time; a
 //! labeller is found by the hash of the presented token (a unique index, so timing reveals at
 //! most a prefix of a hash, never of a token) and the stored hash is compared again in
 //! constant time.
@@ -15,82 +16,16 @@
 //! cannot send, and a cross-site `fetch` cannot send without a CORS preflight we never grant)
 //! and, where the browser says so, comes from our own origin. Bearer requests are unaffected.
 
-use std::collections::HashMap;
-use std::fmt;
-use std::sync::{Arc, PoisonError, RwLock};
-
 use anyhow::Context;
 use axum::extract::FromRequestParts;
 use axum::http::request::Parts;
 use axum::http::{HeaderMap, header};
-use sha2::{Digest, Sha256};
-use sqlx::SqlitePool;
-use subtle::ConstantTimeEq;
 
-use crate::clock::UnixMillis;
+use crate::db::Db;
 use crate::error::ApiError;
-use crate::startup::AppState;
-
-/// A secret token. Its `Debug` does not show it.
-#[derive(Clone, PartialEq, Eq)]
-pub struct Token(String);
-
-impl Token {
-    /// A fresh random token behind `prefix` (`adm` or `lab`).
-    pub fn generate(prefix: &str) -> anyhow::Result<Token> {
-        let mut bytes = [0u8; 32];
-        getrandom::fill(&mut bytes)
-            .map_err(|err| anyhow::anyhow!("the OS random source failed: {err}"))?;
-        let mut token = format!("{prefix}_");
-        for b in bytes {
-            token.push_str(&format!("{b:02x}"));
-        }
-        Ok(Token(token))
-    }
-
-    pub fn expose(&self) -> &str {
-        &self.0
-    }
-
-    pub fn hash(&self) -> TokenHash {
-        TokenHash::of(&self.0)
-    }
-}
-
-impl fmt::Debug for Token {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str("Token(…)")
-    }
-}
-
-/// SHA-256 of a token: what the store keeps.
-#[derive(Clone, Copy, PartialEq, Eq, Hash)]
-pub struct TokenHash([u8; 32]);
-
-impl TokenHash {
-    pub fn of(token: &str) -> TokenHash {
-        TokenHash(Sha256::digest(token.as_bytes()).into())
-    }
-
-    pub fn from_slice(bytes: &[u8]) -> Option<TokenHash> {
-        <[u8; 32]>::try_from(bytes).ok().map(TokenHash)
-    }
-
-    pub fn as_bytes(&self) -> &[u8] {
-        &self.0
-    }
-
-    /// Constant-time equality.
-    pub fn matches(&self, other: &TokenHash) -> bool {
-        self.0.ct_eq(&other.0).into()
-    }
-}
-
-impl fmt::Debug for TokenHash {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str("TokenHash(…)")
-    }
-}
+use crate::state::AppState;
+use crate::store;
+use crate::token::{Token, TokenHash};
 
 /// The token a request presents, if any: `Authorization: Bearer <token>`.
 pub fn presented_token(parts: &Parts) -> Option<&str> {
@@ -177,7 +112,7 @@ impl FromRequestParts<AppState> for Admin {
         if hash.matches(&state.admin) {
             return Ok(Admin);
         }
-        match find_labeller(&state.db.reader, &hash).await? {
+        match find_labeller(&state.db, &hash).await? {
             Some(_) => Err(ApiError::Forbidden),
             None => Err(ApiError::Unauthorized),
         }
@@ -199,7 +134,7 @@ impl FromRequestParts<AppState> for Labeller {
         if let Some(id) = state.known_labellers.get(&hash) {
             return Ok(Labeller { id });
         }
-        if let Some(id) = find_labeller(&state.db.reader, &hash).await? {
+        if let Some(id) = find_labeller(&state.db, &hash).await? {
             state.known_labellers.insert(hash, id);
             return Ok(Labeller { id });
         }
@@ -211,60 +146,21 @@ impl FromRequestParts<AppState> for Labeller {
     }
 }
 
-/// Labellers by token hash, so that the hot path (`next`, `answer`) does not read the
-/// database to authenticate: every labeller stored at start-up, those created through the API
-/// since, and those added by `server labeller add` while the server runs once they first sign
-/// in (a miss reads the database). Labellers are never deleted, so an entry cannot go stale;
-/// an endpoint that revokes a labeller must remove its entry here.
-#[derive(Debug, Clone, Default)]
-pub struct KnownLabellers(Arc<RwLock<HashMap<TokenHash, i64>>>);
-
-impl KnownLabellers {
-    /// Every labeller in the store.
-    pub async fn load(pool: &SqlitePool) -> anyhow::Result<KnownLabellers> {
-        let rows: Vec<(i64, Vec<u8>)> = sqlx::query_as("SELECT id, token_hash FROM labellers")
-            .fetch_all(pool)
-            .await
-            .context("reading the labellers")?;
-        let mut map = HashMap::with_capacity(rows.len());
-        for (id, stored) in rows {
-            let hash = TokenHash::from_slice(&stored)
-                .with_context(|| format!("labeller {id} has a malformed token hash"))?;
-            map.insert(hash, id);
-        }
-        Ok(KnownLabellers(Arc::new(RwLock::new(map))))
-    }
-
-    fn get(&self, hash: &TokenHash) -> Option<i64> {
-        let map = self.0.read().unwrap_or_else(PoisonError::into_inner);
-        map.get(hash).copied()
-    }
-
-    pub fn insert(&self, hash: TokenHash, id: i64) {
-        let mut map = self.0.write().unwrap_or_else(PoisonError::into_inner);
-        map.insert(hash, id);
-    }
-}
-
 /// The labeller id of `token`, if it is a labeller's token (for the sign-in page).
 pub async fn labeller_by_token(state: &AppState, token: &str) -> Result<Option<i64>, ApiError> {
     let hash = TokenHash::of(token);
     if let Some(id) = state.known_labellers.get(&hash) {
         return Ok(Some(id));
     }
-    let found = find_labeller(&state.db.reader, &hash).await?;
+    let found = find_labeller(&state.db, &hash).await?;
     if let Some(id) = found {
         state.known_labellers.insert(hash, id);
     }
     Ok(found)
 }
 
-async fn find_labeller(pool: &SqlitePool, hash: &TokenHash) -> Result<Option<i64>, ApiError> {
-    let row: Option<(i64, Vec<u8>)> =
-        sqlx::query_as("SELECT id, token_hash FROM labellers WHERE token_hash = ?1")
-            .bind(hash.as_bytes())
-            .fetch_optional(pool)
-            .await?;
+async fn find_labeller(db: &Db, hash: &TokenHash) -> Result<Option<i64>, ApiError> {
+    let row = store::tokens::labeller_by_hash(&db.reader, hash).await?;
     Ok(row.and_then(|(id, stored)| {
         TokenHash::from_slice(&stored)
             .filter(|stored| stored.matches(hash))
@@ -275,7 +171,7 @@ async fn find_labeller(pool: &SqlitePool, hash: &TokenHash) -> Result<Option<i64
 /// The admin token's hash for this start: the given token (stored, replacing any other), else
 /// the stored one, else a new one — returned so that it can be printed once.
 pub async fn admin_token(
-    writer: &SqlitePool,
+    db: &Db,
     given: Option<&str>,
 ) -> anyhow::Result<(TokenHash, Option<Token>)> {
     if let Some(given) = given {
@@ -284,36 +180,23 @@ pub async fn admin_token(
             "the admin token must be at least 16 characters"
         );
         let hash = TokenHash::of(given);
-        store_admin_hash(writer, &hash).await?;
+        store::tokens::set_admin_hash(&db.writer, &hash)
+            .await
+            .context("storing the admin token's hash")?;
         return Ok((hash, None));
     }
-    let stored: Option<Vec<u8>> =
-        sqlx::query_scalar("SELECT token_hash FROM admin_token WHERE id = 1")
-            .fetch_optional(writer)
-            .await
-            .context("reading the admin token")?;
+    let stored = store::tokens::admin_hash(&db.writer)
+        .await
+        .context("reading the admin token")?;
     if let Some(hash) = stored.as_deref().and_then(TokenHash::from_slice) {
         return Ok((hash, None));
     }
     let token = Token::generate("adm")?;
     let hash = token.hash();
-    store_admin_hash(writer, &hash).await?;
+    store::tokens::set_admin_hash(&db.writer, &hash)
+        .await
+        .context("storing the admin token's hash")?;
     Ok((hash, Some(token)))
-}
-
-async fn store_admin_hash(writer: &SqlitePool, hash: &TokenHash) -> anyhow::Result<()> {
-    sqlx::query(
-        "INSERT INTO admin_token (id, token_hash, created_at) VALUES (1, ?1, ?2)
-         ON CONFLICT (id) DO UPDATE SET token_hash = excluded.token_hash,
-                                        created_at = excluded.created_at
-         WHERE token_hash != excluded.token_hash",
-    )
-    .bind(hash.as_bytes())
-    .bind(UnixMillis::now().0)
-    .execute(writer)
-    .await
-    .context("storing the admin token's hash")?;
-    Ok(())
 }
 
 #[cfg(test)]
@@ -374,23 +257,6 @@ mod tests {
             builder = builder.header(header::AUTHORIZATION, value);
         }
         builder.body(()).expect("request").into_parts().0
-    }
-
-    #[test]
-    fn tokens_are_random_prefixed_and_hidden_from_debug() {
-        let a = Token::generate("lab").expect("random");
-        let b = Token::generate("lab").expect("random");
-        assert_ne!(a, b);
-        assert!(a.expose().starts_with("lab_"));
-        assert_eq!(a.expose().len(), 4 + 64);
-        assert_eq!(format!("{a:?}"), "Token(…)");
-    }
-
-    #[test]
-    fn hashes_match_only_their_token() {
-        let token = Token::generate("adm").expect("random");
-        assert!(token.hash().matches(&TokenHash::of(token.expose())));
-        assert!(!token.hash().matches(&TokenHash::of("something else")));
     }
 
     #[test]

@@ -74,8 +74,8 @@ impl ApiError {
     }
 }
 
-impl From<sqlx::Error> for ApiError {
-    fn from(err: sqlx::Error) -> Self {
+impl From<crate::store::Error> for ApiError {
+    fn from(err: crate::store::Error) -> Self {
         ApiError::Internal(anyhow::Error::new(err).context("database"))
     }
 }

@@ -45,7 +45,8 @@ pub(crate) const LEASE_SQL: &str =
      ON CONFLICT (query_id, labeller_id) DO UPDATE SET
        leased_at = excluded.leased_at, expires_at = excluded.expires_at";
 
-/// Store a label ([`Book::answer`]); the trigger `label_counted` does the bookkeeping.
+/// Store a label ([`Book::answer`]); the trigger `label_counted` does the bookkeeping (the
+/// one tally of choices into a query's counts).
 pub(crate) const LABEL_SQL: &str =
     "INSERT INTO labels (query_id, labeller_id, choice, leased_at, answered_at, completes)
      VALUES (?1, ?2, ?3, ?4, ?5, ?6)";

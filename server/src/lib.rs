@@ -11,20 +11,24 @@
 //! Modules:
 //! - [`config`]: flags and environment → [`config::Settings`].
 //! - [`startup`]: [`startup::Application`] (bind, migrate, serve, shut down), [`startup::app`].
+//! - [`state`]: [`state::AppState`], what every handler can reach.
 //! - [`routes`]: one module per slice of the API, each with `fn router()`.
+//! - [`store`]: every SQL statement of the routes and of [`auth`], as functions.
 //! - [`leasing`]: the lease book, the rules of who labels what, and its statements.
 //! - [`writer`]: the thread that runs leases and answers in batches (group commit).
-//! - [`auth`]: tokens, the [`auth::Admin`] and [`auth::Labeller`] extractors.
+//! - [`checkpoint`]: the WAL checkpointer beside the writer.
+//! - [`auth`]: the [`auth::Admin`] and [`auth::Labeller`] extractors; [`token`]: tokens.
 //! - [`domain`]: request fields parsed into types at the boundary.
 //! - [`extract`]: JSON, path and query extractors that reject in our error shape.
 //! - [`error`]: [`error::ApiError`], the one error type, and its responses.
 //! - [`db`]: the SQLite pools, pragmas and migrations (`migrations/` at the repository root).
-//! - [`openapi`]: the generated OpenAPI document.
+//! - [`openapi`]: the generated OpenAPI document and its route.
 //! - [`clock`], [`telemetry`]: time and logging.
 //!
 //! The wire format itself is the `wire` crate, shared with the trainer.
 
 pub mod auth;
+pub mod checkpoint;
 pub mod clock;
 pub mod config;
 pub mod db;
@@ -35,5 +39,8 @@ pub mod leasing;
 pub mod openapi;
 pub mod routes;
 pub mod startup;
+pub mod state;
+pub mod store;
 pub mod telemetry;
+pub mod token;
 pub mod writer;

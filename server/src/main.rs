@@ -35,7 +35,7 @@ async fn main() -> anyhow::Result<()> {
         } => {
             let name = LabellerName::parse(&name).map_err(|err| anyhow::anyhow!("{err}"))?;
             let db = Db::connect(&database.settings()).await?;
-            let (id, token) = create_labeller(&db.writer, &name)
+            let (id, token) = create_labeller(&db, &name)
                 .await
                 .context("creating the labeller")?;
             db.close().await;

@@ -1,10 +1,27 @@
 //! The OpenAPI document of `/api/v1`, generated from the handlers' `#[utoipa::path]`
-//! attributes and the `wire` types, served at `/api/v1/openapi.json`.
+//! attributes and the `wire` types, served at `/api/v1/openapi.json` ([`router`]).
+//!
+//! It lists every route, so it sits above [`crate::routes`] and is merged beside it in
+//! [`crate::startup::app`].
 
+use axum::routing::get;
+use axum::{Json, Router};
 use utoipa::openapi::security::{ApiKey, ApiKeyValue, HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 
 use crate::routes;
+use crate::state::AppState;
+
+pub fn router() -> Router<AppState> {
+    Router::new().route("/api/v1/openapi.json", get(openapi))
+}
+
+/// This API's OpenAPI document, generated from the handlers and the `wire` types.
+#[utoipa::path(get, path = "/api/v1/openapi.json", tag = "meta",
+    responses((status = 200, description = "the OpenAPI document")))]
+async fn openapi() -> Json<utoipa::openapi::OpenApi> {
+    Json(ApiDoc::openapi())
+}
 
 #[derive(OpenApi)]
 #[openapi(
@@ -15,7 +32,7 @@ use crate::routes;
     ),
     paths(
         routes::health,
-        routes::openapi,
+        openapi,
         routes::labellers::create,
         routes::runs::create,
         routes::runs::list,

@@ -6,8 +6,6 @@
 
 use std::future::Future;
 use std::net::SocketAddr;
-use std::ops::Deref;
-use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::Context;
@@ -20,52 +18,22 @@ use tower_http::services::ServeDir;
 use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::TraceLayer;
 
-use crate::auth::{self, KnownLabellers, Token, TokenHash};
+use crate::auth;
 use crate::config::Settings;
 use crate::db::Db;
 use crate::error::ApiError;
-use crate::routes;
+use crate::state::{AppState, KnownLabellers, Shared};
+use crate::token::Token;
 use crate::writer::Writer;
-
-/// What every handler can reach. axum clones the state for every request, so it is one
-/// `Arc` around [`Shared`] (cloning the fields themselves cost an allocation per request).
-#[derive(Debug, Clone)]
-pub struct AppState(Arc<Shared>);
-
-impl AppState {
-    pub fn new(shared: Shared) -> AppState {
-        AppState(Arc::new(shared))
-    }
-}
-
-impl Deref for AppState {
-    type Target = Shared;
-
-    fn deref(&self) -> &Shared {
-        &self.0
-    }
-}
-
-/// The state's contents.
-#[derive(Debug)]
-pub struct Shared {
-    pub db: Db,
-    /// The batching writer for leases and answers.
-    pub writer: Writer,
-    /// SHA-256 of the admin token.
-    pub admin: TokenHash,
-    /// How long a lease lasts.
-    pub lease: Duration,
-    /// Labeller tokens already checked against the store.
-    pub known_labellers: KnownLabellers,
-}
+use crate::{checkpoint, openapi, routes};
 
 /// The router with its layers, static files and fallbacks.
 pub fn app(state: AppState, settings: &Settings) -> Router {
     let router = match &settings.web_dir {
         Some(dir) => routes::router().nest_service("/static", ServeDir::new(dir.join("static"))),
         None => routes::router().merge(routes::assets::router()),
-    };
+    }
+    .merge(openapi::router());
     router
         .fallback(|| async { ApiError::NotFound("route") })
         .method_not_allowed_fallback(|| async {
@@ -100,14 +68,14 @@ impl Application {
             .with_context(|| format!("binding {}", settings.bind))?;
         let db = Db::connect(&settings.database).await?;
         let (admin, generated_admin_token) =
-            auth::admin_token(&db.writer, settings.admin_token.as_deref()).await?;
+            auth::admin_token(&db, settings.admin_token.as_deref()).await?;
         let (writer, writer_task) = Writer::spawn(&db).await?;
         let state = AppState::new(Shared {
             db: db.clone(),
             writer: writer.clone(),
             admin,
             lease: settings.lease,
-            known_labellers: KnownLabellers::load(&db.reader).await?,
+            known_labellers: KnownLabellers::load(&db).await?,
         });
         Ok(Application {
             listener,
@@ -139,9 +107,8 @@ impl Application {
     where
         F: Future<Output = ()> + Send + 'static,
     {
-        let checkpointer = self
-            .db
-            .spawn_checkpointer(Duration::from_secs(1), self.writer);
+        let checkpointer =
+            checkpoint::spawn_checkpointer(&self.db, Duration::from_secs(1), self.writer);
         let served = axum::serve(self.listener, self.router)
             .with_graceful_shutdown(shutdown)
             .await

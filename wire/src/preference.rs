@@ -68,23 +68,20 @@ pub struct Counts {
 }
 
 impl Counts {
-    /// Tally a set of labels.
+    /// Tally a set of labels that never went through the server (the trainer's synthetic
+    /// teacher, tests). The server's counts are tallied once, in SQL, as each label is stored
+    /// (the trigger `label_counted`, `migrations/20261213000002_lease_and_label_triggers.sql`).
     pub fn from_choices(choices: impl IntoIterator<Item = Choice>) -> Counts {
         let mut counts = Counts::default();
         for choice in choices {
-            counts.add(choice);
+            match choice {
+                Choice::Left => counts.left += 1,
+                Choice::Right => counts.right += 1,
+                Choice::Equal => counts.equal += 1,
+                Choice::Incomparable => counts.incomparable += 1,
+            }
         }
         counts
-    }
-
-    /// Count one more label.
-    pub fn add(&mut self, choice: Choice) {
-        match choice {
-            Choice::Left => self.left += 1,
-            Choice::Right => self.right += 1,
-            Choice::Equal => self.equal += 1,
-            Choice::Incomparable => self.incomparable += 1,
-        }
     }
 
     /// All labels, incomparable ones included.

@@ -4,15 +4,16 @@ use axum::extract::State;
 use axum::http::StatusCode;
 use axum::routing::post;
 use axum::{Json, Router};
-use sqlx::SqlitePool;
 use wire::{CreatedLabeller, ErrorBody, NewLabeller};
 
-use crate::auth::{Admin, Token};
-use crate::clock::UnixMillis;
+use crate::auth::Admin;
+use crate::db::Db;
 use crate::domain::LabellerName;
 use crate::error::ApiError;
 use crate::extract::ApiJson;
-use crate::startup::AppState;
+use crate::state::AppState;
+use crate::store;
+use crate::token::Token;
 
 pub fn router() -> Router<AppState> {
     Router::new().route("/api/v1/labellers", post(create))
@@ -34,7 +35,7 @@ async fn create(
     ApiJson(body): ApiJson<NewLabeller>,
 ) -> Result<(StatusCode, Json<CreatedLabeller>), ApiError> {
     let name = LabellerName::parse(&body.name)?;
-    let (id, token) = create_labeller(&state.db.writer, &name).await?;
+    let (id, token) = create_labeller(&state.db, &name).await?;
     state.known_labellers.insert(token.hash(), id);
     tracing::info!(labeller_id = id, "labeller created");
     Ok((
@@ -48,18 +49,8 @@ async fn create(
 }
 
 /// Store a new labeller with a fresh token; also used by `server labeller add`.
-pub async fn create_labeller(
-    writer: &SqlitePool,
-    name: &LabellerName,
-) -> anyhow::Result<(i64, Token)> {
+pub async fn create_labeller(db: &Db, name: &LabellerName) -> anyhow::Result<(i64, Token)> {
     let token = Token::generate("lab")?;
-    let id = sqlx::query_scalar(
-        "INSERT INTO labellers (name, token_hash, created_at) VALUES (?1, ?2, ?3) RETURNING id",
-    )
-    .bind(name.as_str())
-    .bind(token.hash().as_bytes())
-    .bind(UnixMillis::now().0)
-    .fetch_one(writer)
-    .await?;
+    let id = store::tokens::insert_labeller(&db.writer, name, &token.hash()).await?;
     Ok((id, token))
 }

@@ -7,11 +7,9 @@
 //!   page that shows it): [`wire::MetricSeries`], each series in step order, only steps after
 //!   `after`, thinned evenly to at most [`wire::MAX_SERIES_POINTS`] points.
 //!
-//! The store is the `metrics` table (`migrations/20261213000003_metrics.sql`), keyed by
-//! (run, name, step): reading one series after a step is one range of the key.
+//! The points are stored by [`crate::store::metrics`].
 
 use std::collections::BTreeMap;
-use std::sync::LazyLock;
 
 use axum::extract::State;
 use axum::http::{HeaderValue, StatusCode, header};
@@ -19,7 +17,6 @@ use axum::response::IntoResponse;
 use axum::routing::post;
 use axum::{Json, Router};
 use serde::Deserialize;
-use sqlx::{Sqlite, Transaction};
 use utoipa::IntoParams;
 use wire::{
     ErrorBody, MAX_METRIC_NAME_CHARS, MAX_METRIC_POINTS_PER_POST, MAX_METRICS_PER_POINT,
@@ -30,8 +27,9 @@ use crate::auth::Admin;
 use crate::domain::Invalid;
 use crate::error::ApiError;
 use crate::extract::{ApiJson, ApiPath, ApiQuery};
-use crate::routes::runs::run_env;
-use crate::startup::AppState;
+use crate::state::AppState;
+use crate::store;
+use crate::store::metrics::MetricValue;
 
 pub fn router() -> Router<AppState> {
     Router::new().route("/api/v1/runs/{run_id}/metrics", post(create).get(series))
@@ -57,11 +55,11 @@ async fn create(
     ApiPath(run_id): ApiPath<i64>,
     ApiJson(body): ApiJson<NewMetrics>,
 ) -> Result<(StatusCode, Json<MetricsReceipt>), ApiError> {
-    run_env(&state.db.reader, run_id).await?;
+    store::runs::env(&state.db.reader, run_id)
+        .await?
+        .ok_or(ApiError::NotFound("run"))?;
     let values = parse_points(&body)?;
-    let mut tx = state.db.writer.begin_with("BEGIN IMMEDIATE").await?;
-    upsert(&mut tx, run_id, &values).await?;
-    tx.commit().await?;
+    store::metrics::upsert(&state.db.writer, run_id, &values).await?;
     tracing::debug!(run_id, stored = values.len(), "metrics stored");
     let stored = u64::try_from(values.len()).map_err(anyhow::Error::from)?;
     Ok((StatusCode::CREATED, Json(MetricsReceipt { stored })))
@@ -98,33 +96,21 @@ async fn series(
     let after = params
         .after
         .map_or(-1, |after| i64::try_from(after).unwrap_or(i64::MAX));
-    run_env(&state.db.reader, run_id).await?;
+    store::runs::env(&state.db.reader, run_id)
+        .await?
+        .ok_or(ApiError::NotFound("run"))?;
     let mut series: BTreeMap<String, Vec<[f64; 2]>> = BTreeMap::new();
     match names {
         Some(names) => {
             for name in names {
-                let rows: Vec<(i64, f64)> = sqlx::query_as(
-                    "SELECT step, value FROM metrics
-                     WHERE run_id = ?1 AND name = ?2 AND step > ?3 ORDER BY step",
-                )
-                .bind(run_id)
-                .bind(name.as_str())
-                .bind(after)
-                .fetch_all(&state.db.reader)
-                .await?;
+                let rows =
+                    store::metrics::series(&state.db.reader, run_id, name.as_str(), after).await?;
                 let points = rows.into_iter().map(point).collect();
                 series.insert(name.0, points);
             }
         }
         None => {
-            let rows: Vec<(String, i64, f64)> = sqlx::query_as(
-                "SELECT name, step, value FROM metrics
-                 WHERE run_id = ?1 AND step > ?2 ORDER BY name, step",
-            )
-            .bind(run_id)
-            .bind(after)
-            .fetch_all(&state.db.reader)
-            .await?;
+            let rows = store::metrics::all_series(&state.db.reader, run_id, after).await?;
             for (name, step, value) in rows {
                 series.entry(name).or_default().push(point((step, value)));
             }
@@ -188,14 +174,6 @@ fn quoted(name: &str) -> String {
     }
 }
 
-/// One value to store.
-#[derive(Debug, Clone, PartialEq)]
-struct MetricValue<'a> {
-    name: &'a str,
-    step: i64,
-    value: f64,
-}
-
 /// Check a post and flatten it into the distinct (name, step) values it stores, in key
 /// order; of two values for the same (name, step) in one post the later one is kept.
 fn parse_points(body: &NewMetrics) -> Result<Vec<MetricValue<'_>>, Invalid> {
@@ -245,46 +223,6 @@ fn parse_names(raw: &str) -> Result<Vec<MetricName>, Invalid> {
         ));
     }
     Ok(names)
-}
-
-/// The most rows one upsert statement writes; a post is written in chunks of 256, 128, ...,
-/// 1 rows, so the statement cache holds at most nine of these statements.
-const UPSERT_CHUNK: usize = 256;
-
-/// `UPSERT_SQL[k]` writes 2^k rows: `?1` is the run, then (name, step, value) per row.
-static UPSERT_SQL: LazyLock<Vec<String>> = LazyLock::new(|| {
-    (0..=UPSERT_CHUNK.ilog2())
-        .map(|k| {
-            let rows: Vec<String> = (0..1usize << k)
-                .map(|r| format!("(?1, ?{}, ?{}, ?{})", 3 * r + 2, 3 * r + 3, 3 * r + 4))
-                .collect();
-            format!(
-                "INSERT INTO metrics (run_id, name, step, value) VALUES {}
-                 ON CONFLICT (run_id, name, step) DO UPDATE SET value = excluded.value",
-                rows.join(", ")
-            )
-        })
-        .collect()
-});
-
-/// Insert or overwrite `values` of run `run_id`.
-async fn upsert(
-    tx: &mut Transaction<'_, Sqlite>,
-    run_id: i64,
-    values: &[MetricValue<'_>],
-) -> Result<(), sqlx::Error> {
-    let mut rest = values;
-    while !rest.is_empty() {
-        let k = rest.len().min(UPSERT_CHUNK).ilog2();
-        let (chunk, tail) = rest.split_at(1 << k);
-        let mut statement = sqlx::query(UPSERT_SQL[k as usize].as_str()).bind(run_id);
-        for v in chunk {
-            statement = statement.bind(v.name).bind(v.step).bind(v.value);
-        }
-        statement.execute(&mut **tx).await?;
-        rest = tail;
-    }
-    Ok(())
 }
 
 /// Thin `points` evenly to at most `max` (≥ 2), keeping the first and the last.
@@ -382,13 +320,6 @@ mod tests {
         assert!(parse_names("a,,b").is_err());
         let many: Vec<String> = (0..65).map(|i| format!("m{i}")).collect();
         assert_eq!(parse_names(&many.join(",")).expect_err("65").field, "names");
-    }
-
-    #[test]
-    fn upsert_statements_cover_every_chunk_size() {
-        assert_eq!(UPSERT_SQL.len(), 9);
-        assert!(UPSERT_SQL[0].contains("VALUES (?1, ?2, ?3, ?4)\n"));
-        assert!(UPSERT_SQL[8].contains("(?1, ?767, ?768, ?769)"));
     }
 
     #[test]

@@ -10,7 +10,7 @@
 //! - [`pages`]: the HTML index at `/` and the labelling page at `/label` (sign-in by link).
 //! - [`assets`]: `/static/…`, the pages' scripts and styles built into the binary
 //!   (`--web-dir` serves a folder instead).
-//! - `/healthz` and `/api/v1/openapi.json` are here.
+//! - `/healthz` is here; `/api/v1/openapi.json` is [`crate::openapi`]'s.
 
 pub mod assets;
 pub mod labellers;
@@ -21,17 +21,13 @@ pub mod queries;
 pub mod runs;
 pub mod stats;
 
+use crate::state::AppState;
 use axum::routing::get;
 use axum::{Json, Router};
-use utoipa::OpenApi;
-
-use crate::openapi::ApiDoc;
-use crate::startup::AppState;
 
 pub fn router() -> Router<AppState> {
     Router::new()
         .route("/healthz", get(health))
-        .route("/api/v1/openapi.json", get(openapi))
         .merge(labellers::router())
         .merge(runs::router())
         .merge(queries::router())
@@ -45,11 +41,4 @@ pub fn router() -> Router<AppState> {
 #[utoipa::path(get, path = "/healthz", tag = "meta", responses((status = 200, description = "alive")))]
 async fn health() -> Json<serde_json::Value> {
     Json(serde_json::json!({ "status": "ok" }))
-}
-
-/// This API's OpenAPI document, generated from the handlers and the `wire` types.
-#[utoipa::path(get, path = "/api/v1/openapi.json", tag = "meta",
-    responses((status = 200, description = "the OpenAPI document")))]
-async fn openapi() -> Json<utoipa::openapi::OpenApi> {
-    Json(ApiDoc::openapi())
 }

@@ -20,8 +20,8 @@ use serde::Deserialize;
 use crate::auth::{LABELLER_COOKIE, cookie, labeller_by_token};
 use crate::error::ApiError;
 use crate::extract::ApiQuery;
-use crate::routes::runs::load_runs;
-use crate::startup::AppState;
+use crate::state::AppState;
+use crate::store;
 
 pub fn router() -> Router<AppState> {
     Router::new()
@@ -142,7 +142,7 @@ struct IndexPage {
 
 #[tracing::instrument(skip_all)]
 async fn index(State(state): State<AppState>) -> Result<Response, ApiError> {
-    let runs = load_runs(&state.db.reader, None)
+    let runs = store::runs::list(&state.db.reader, None)
         .await?
         .into_iter()
         .map(|run| {

@@ -10,14 +10,14 @@ use axum::routing::get;
 use axum::{Json, Router};
 use serde::Deserialize;
 use utoipa::IntoParams;
-use wire::{Counts, ErrorBody, Preference, PreferencesPage};
+use wire::{ErrorBody, PreferencesPage};
 
 use crate::auth::Admin;
 use crate::domain::PageLimit;
 use crate::error::ApiError;
 use crate::extract::{ApiPath, ApiQuery};
-use crate::routes::runs::run_env;
-use crate::startup::AppState;
+use crate::state::AppState;
+use crate::store;
 
 pub fn router() -> Router<AppState> {
     Router::new().route("/api/v1/runs/{run_id}/preferences", get(list))
@@ -51,41 +51,9 @@ async fn list(
 ) -> Result<Json<PreferencesPage>, ApiError> {
     let limit = PageLimit::parse(params.limit)?;
     let after = params.after.unwrap_or(0);
-    run_env(&state.db.reader, run_id).await?;
-    let rows: Vec<(i64, String, i64, i64, i64, i64, i64)> = sqlx::query_as(
-        "SELECT id, client_id, n_left, n_right, n_equal, n_incomparable, completed_seq
-         FROM queries
-         WHERE run_id = ?1 AND completed_seq IS NOT NULL AND completed_seq > ?2
-         ORDER BY completed_seq LIMIT ?3",
-    )
-    .bind(run_id)
-    .bind(after)
-    .bind(i64::from(limit.get()))
-    .fetch_all(&state.db.reader)
-    .await?;
-    let next_cursor = rows.last().map_or(after, |row| row.6);
-    let count = |n: i64| u32::try_from(n).unwrap_or(0);
-    let preferences = rows
-        .into_iter()
-        .map(
-            |(query_id, client_id, left, right, equal, incomparable, _)| {
-                let counts = Counts {
-                    left: count(left),
-                    right: count(right),
-                    equal: count(equal),
-                    incomparable: count(incomparable),
-                };
-                Preference {
-                    query_id,
-                    client_id,
-                    mu: counts.mu(),
-                    counts,
-                }
-            },
-        )
-        .collect();
-    Ok(Json(PreferencesPage {
-        preferences,
-        next_cursor,
-    }))
+    store::runs::env(&state.db.reader, run_id)
+        .await?
+        .ok_or(ApiError::NotFound("run"))?;
+    let page = store::queries::preferences(&state.db.reader, run_id, after, limit.get()).await?;
+    Ok(Json(page))
 }

@@ -19,8 +19,8 @@ use crate::domain::{Invalid, QueryDraft};
 use crate::error::ApiError;
 use crate::extract::{ApiJson, ApiPath};
 use crate::leasing::AnswerOutcome;
-use crate::routes::runs::run_env;
-use crate::startup::AppState;
+use crate::state::AppState;
+use crate::store;
 use crate::writer::LeasedQuery;
 
 pub fn router() -> Router<AppState> {
@@ -50,7 +50,9 @@ async fn create(
     ApiPath(run_id): ApiPath<i64>,
     ApiJson(body): ApiJson<NewQueries>,
 ) -> Result<(StatusCode, Json<QueryIds>), ApiError> {
-    let env = run_env(&state.db.reader, run_id).await?;
+    let env = store::runs::env(&state.db.reader, run_id)
+        .await?
+        .ok_or(ApiError::NotFound("run"))?;
     if body.queries.is_empty() {
         return Err(Invalid {
             code: "invalid_field",
@@ -67,47 +69,8 @@ async fn create(
         .collect::<Result<Vec<_>, _>>()?;
 
     let now = UnixMillis::now();
-    let mut created = 0usize;
-    let mut ids = Vec::with_capacity(drafts.len());
-    let mut tx = state.db.writer.begin_with("BEGIN IMMEDIATE").await?;
-    for draft in &drafts {
-        let inserted: Option<i64> = sqlx::query_scalar(
-            "INSERT INTO queries (run_id, client_id, labels_required, priority, created_at)
-             VALUES (?1, ?2, ?3, ?4, ?5)
-             ON CONFLICT (run_id, client_id) DO NOTHING
-             RETURNING id",
-        )
-        .bind(run_id)
-        .bind(draft.client_id.as_str())
-        .bind(i64::from(draft.labels_required.get()))
-        .bind(draft.priority.get())
-        .bind(now.0)
-        .fetch_optional(&mut *tx)
-        .await?;
-        let id = match inserted {
-            Some(id) => {
-                sqlx::query(
-                    "INSERT INTO query_clips (query_id, left_clip, right_clip) VALUES (?1, ?2, ?3)",
-                )
-                .bind(id)
-                .bind(&draft.left_json)
-                .bind(&draft.right_json)
-                .execute(&mut *tx)
-                .await?;
-                created += 1;
-                id
-            }
-            None => {
-                sqlx::query_scalar("SELECT id FROM queries WHERE run_id = ?1 AND client_id = ?2")
-                    .bind(run_id)
-                    .bind(draft.client_id.as_str())
-                    .fetch_one(&mut *tx)
-                    .await?
-            }
-        };
-        ids.push(id);
-    }
-    tx.commit().await?;
+    let store::queries::Posted { ids, created } =
+        store::queries::insert(&state.db.writer, run_id, &drafts, now).await?;
     if created > 0 {
         state.writer.new_queries_posted();
     }

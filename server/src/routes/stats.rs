@@ -6,13 +6,14 @@ use std::collections::BTreeMap;
 use axum::extract::State;
 use axum::routing::get;
 use axum::{Json, Router};
-use wire::{Choice, Counts, ErrorBody, LabellerStats, RunStats};
+use wire::{ErrorBody, LabellerStats, RunStats};
 
 use crate::auth::Admin;
 use crate::error::ApiError;
 use crate::extract::ApiPath;
-use crate::routes::runs::load_runs;
-use crate::startup::AppState;
+use crate::state::AppState;
+use crate::store;
+use crate::store::queries::LabelRow;
 
 pub fn router() -> Router<AppState> {
     Router::new().route("/api/v1/runs/{run_id}/stats", get(show))
@@ -33,22 +34,11 @@ async fn show(
     State(state): State<AppState>,
     ApiPath(run_id): ApiPath<i64>,
 ) -> Result<Json<RunStats>, ApiError> {
-    let run = load_runs(&state.db.reader, Some(run_id))
+    let run = store::runs::list(&state.db.reader, Some(run_id))
         .await?
         .pop()
         .ok_or(ApiError::NotFound("run"))?;
-    let rows: Vec<LabelRow> = sqlx::query_as(
-        "SELECT l.labeller_id, b.name, l.choice, l.answered_at - l.leased_at AS answer_ms,
-                q.labels_required, q.completed_seq IS NOT NULL AS complete,
-                q.n_left, q.n_right, q.n_equal, q.n_incomparable
-         FROM labels l
-         JOIN queries q ON q.id = l.query_id
-         JOIN labellers b ON b.id = l.labeller_id
-         WHERE q.run_id = ?1",
-    )
-    .bind(run_id)
-    .fetch_all(&state.db.reader)
-    .await?;
+    let rows = store::queries::labels(&state.db.reader, run_id).await?;
     Ok(Json(RunStats {
         run_id,
         counts: run.counts,
@@ -56,47 +46,11 @@ async fn show(
     }))
 }
 
-/// One stored label with what the summary needs of its query.
-#[derive(Debug, Clone, sqlx::FromRow)]
-struct LabelRow {
-    labeller_id: i64,
-    name: String,
-    choice: String,
-    answer_ms: i64,
-    labels_required: i64,
-    complete: bool,
-    n_left: i64,
-    n_right: i64,
-    n_equal: i64,
-    n_incomparable: i64,
-}
-
-impl LabelRow {
-    /// The choice more than half of the query's labels agree on, for complete multi-label
-    /// queries only.
-    fn majority(&self) -> Option<Choice> {
-        if !self.complete || self.labels_required < 2 {
-            return None;
-        }
-        let total = self.n_left + self.n_right + self.n_equal + self.n_incomparable;
-        [
-            (Choice::Left, self.n_left),
-            (Choice::Right, self.n_right),
-            (Choice::Equal, self.n_equal),
-            (Choice::Incomparable, self.n_incomparable),
-        ]
-        .into_iter()
-        .find(|&(_, n)| 2 * n > total)
-        .map(|(choice, _)| choice)
-    }
-}
-
 /// Per-labeller answers, median answer time and agreement with the majority, by labeller id.
 fn summarise(rows: &[LabelRow]) -> Vec<LabellerStats> {
     #[derive(Default)]
     struct Acc {
         name: String,
-        counts: Counts,
         answer_ms: Vec<i64>,
         agreed: u64,
         judged: u64,
@@ -105,14 +59,10 @@ fn summarise(rows: &[LabelRow]) -> Vec<LabellerStats> {
     for row in rows {
         let acc = by_labeller.entry(row.labeller_id).or_default();
         acc.name.clone_from(&row.name);
-        let choice = Choice::parse(&row.choice);
-        if let Some(choice) = choice {
-            acc.counts.add(choice);
-        }
         acc.answer_ms.push(row.answer_ms);
         if let Some(majority) = row.majority() {
             acc.judged += 1;
-            acc.agreed += u64::from(choice == Some(majority));
+            acc.agreed += u64::from(row.choice == majority.as_str());
         }
     }
     by_labeller
@@ -120,7 +70,8 @@ fn summarise(rows: &[LabelRow]) -> Vec<LabellerStats> {
         .map(|(labeller_id, mut acc)| LabellerStats {
             labeller_id,
             name: acc.name,
-            answers: u64::from(acc.counts.total()),
+            // One label per row (the tally of choices is the store's, see `crate::store`).
+            answers: acc.answer_ms.len() as u64,
             median_answer_seconds: median(&mut acc.answer_ms).map(|ms| ms / 1000.0),
             agreement: (acc.judged > 0).then(|| acc.agreed as f64 / acc.judged as f64),
             agreement_queries: acc.judged,
@@ -144,6 +95,7 @@ fn median(xs: &mut [i64]) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use wire::Choice;
 
     fn row(labeller_id: i64, choice: &str, answer_ms: i64, counts: [i64; 4]) -> LabelRow {
         LabelRow {

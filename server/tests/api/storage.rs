@@ -4,10 +4,9 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
 
+use server::checkpoint::{CheckpointOutcome, CheckpointPolicy, checkpoint_pass};
 use server::clock::UnixMillis;
-use server::db::{
-    CheckpointOutcome, CheckpointPolicy, DatabaseSettings, Db, Synchronous, checkpoint_pass,
-};
+use server::db::{DatabaseSettings, Db, Synchronous};
 use server::writer::Writer;
 use sqlx::SqlitePool;
 use sqlx::sqlite::SqliteConnectOptions;

@@ -1,0 +1,92 @@
+//! The `runs` table: a run, its env, and where its queries stand.
+
+use sqlx::SqlitePool;
+use wire::{QueryCounts, Run};
+
+use super::error::{Error, Result, count};
+use crate::clock::UnixMillis;
+use crate::domain::{EnvId, RunName};
+
+/// Store a new run created at `now`; its id.
+pub async fn insert(
+    writer: &SqlitePool,
+    name: &RunName,
+    env: &EnvId,
+    config: Option<&str>,
+    now: UnixMillis,
+) -> Result<i64> {
+    Ok(sqlx::query_scalar(
+        "INSERT INTO runs (name, env, config, created_at) VALUES (?1, ?2, ?3, ?4) RETURNING id",
+    )
+    .bind(name.as_str())
+    .bind(env.as_str())
+    .bind(config)
+    .bind(now.0)
+    .fetch_one(writer)
+    .await?)
+}
+
+#[derive(sqlx::FromRow)]
+struct RunRow {
+    id: i64,
+    name: String,
+    env: String,
+    config: Option<String>,
+    created_at: i64,
+    total: i64,
+    complete: i64,
+    discarded: i64,
+    leased: i64,
+}
+
+/// All runs, or only `only`, with their query counts as of now.
+pub async fn list(pool: &SqlitePool, only: Option<i64>) -> Result<Vec<Run>> {
+    let rows: Vec<RunRow> = sqlx::query_as(
+        "SELECT r.id, r.name, r.env, r.config, r.created_at,
+           COUNT(q.id) AS total,
+           COALESCE(SUM(q.completed_seq IS NOT NULL
+                        AND q.n_left + q.n_right + q.n_equal > 0), 0) AS complete,
+           COALESCE(SUM(q.completed_seq IS NOT NULL
+                        AND q.n_left + q.n_right + q.n_equal = 0), 0) AS discarded,
+           COALESCE(SUM(q.completed_seq IS NULL AND EXISTS (
+             SELECT 1 FROM leases s WHERE s.query_id = q.id AND s.expires_at > ?1)), 0) AS leased
+         FROM runs r LEFT JOIN queries q ON q.run_id = r.id
+         WHERE ?2 IS NULL OR r.id = ?2
+         GROUP BY r.id ORDER BY r.id",
+    )
+    .bind(UnixMillis::now().0)
+    .bind(only)
+    .fetch_all(pool)
+    .await?;
+    rows.into_iter().map(run_from_row).collect()
+}
+
+fn run_from_row(row: RunRow) -> Result<Run> {
+    let config = row
+        .config
+        .as_deref()
+        .map(serde_json::from_str)
+        .transpose()
+        .map_err(|err| Error::Corrupt(format!("run {} has unreadable config: {err}", row.id)))?;
+    Ok(Run {
+        id: row.id,
+        name: row.name,
+        env: row.env,
+        config,
+        created_at: UnixMillis(row.created_at).rfc3339(),
+        counts: QueryCounts {
+            pending: count(row.total - row.complete - row.discarded - row.leased),
+            leased: count(row.leased),
+            complete: count(row.complete),
+            discarded: count(row.discarded),
+        },
+    })
+}
+
+/// The env of run `run_id`, if there is such a run.
+pub async fn env(pool: &SqlitePool, run_id: i64) -> Result<Option<String>> {
+    Ok(sqlx::query_scalar("SELECT env FROM runs WHERE id = ?1")
+        .bind(run_id)
+        .fetch_optional(pool)
+        .await?)
+}
