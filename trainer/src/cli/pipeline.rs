@@ -72,7 +72,7 @@ pub fn run(args: &PipelineArgs) -> Result<RlhfSummary> {
     } else {
         "127.0.0.1:0".parse()?
     });
-    let admin = server::auth::Token::generate("adm")?.expose().to_string();
+    let admin = server::token::Token::generate("adm")?.expose().to_string();
     let db = format!("sqlite://{}", out.join("labels.db").display());
     // The server's own flags and defaults, parsed as its command line would be.
     #[derive(clap::Parser)]
