@@ -1,7 +1,11 @@
 //! The `trainer` command line: `train`, `eval`, `replay`, `plot`, `bench`, `bench-rlhf`, `pipeline`,
 //! `study`.
+//!
+//! `pipeline` (the labelling server in this process) is the cargo feature `pipeline`, on by
+//! default; the rest of the crate never links the server.
 
 pub mod bench;
+#[cfg(feature = "pipeline")]
 pub mod pipeline;
 pub mod plot;
 pub mod replay;
@@ -29,6 +33,7 @@ pub enum Command {
     /// The whole pipeline on the embedded default: a labelling server on a SQLite file, label-bots
     /// (or, with --human, you in the browser), and the RLHF trainer asking it; ends with a summary
     /// and figures.
+    #[cfg(feature = "pipeline")]
     Pipeline(Box<pipeline::PipelineArgs>),
     /// Evaluate a checkpoint deterministically on the true reward; the last stdout line is JSON.
     Eval(EvalArgs),
@@ -85,6 +90,7 @@ impl Cli {
         };
         match &mut cli.command {
             Command::Train(args) => args.apply_learned_defaults(|id| explicit("train", id)),
+            #[cfg(feature = "pipeline")]
             Command::Pipeline(args) => {
                 args.train.reward = train::RewardSource::Learned;
                 args.train
@@ -110,14 +116,21 @@ pub fn init_logging() {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
-        .with_ansi(server::telemetry::colour_stderr())
+        .with_ansi(colour_stderr())
         .init();
+}
+
+/// Whether stderr is a terminal and `NO_COLOR` is unset or empty.
+fn colour_stderr() -> bool {
+    use std::io::IsTerminal;
+    std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty())
 }
 
 /// Runs the parsed command.
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Train(args) => train::run(&args),
+        #[cfg(feature = "pipeline")]
         Command::Pipeline(args) => pipeline::run(&args).map(|_| ()),
         Command::Eval(args) => {
             let path = train::resolve_checkpoint(&args.checkpoint)?;
