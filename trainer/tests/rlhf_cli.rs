@@ -38,6 +38,7 @@ fn config_of(name: &str, flags: &[&str]) -> serde_json::Value {
 fn learned_runs_get_the_learned_defaults_unless_a_flag_says_otherwise() {
     let c = config_of("defaults", &["--reward", "learned"]);
     assert_eq!(c["ppo"]["ent_coef"], 0.05, "{c}");
+    assert_eq!(c["ppo"]["init_log_std"], 1.0);
     assert_eq!(c["rlhf"]["query_until"], 0.5);
     assert_eq!(c["rlhf"]["ensemble"], 3);
     assert_eq!(c["rlhf"]["adaptive_l2"], true);
@@ -53,9 +54,12 @@ fn learned_runs_get_the_learned_defaults_unless_a_flag_says_otherwise() {
             "100",
             "--adaptive-l2=false",
             "--assume-random-labeller=false",
+            "--init-log-std",
+            "-0.5",
         ],
     );
     assert_eq!(c["ppo"]["ent_coef"], 0.0);
+    assert_eq!(c["ppo"]["init_log_std"], -0.5);
     assert_eq!(
         c["rlhf"]["query_until"], 0.0,
         "--steps-per-query alone is the rate"
@@ -63,11 +67,17 @@ fn learned_runs_get_the_learned_defaults_unless_a_flag_says_otherwise() {
     assert_eq!(c["rlhf"]["steps_per_query"], 100);
     assert_eq!(c["rlhf"]["adaptive_l2"], false);
     assert_eq!(c["rlhf"]["assume_random_labeller"], false);
+    let c = config_of("seed", &["--reward", "learned", "--seed-defaults"]);
+    assert_eq!(
+        c["ppo"]["init_log_std"], 0.0,
+        "the seed's runs started at σ = 1"
+    );
     let c = config_of("true", &[]);
     assert_eq!(
         c["ppo"]["ent_coef"], 0.0,
         "PPO on the true reward keeps its own"
     );
+    assert_eq!(c["ppo"]["init_log_std"], 0.0);
 }
 
 #[test]

@@ -14,6 +14,7 @@ fn small(sync: bool) -> (RlhfConfig, PpoConfig) {
         steps_per_query: 100,
         reward_updates_every: 200,
         initial_queries: Some(10),
+        initial_updates: Some(10),
         max_queries: 10_000,
         query_until: 0.0, // one query per steps_per_query
         sync_reward: sync,
@@ -62,6 +63,24 @@ fn sync_runs_repeat_exactly_and_follow_the_schedule() {
                 assert!(v == w || (v.is_nan() && w.is_nan()), "{k}: {v} vs {w}");
             }
         }
+    }
+}
+
+#[test]
+fn initial_updates_default_to_one_per_four_labels_and_one_per_label_for_the_seed() {
+    for (seed_defaults, want) in [(false, 5), (true, 20)] {
+        let (mut cfg, ppo) = small(true);
+        cfg.initial_queries = Some(20);
+        cfg.initial_updates = None;
+        cfg.seed_defaults = seed_defaults;
+        let mut r = make(cfg, ppo, 4, 8192);
+        assert_eq!(r.initial_queries().unwrap().len(), 20);
+        assert_eq!(
+            r.snapshot().load().stats.updates,
+            want,
+            "seed_defaults {seed_defaults}"
+        );
+        r.finish();
     }
 }
 

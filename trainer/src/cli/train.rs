@@ -84,6 +84,11 @@ pub struct TrainArgs {
 pub mod learned_defaults {
     /// Entropy bonus: a policy chasing a changing reward needs to keep exploring (seed §4.1).
     pub const ENT_COEF: f64 = 0.05;
+    /// Initial log σ of the policy (σ ≈ 2.7, PPO's default 1): a policy that starts out
+    /// exploring widely did not settle into pushing one way forever from some starts, which a
+    /// narrow one sometimes did on a reward learned from its early clips (docs/RLHF.md, "The
+    /// saturation trap").
+    pub const INIT_LOG_STD: f32 = 1.0;
 }
 
 impl TrainArgs {
@@ -97,6 +102,10 @@ impl TrainArgs {
         }
         if !explicit("ent_coef") {
             self.ppo.ent_coef = learned_defaults::ENT_COEF;
+        }
+        // --seed-defaults reproduces the recorded runs, which started from PPO's σ.
+        if !explicit("init_log_std") && !self.rlhf.seed_defaults {
+            self.ppo.init_log_std = learned_defaults::INIT_LOG_STD;
         }
         if self.rlhf.seed_defaults {
             let seed = crate::rlhf::RlhfConfig::seed();

@@ -47,6 +47,13 @@ pub struct PpoConfig {
     /// Entropy bonus coefficient (the seed's key finding: 0.01–0.1 for RLHF).
     #[arg(long, default_value_t = 0.0)]
     pub ent_coef: f64,
+    /// Penalty that keeps the policy's mean inside the action space: this coefficient times
+    /// the batch mean of Σⱼ max(0, |zⱼ| − 1.1)², zⱼ the mean rescaled so the bounds are ±1
+    /// (rl_games' bounds loss). Without it a mean can drift far past a bound where every sample
+    /// clips to the same action, and that state's action is never explored again (0 = off).
+    #[arg(long, default_value_t = 0.0)]
+    #[serde(default)]
+    pub bound_coef: f64,
     /// Value-loss coefficient.
     #[arg(long, default_value_t = 0.5)]
     pub vf_coef: f64,
@@ -86,6 +93,7 @@ impl Default for PpoConfig {
             clip_coef: 0.2,
             clip_vloss: false,
             ent_coef: 0.0,
+            bound_coef: 0.0,
             vf_coef: 0.5,
             max_grad_norm: 0.5,
             target_kl: 0.0,
@@ -105,7 +113,7 @@ impl PpoConfig {
 
     /// Checks the values make sense, naming the flag that doesn't.
     pub fn validate(&self) -> Result<(), String> {
-        let checks: [(bool, &str); 8] = [
+        let checks: [(bool, &str); 9] = [
             (self.num_envs >= 1, "--num-envs must be at least 1"),
             (self.num_steps >= 1, "--num-steps must be at least 1"),
             (
@@ -129,6 +137,10 @@ impl PpoConfig {
                 "--gae-lambda must be in [0, 1]",
             ),
             (self.hidden >= 1, "--hidden must be at least 1"),
+            (
+                self.bound_coef >= 0.0 && self.bound_coef.is_finite(),
+                "--bound-coef must be 0 or positive",
+            ),
         ];
         match checks.iter().find(|(ok, _)| !ok) {
             Some((_, msg)) => Err(msg.to_string()),

@@ -16,6 +16,9 @@ pub(super) struct Minibatch<'a> {
     pub(super) advantages: &'a [f64],
     pub(super) returns: &'a [f64],
     pub(super) values: &'a [f64],
+    /// The action space's bounds `(act_dim,)`, for the bound penalty.
+    pub(super) low: &'a [f32],
+    pub(super) high: &'a [f32],
 }
 
 /// Gradient accumulators, reused across minibatches.
@@ -32,6 +35,7 @@ pub(super) struct MinibatchStats {
     pub(super) old_approx_kl: f64,
     pub(super) approx_kl: f64,
     pub(super) clipfrac: f64,
+    pub(super) bound_loss: f64,
 }
 
 impl MinibatchStats {
@@ -42,13 +46,18 @@ impl MinibatchStats {
         self.old_approx_kl += o.old_approx_kl;
         self.approx_kl += o.approx_kl;
         self.clipfrac += o.clipfrac;
+        self.bound_loss += o.bound_loss;
     }
 }
+
+/// Where the bound penalty starts, in half-widths of the action space from its centre
+/// (rl_games' soft bound): a mean may sit just past a bound, as bang-bang control wants.
+const BOUND_SOFT: f64 = 1.1;
 
 /// The PPO loss of a minibatch as a function of the networks' outputs, and its gradient.
 #[derive(Clone, Debug, Default)]
 struct LossHead {
-    /// `pg_loss − ent_coef·entropy + vf_coef·v_loss`
+    /// `pg_loss − ent_coef·entropy + vf_coef·v_loss + bound_coef·bound_loss`
     loss: f64,
     stats: MinibatchStats,
     /// `∂loss/∂μ (B, act_dim)`, `∂loss/∂log σ (act_dim,)`, `∂loss/∂V (B,)`.
@@ -57,10 +66,12 @@ struct LossHead {
     d_v: Vec<f64>,
 }
 
-/// `loss = pg_loss − ent_coef·entropy + vf_coef·v_loss` with
+/// `loss = pg_loss − ent_coef·entropy + vf_coef·v_loss + bound_coef·bound_loss` with
 /// `pg_loss = mean(max(−A·ρ, −A·clip(ρ, 1±ε)))`, `ρ = exp(log π − log π_old)`, and
 /// `v_loss = ½·mean((V − R)²)`, or with value clipping
-/// `½·mean(max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²))`.
+/// `½·mean(max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²))`, and
+/// `bound_loss = mean Σⱼ max(0, |zⱼ| − BOUND_SOFT)²`, `zⱼ = (μⱼ − cⱼ)/hⱼ` with `c` the centre
+/// and `h` the half-width of the action space (dimensions without finite bounds are skipped).
 fn loss_head(
     mu: &[f64],
     log_std: &[f64],
@@ -141,6 +152,23 @@ fn loss_head(
             }
         };
         h.d_v[i] = cfg.vf_coef * dv * inv;
+        // Bound penalty on the mean.
+        if cfg.bound_coef > 0.0 {
+            for j in 0..act_dim {
+                let (lo, hi) = (mb.low[j] as f64, mb.high[j] as f64);
+                if !(lo.is_finite() && hi.is_finite()) || hi <= lo {
+                    continue;
+                }
+                let (c, half) = (0.5 * (hi + lo), 0.5 * (hi - lo));
+                let z = (mu[i * act_dim + j] - c) / half;
+                let excess = z.abs() - BOUND_SOFT;
+                if excess > 0.0 {
+                    s.bound_loss += excess * excess * inv;
+                    h.d_mu[i * act_dim + j] +=
+                        cfg.bound_coef * 2.0 * excess * z.signum() / half * inv;
+                }
+            }
+        }
     }
     // Entropy of the diagonal Gaussian, Σ log σⱼ + ½ log 2πe: ∂(−c·H)/∂log σⱼ = −c.
     s.entropy = log_std
@@ -150,7 +178,9 @@ fn loss_head(
     for d in &mut h.d_log_std {
         *d -= cfg.ent_coef;
     }
-    h.loss = s.policy_loss - cfg.ent_coef * s.entropy + cfg.vf_coef * s.value_loss;
+    h.loss = s.policy_loss - cfg.ent_coef * s.entropy
+        + cfg.vf_coef * s.value_loss
+        + cfg.bound_coef * s.bound_loss;
     h
 }
 
@@ -202,8 +232,9 @@ mod tests {
     fn loss_head_gradient_matches_finite_differences() {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let (len, act_dim) = (12, 2);
+        // Some means past the bounds ±2, for the bound penalty.
         let mu: Vec<f64> = (0..len * act_dim)
-            .map(|_| rng.random_range(-1.0..1.0))
+            .map(|_| rng.random_range(-4.0..4.0))
             .collect();
         let log_std = vec![-0.3, 0.2];
         let v: Vec<f64> = (0..len).map(|_| rng.random_range(-2.0..2.0)).collect();
@@ -231,17 +262,24 @@ mod tests {
             advantages: &advantages,
             returns: &returns,
             values: &values,
+            low: &[-2.0, -2.0],
+            high: &[2.0, 2.0],
         };
-        for clip_vloss in [false, true] {
+        for (clip_vloss, bound_coef) in [(false, 0.0), (true, 0.0), (false, 0.3)] {
             let cfg = PpoConfig {
                 clip_vloss,
                 ent_coef: 0.05,
+                bound_coef,
                 ..Default::default()
             };
             let h = loss_head(&mu, &log_std, &v, &mb, &cfg);
             assert!(
                 h.stats.clipfrac > 0.0 && h.stats.clipfrac < 1.0,
                 "the test should cover both branches"
+            );
+            assert!(
+                bound_coef == 0.0 || h.stats.bound_loss > 0.0,
+                "the test should have means past the bounds"
             );
             let step = 1e-6;
             let fd = |f: &dyn Fn(f64) -> f64| (f(step) - f(-step)) / (2.0 * step);
@@ -282,5 +320,45 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The bound penalty leaves means within 1.1 half-widths alone and pushes the others back
+    /// towards the action space, harder the further out they are.
+    #[test]
+    fn bound_penalty_pulls_only_means_past_the_soft_bound() {
+        let mu = vec![0.0, 2.1, -2.1, 3.0, -5.0, 9.0];
+        let len = mu.len();
+        let zeros = vec![0.0; len];
+        let actions: Vec<f32> = mu.iter().map(|&m| m as f32).collect();
+        let logprobs: Vec<f64> = mu
+            .iter()
+            .map(|&m| log_prob(&[m], &[0.0], &[m as f32]))
+            .collect();
+        let obs = vec![0.0f32; len];
+        let mb = Minibatch {
+            obs: &obs,
+            actions: &actions,
+            logprobs: &logprobs,
+            advantages: &zeros,
+            returns: &zeros,
+            values: &zeros,
+            low: &[-2.0],
+            high: &[2.0],
+        };
+        let off = loss_head(&mu, &[0.0], &zeros, &mb, &PpoConfig::default());
+        let cfg = PpoConfig {
+            bound_coef: 1.0,
+            ..Default::default()
+        };
+        let on = loss_head(&mu, &[0.0], &zeros, &mb, &cfg);
+        let pull: Vec<f64> = on.d_mu.iter().zip(&off.d_mu).map(|(a, b)| a - b).collect();
+        // |μ| ≤ 2.2 (1.1 half-widths of [−2, 2]): no penalty.
+        assert_eq!(&pull[..3], &[0.0, 0.0, 0.0], "{pull:?}");
+        // Past it: a gradient step (−∂loss/∂μ) moves the mean inwards, harder further out.
+        assert!(
+            pull[3] > 0.0 && pull[4] < 0.0 && pull[5] > pull[3],
+            "{pull:?}"
+        );
+        assert!(on.stats.bound_loss > 0.0 && off.stats.bound_loss == 0.0);
     }
 }

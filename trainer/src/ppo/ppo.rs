@@ -36,6 +36,8 @@ pub struct UpdateMetrics {
     pub old_approx_kl: f64,
     pub approx_kl: f64,
     pub clipfrac: f64,
+    /// The mean's penalty for leaving the action space (with --bound-coef > 0).
+    pub bound_loss: Option<f64>,
     pub explained_variance: f64,
     /// Epochs actually run (fewer than configured if target-KL stopped them).
     pub epochs: usize,
@@ -59,6 +61,9 @@ impl UpdateMetrics {
             ("losses/clipfrac", self.clipfrac),
             ("losses/explained_variance", self.explained_variance),
         ];
+        if let Some(b) = self.bound_loss {
+            m.push(("losses/bound_loss", b));
+        }
         if !self.episode_returns.is_empty() {
             let n = self.episode_returns.len() as f64;
             m.push((
@@ -288,6 +293,8 @@ impl Ppo {
 
         // ---- Optimizing the policy and value network over shuffled minibatches.
         let mb = cfg.minibatch_size;
+        let action_low = envs.spec().action_low.clone();
+        let action_high = envs.spec().action_high.clone();
         let mut inds: Vec<usize> = (0..batch).collect();
         let mut grads_actor = self.agent.actor.mean.zeros_like();
         let mut grads_critic = self.agent.critic.zeros_like();
@@ -320,6 +327,8 @@ impl Ppo {
                         advantages: &chunk.iter().map(|&k| b.advantages[k]).collect::<Vec<_>>(),
                         returns: &chunk.iter().map(|&k| b.returns[k]).collect::<Vec<_>>(),
                         values: &chunk.iter().map(|&k| b.values[k]).collect::<Vec<_>>(),
+                        low: &action_low,
+                        high: &action_high,
                     },
                     &cfg,
                 );
@@ -339,6 +348,7 @@ impl Ppo {
         m.old_approx_kl = sum.old_approx_kl / nm;
         m.approx_kl = sum.approx_kl / nm;
         m.clipfrac = sum.clipfrac / nm;
+        m.bound_loss = (cfg.bound_coef > 0.0).then_some(sum.bound_loss / nm);
         m.explained_variance = explained_variance(&b.values, &b.returns);
         m.time_update = tu.elapsed();
         m

@@ -60,6 +60,13 @@ pub struct RlhfConfig {
     /// Default: 20% of --max-queries (200 initial queries made seeds agree, docs/REPLICATION.md).
     #[arg(long)]
     pub initial_queries: Option<usize>,
+    /// Reward-model updates fitted to the initial labels before PPO starts (each is
+    /// --reward-minibatches Adam steps per member). Default: one per 4 initial labels, 50 for
+    /// the default 200 — about 100 passes over them; with --seed-defaults one per label, as the
+    /// seed did.
+    #[arg(long)]
+    #[serde(default)]
+    pub initial_updates: Option<usize>,
     /// Query pairs are drawn from the most recent this many segments.
     #[arg(long, default_value_t = 400)]
     pub query_pool: usize,
@@ -134,7 +141,7 @@ pub struct RlhfConfig {
     pub reward_max_lag: usize,
     /// The seed replication's RLHF defaults for every RLHF flag not given (one predictor, one
     /// Adam step per update, no adaptive L2 or random-labeller assumption, no initial queries,
-    /// one query per --steps-per-query to the end, r̂ refitted to the end): how the runs of
+    /// one query per --steps-per-query to the end, r̂ refitted to the end, PPO's --init-log-std): how the runs of
     /// docs/REPLICATION.md and docs/MUJOCO.md were made.
     #[arg(long)]
     #[serde(default)]
@@ -157,6 +164,7 @@ impl Default for RlhfConfig {
             steps_per_query: 1000,
             query_until: 0.5,
             initial_queries: None,
+            initial_updates: None,
             query_pool: 400,
             max_pending: default_max_pending(),
             teacher: Teacher::default(),
@@ -219,12 +227,28 @@ pub const RANDOM_LABELLER_RATE: f64 = 0.1;
 /// unless --initial-queries says otherwise.
 pub const INITIAL_FRACTION: f64 = 0.2;
 
+/// Initial labels per reward-model update before PPO starts, unless --initial-updates says
+/// otherwise: 50 updates of 4 × 64 pairs pass ~100 times over the ~126 training pairs of 200
+/// labels.
+pub const INITIAL_LABELS_PER_UPDATE: usize = 4;
+
 impl RlhfConfig {
     /// Queries asked before PPO starts: --initial-queries, or [`INITIAL_FRACTION`] of the
     /// budget.
     pub fn initial(&self) -> usize {
         self.initial_queries
             .unwrap_or((INITIAL_FRACTION * self.max_queries as f64).round() as usize)
+    }
+
+    /// Reward-model updates before PPO starts, given `labelled` initial labels:
+    /// --initial-updates, or one per [`INITIAL_LABELS_PER_UPDATE`] labels (one per label with
+    /// --seed-defaults).
+    pub fn initial_updates(&self, labelled: usize) -> usize {
+        match self.initial_updates {
+            Some(n) => n,
+            None if self.seed_defaults => labelled,
+            None => labelled.div_ceil(INITIAL_LABELS_PER_UPDATE),
+        }
     }
 
     /// The rate the loss assumes the labeller answers at random (0 or [`RANDOM_LABELLER_RATE`]).

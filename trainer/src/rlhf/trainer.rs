@@ -224,7 +224,7 @@ impl Rlhf {
     }
 
     /// Before PPO starts: segments of a uniformly random policy, `initial_queries` about them,
-    /// and one reward-model update per answered query. Returns the answers.
+    /// and [`RlhfConfig::initial_updates`] reward-model updates on the answers. Returns them.
     pub fn initial_queries(&mut self) -> Result<Vec<Answered>> {
         let n = self.cfg.initial().saturating_sub(self.queries.asked);
         if n == 0 {
@@ -246,7 +246,7 @@ impl Rlhf {
         self.ask(n)?;
         // The reward model is pretrained on these before PPO starts: wait for all of them.
         let (answers, _) = self.wait_for_labels(1, "the initial queries")?;
-        let updates = self.queries.labelled;
+        let updates = self.cfg.initial_updates(self.queries.labelled);
         self.refit().update(updates);
         Ok(answers)
     }
