@@ -67,19 +67,14 @@ fn sync_runs_repeat_exactly_and_follow_the_schedule() {
 }
 
 #[test]
-fn initial_updates_default_to_one_per_four_labels_and_one_per_label_for_the_seed() {
-    for (seed_defaults, want) in [(false, 5), (true, 20)] {
+fn initial_updates_are_one_per_label_unless_given() {
+    for (given, want) in [(None, 20), (Some(7), 7)] {
         let (mut cfg, ppo) = small(true);
         cfg.initial_queries = Some(20);
-        cfg.initial_updates = None;
-        cfg.seed_defaults = seed_defaults;
+        cfg.initial_updates = given;
         let mut r = make(cfg, ppo, 4, 8192);
         assert_eq!(r.initial_queries().unwrap().len(), 20);
-        assert_eq!(
-            r.snapshot().load().stats.updates,
-            want,
-            "seed_defaults {seed_defaults}"
-        );
+        assert_eq!(r.snapshot().load().stats.updates, want, "{given:?}");
         r.finish();
     }
 }

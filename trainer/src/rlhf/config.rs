@@ -61,9 +61,8 @@ pub struct RlhfConfig {
     #[arg(long)]
     pub initial_queries: Option<usize>,
     /// Reward-model updates fitted to the initial labels before PPO starts (each is
-    /// --reward-minibatches Adam steps per member). Default: one per 4 initial labels, 50 for
-    /// the default 200 — about 100 passes over them; with --seed-defaults one per label, as the
-    /// seed did.
+    /// --reward-minibatches Adam steps per member). Default: one per initial label (fewer, with
+    /// fewer Adam steps, did not hold up with a labeller's mistakes: docs/RLHF.md).
     #[arg(long)]
     #[serde(default)]
     pub initial_updates: Option<usize>,
@@ -227,11 +226,6 @@ pub const RANDOM_LABELLER_RATE: f64 = 0.1;
 /// unless --initial-queries says otherwise.
 pub const INITIAL_FRACTION: f64 = 0.2;
 
-/// Initial labels per reward-model update before PPO starts, unless --initial-updates says
-/// otherwise: 50 updates of 4 × 64 pairs pass ~100 times over the ~126 training pairs of 200
-/// labels.
-pub const INITIAL_LABELS_PER_UPDATE: usize = 4;
-
 impl RlhfConfig {
     /// Queries asked before PPO starts: --initial-queries, or [`INITIAL_FRACTION`] of the
     /// budget.
@@ -241,14 +235,9 @@ impl RlhfConfig {
     }
 
     /// Reward-model updates before PPO starts, given `labelled` initial labels:
-    /// --initial-updates, or one per [`INITIAL_LABELS_PER_UPDATE`] labels (one per label with
-    /// --seed-defaults).
+    /// --initial-updates, or one per label.
     pub fn initial_updates(&self, labelled: usize) -> usize {
-        match self.initial_updates {
-            Some(n) => n,
-            None if self.seed_defaults => labelled,
-            None => labelled.div_ceil(INITIAL_LABELS_PER_UPDATE),
-        }
+        self.initial_updates.unwrap_or(labelled)
     }
 
     /// The rate the loss assumes the labeller answers at random (0 or [`RANDOM_LABELLER_RATE`]).
