@@ -39,6 +39,7 @@ fn learned_runs_get_the_learned_defaults_unless_a_flag_says_otherwise() {
     let c = config_of("defaults", &["--reward", "learned"]);
     assert_eq!(c["ppo"]["ent_coef"], 0.05, "{c}");
     assert_eq!(c["ppo"]["init_log_std"], 1.0);
+    assert_eq!(c["ppo"]["bound_coef"], 1.0);
     assert_eq!(c["rlhf"]["query_until"], 0.5);
     assert_eq!(c["rlhf"]["ensemble"], 3);
     assert_eq!(c["rlhf"]["adaptive_l2"], true);
@@ -72,12 +73,14 @@ fn learned_runs_get_the_learned_defaults_unless_a_flag_says_otherwise() {
         c["ppo"]["init_log_std"], 0.0,
         "the seed's runs started at σ = 1"
     );
+    assert_eq!(c["ppo"]["bound_coef"], 0.0);
     let c = config_of("true", &[]);
     assert_eq!(
         c["ppo"]["ent_coef"], 0.0,
         "PPO on the true reward keeps its own"
     );
     assert_eq!(c["ppo"]["init_log_std"], 0.0);
+    assert_eq!(c["ppo"]["bound_coef"], 0.0);
 }
 
 #[test]

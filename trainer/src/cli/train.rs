@@ -89,6 +89,10 @@ pub mod learned_defaults {
     /// narrow one sometimes did on a reward learned from its early clips (docs/RLHF.md, "The
     /// saturation trap").
     pub const INIT_LOG_STD: f32 = 1.0;
+    /// Bound penalty on the policy's mean: without it a mean ran to ±5 … ±13 where every
+    /// sample clips to the same torque, and the policy never tried another there (docs/RLHF.md,
+    /// "The saturation trap"); 0.1 was too weak.
+    pub const BOUND_COEF: f64 = 1.0;
 }
 
 impl TrainArgs {
@@ -106,6 +110,9 @@ impl TrainArgs {
         // --seed-defaults reproduces the recorded runs, which started from PPO's σ.
         if !explicit("init_log_std") && !self.rlhf.seed_defaults {
             self.ppo.init_log_std = learned_defaults::INIT_LOG_STD;
+        }
+        if !explicit("bound_coef") && !self.rlhf.seed_defaults {
+            self.ppo.bound_coef = learned_defaults::BOUND_COEF;
         }
         if self.rlhf.seed_defaults {
             let seed = crate::rlhf::RlhfConfig::seed();

@@ -140,7 +140,7 @@ pub struct RlhfConfig {
     pub reward_max_lag: usize,
     /// The seed replication's RLHF defaults for every RLHF flag not given (one predictor, one
     /// Adam step per update, no adaptive L2 or random-labeller assumption, no initial queries,
-    /// one query per --steps-per-query to the end, r̂ refitted to the end, PPO's --init-log-std): how the runs of
+    /// one query per --steps-per-query to the end, r̂ refitted to the end, PPO's --init-log-std and --bound-coef): how the runs of
     /// docs/REPLICATION.md and docs/MUJOCO.md were made.
     #[arg(long)]
     #[serde(default)]
