@@ -6,16 +6,19 @@
 //!
 //! - [`env`]: the environment interface (Gymnasium's reset/step semantics), the ports of
 //!   Pendulum-v1 and MountainCarContinuous-v0, `make` by id, and the vectorised runner.
-//! - [`nn`]: dense layers, tanh MLPs, the Gaussian policy head, Adam, safetensors checkpoints.
+//! - [`nn`]: dense layers, tanh MLPs, the Gaussian policy head, Adam, running normalisation,
+//!   safetensors checkpoints.
 //! - [`ppo`]: the PPO config, agent, rollout and update, evaluation and checkpoints.
-//! - [`rlhf`]: learning the reward from preferences: segments, the reward model, teachers,
-//!   query schedules, the asynchronous refit, and the loop around PPO.
-//! - [`label_bot`]: the synthetic-labeller bot of the labelling server (the `label-bot` binary).
+//! - [`rlhf`]: learning the reward from preferences: segments, the reward model, query
+//!   schedules, the asynchronous refit, and the loop around PPO.
+//! - [`labels`]: who answers the queries: the `PreferenceSource` seam, synthetic teachers and
+//!   each task's true reward, the labelling server's HTTP client and the source over it, and
+//!   the `label-bot`.
 //! - [`cli`]: the `trainer` binary's subcommands (`train`, `eval`, `replay`, `plot`, `bench`).
 
 pub mod cli;
 pub mod env;
-pub mod label_bot;
+pub mod labels;
 pub mod nn;
 pub mod ppo;
 pub mod rlhf;

@@ -9,7 +9,7 @@ use serde_json::{Value, json};
 use std::process::Command;
 use std::time::Duration;
 use trainer::env::make;
-use trainer::rlhf::teacher::Teacher;
+use trainer::labels::teacher::Teacher;
 use wire::{Choice, Clip};
 
 /// A 25-step Pendulum-v1 clip under constant torque `u` from state `[th, 0]`.

@@ -1,4 +1,4 @@
-//! The true reward of a MuJoCo clip, computed from the clip alone (`rlhf::true_reward`), equals
+//! The true reward of a MuJoCo clip, computed from the clip alone (`labels::true_reward`), equals
 //! the env's reward on every step, terminal steps included: over the replayed Gymnasium
 //! fixtures (`fixtures/mujoco_*.json`, from their recorded start states) and over random
 //! episodes from seeded resets (uniform actions within the bounds and within twice the
@@ -13,7 +13,7 @@
 use rand::{RngExt, SeedableRng};
 use serde::Deserialize;
 use trainer::env::{Env, make};
-use trainer::rlhf::true_reward::{ClipStep, MujocoTask, clip_rewards, transition_reward};
+use trainer::labels::true_reward::{ClipStep, MujocoTask, clip_rewards, transition_reward};
 
 #[derive(Deserialize)]
 struct Fixture {

@@ -5,9 +5,10 @@
 //! env's time limit.
 
 use std::time::{Duration, Instant};
+use trainer::labels::TeacherSource;
 use trainer::ppo::PpoConfig;
 use trainer::rlhf::trainer::seeds;
-use trainer::rlhf::{Rlhf, RlhfConfig, TeacherSource};
+use trainer::rlhf::{Rlhf, RlhfConfig};
 
 fn small(sync: bool) -> (RlhfConfig, PpoConfig) {
     let cfg = RlhfConfig {

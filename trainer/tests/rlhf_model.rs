@@ -3,12 +3,13 @@
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use trainer::labels::source::{Answered, Query};
+use trainer::labels::{Teacher, TeacherSource};
 use trainer::nn::Mlp;
-use trainer::ppo::normalize::RunningMeanStd;
+use trainer::nn::normalize::RunningMeanStd;
 use trainer::rlhf::fit::{FitConfig, RewardLearner};
 use trainer::rlhf::reward_model::{Pair, RewardModel, TrainScratch, loss_and_grad, pair_loss};
-use trainer::rlhf::source::{Answered, Query};
-use trainer::rlhf::{Rlhf, RlhfConfig, Teacher, TeacherSource};
+use trainer::rlhf::{Rlhf, RlhfConfig};
 use wire::Choice;
 
 fn close(a: f64, b: f64, tol: f64) -> bool {

@@ -3,7 +3,7 @@
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use trainer::rlhf::teacher::{Teacher, TeacherKind};
+use trainer::labels::teacher::{Teacher, TeacherKind};
 use wire::{Choice, Clip};
 
 /// T steps of the pendulum at the given angles (θ̇ = 0, u = 0): rewards −θ_t².

@@ -21,8 +21,8 @@ use std::process::{Child, Command, Output, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-use trainer::label_bot::{self, BotArgs};
-use trainer::rlhf::teacher::Teacher;
+use trainer::labels::bot::{self as label_bot, BotArgs};
+use trainer::labels::teacher::Teacher;
 
 /// How long a leased query stays leased: short, so a bot that stops frees its queries soon.
 const LEASE: Duration = Duration::from_secs(5);

@@ -1,11 +1,11 @@
-//! The `label-bot` binary: see `label-bot --help` and `trainer::label_bot`.
+//! The `label-bot` binary: see `label-bot --help` and `trainer::labels::bot`.
 
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
     trainer::cli::init_logging();
-    let args = trainer::label_bot::BotArgs::parse();
-    match trainer::label_bot::run(&args) {
+    let args = trainer::labels::bot::BotArgs::parse();
+    match trainer::labels::bot::run(&args) {
         Ok(s) => {
             tracing::info!(answered = s.answered, refused = s.refused, "label-bot done");
             println!(

@@ -149,6 +149,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Bench(args) => bench::run(&args),
         Command::Plot(args) => plot::run(&args),
         Command::Study(args) => study::run(&args),
-        Command::BenchRlhf(args) => crate::rlhf::bench::run(args.run_steps),
+        Command::BenchRlhf(args) => bench::run_rlhf(args.run_steps),
     }
 }

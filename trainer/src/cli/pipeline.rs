@@ -13,7 +13,7 @@
 use super::plot::PlotArgs;
 use super::train::{RewardSource, TrainArgs};
 use super::train_rlhf::RlhfSummary;
-use crate::label_bot::{self, BotArgs};
+use crate::labels::bot::{self as label_bot, BotArgs};
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use std::path::{Path, PathBuf};

@@ -13,7 +13,7 @@
 //! - [`vec_env`]: N copies stepped together with auto-reset.
 //! - `mujoco` (feature `mujoco`): Gymnasium's MuJoCo v5 tasks on MuJoCo 3.17.0 (docs/MUJOCO.md).
 //! - [`mujoco_reward`]: their reward terms and health checks, which need no MuJoCo library (the
-//!   env ports and [`crate::rlhf::true_reward`] share them).
+//!   env ports and [`crate::labels::true_reward`] share them).
 //!
 //! "Exact" includes the arithmetic types: under numpy 2 a float32 array times a Python float
 //! stays float32, and both ports reproduce which intermediate values are float32 (see each file).

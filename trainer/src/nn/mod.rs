@@ -14,6 +14,7 @@
 //! - [`gaussian`]: the diagonal Gaussian policy head with a learned state-independent log σ.
 //! - [`adam`]: Adam as PyTorch computes it, and global gradient-norm clipping.
 //! - [`init`]: orthogonal initialisation.
+//! - [`normalize`]: running mean and variance (observation normalisation, reward scaling).
 //! - [`io`]: safetensors checkpoints.
 //!
 //! Every backward pass is checked against f64 finite differences in `gradcheck`.
@@ -25,6 +26,7 @@ pub mod init;
 pub mod io;
 pub mod linear;
 pub mod mlp;
+pub mod normalize;
 pub mod tanh;
 
 #[cfg(test)]

@@ -2,8 +2,8 @@
 //! of two hidden layers as in CleanRL (orthogonal init: √2 hidden, 0.01 actor head, 1.0 critic
 //! head), plus the running observation statistics it was trained with.
 
-use super::normalize::RunningMeanStd;
 use crate::nn::io::{self, Checkpoint};
+use crate::nn::normalize::RunningMeanStd;
 use crate::nn::{GaussianPolicy, Mlp};
 use anyhow::{Context, Result};
 use rand::Rng;

@@ -2,7 +2,6 @@
 //!
 //! - [`config`]: every hyperparameter, documented, with its default (also the CLI flags).
 //! - [`agent`]: the Gaussian policy and value networks, and their checkpoints.
-//! - [`normalize`]: running observation normalisation and reward scaling.
 //! - [`ppo`]: rollout, GAE, and the update loop ([`Ppo::iterate`]).
 //! - `loss`: the clipped objective on a minibatch, its hand-written gradient, the Adam step.
 //! - [`eval`]: deterministic evaluation on the true reward.
@@ -11,7 +10,6 @@ pub mod agent;
 pub mod config;
 pub mod eval;
 mod loss;
-pub mod normalize;
 #[allow(clippy::module_inception)]
 pub mod ppo;
 

@@ -12,9 +12,9 @@
 use super::agent::Agent;
 use super::config::PpoConfig;
 use super::loss::{Minibatch, MinibatchGrads, MinibatchStats, minibatch_step};
-use super::normalize::RewardScaler;
 use crate::env::VecEnv;
 use crate::nn::gaussian::log_prob;
+use crate::nn::normalize::RewardScaler;
 use crate::nn::{Adam, MlpCache};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;

@@ -9,7 +9,7 @@
 
 use super::schedule::ScheduleKind;
 use super::segment::TerminatedSegments;
-use super::teacher::Teacher;
+use crate::labels::teacher::Teacher;
 use serde::{Deserialize, Serialize};
 
 #[derive(clap::Args, Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -3,7 +3,7 @@
 //! docs/RLHF.md (`charts/`, `reward/`, `queries/`, `time/`, and PPO's `losses/`).
 
 use super::fit::FitStats;
-use super::source::Answered;
+use crate::labels::source::Answered;
 use crate::ppo::UpdateMetrics;
 use std::time::Duration;
 

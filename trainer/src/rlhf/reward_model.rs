@@ -20,8 +20,8 @@
 //! returns, not the rewards' offset, so the normalisation is what pins r̂'s scale for PPO.
 
 use crate::nn::io::{self, Checkpoint};
+use crate::nn::normalize::RunningMeanStd;
 use crate::nn::{Mlp, MlpCache};
-use crate::ppo::normalize::RunningMeanStd;
 use anyhow::{Context, Result};
 use rand::Rng;
 use std::collections::HashMap;

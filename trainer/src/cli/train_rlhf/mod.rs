@@ -28,9 +28,10 @@ pub use resume::ResumeState;
 pub use server::ServerArgs;
 
 use super::train::{TrainArgs, checkpoint_meta};
+use crate::labels::{PreferenceSource, TeacherSource};
 use crate::ppo::evaluate;
+use crate::rlhf::Rlhf;
 use crate::rlhf::trainer::seeds;
-use crate::rlhf::{PreferenceSource, Rlhf, TeacherSource};
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use output::{Timings, write_answers};

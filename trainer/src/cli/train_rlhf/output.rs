@@ -1,8 +1,8 @@
 //! What a run writes besides checkpoints: the lines of `preferences.jsonl`, `summary.json`,
 //! and the wall-time split and late-training correlation the summary reports.
 
+use crate::labels::source::Answered;
 use crate::rlhf::QueryCounts;
-use crate::rlhf::source::Answered;
 use anyhow::Result;
 use serde::{Deserialize, Serialize};
 use std::io::Write;

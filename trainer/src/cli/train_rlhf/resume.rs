@@ -5,10 +5,11 @@
 use super::output::PreferenceRecord;
 use crate::cli::train::TrainArgs;
 use crate::cli::train::checkpoint_meta;
+use crate::labels::PreferenceSource;
 use crate::ppo::Agent;
 use crate::rlhf::fit::{FitConfig, RewardLearner};
 use crate::rlhf::trainer::seeds;
-use crate::rlhf::{PreferenceSource, QueryCounts, RewardModel, Rlhf};
+use crate::rlhf::{QueryCounts, RewardModel, Rlhf};
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use std::io::BufRead;

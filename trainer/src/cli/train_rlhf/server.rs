@@ -3,8 +3,10 @@
 //! its index page.
 
 use crate::cli::train::TrainArgs;
-use crate::rlhf::server_client::{ServerClient, with_retry};
-use crate::rlhf::server_source::{MetricsPusher, ServerRun, ServerSource, ServerSourceConfig};
+use crate::labels::client::ServerClient;
+use crate::labels::retry::with_retry;
+use crate::labels::server_run::{ServerRun, ServerSourceConfig};
+use crate::labels::server_source::{MetricsPusher, ServerSource};
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use std::path::Path;

@@ -327,8 +327,8 @@ mod tests {
         let mut ant = ant::Ant::new();
         ant.reset(Some(0));
         assert_eq!(ant.render_state().unwrap().len(), 2 + 13 * 7 + 14 * 6);
-        // The reward reads the head of each task's row (rlhf::true_reward).
-        for t in crate::rlhf::true_reward::MujocoTask::ALL {
+        // The reward reads the head of each task's row (labels::true_reward).
+        for t in crate::labels::true_reward::MujocoTask::ALL {
             let mut env = make_mujoco(t.id()).unwrap();
             env.reset(Some(0));
             assert!(
@@ -340,7 +340,7 @@ mod tests {
 
     #[test]
     fn the_reward_terms_dt_is_the_models() {
-        // rlhf::true_reward computes x velocities with env::mujoco_reward's timestep and frame
+        // labels::true_reward computes x velocities with env::mujoco_reward's timestep and frame
         // skip; the envs with the loaded model's.
         use crate::env::mujoco_reward as r;
         let want = [

@@ -1,8 +1,9 @@
 //! The thread behind [`super::server_source::ServerSource`]: it posts the outbox, polls the
 //! answers since its cursor and pushes the metrics, round after round, over a
-//! [`ServerClient`]. What it does when a call fails ([`CallError`]):
+//! [`ServerClient`]. What it shares with the loop is [`Shared`], defined here; the source
+//! holds the other end. What it does when a call fails ([`CallError`]):
 //!
-//! - **unavailable** (down, timed out, 5xx): waits with backoff (0.1 s doubling to 5 s) and
+//! - **unavailable** (down, timed out, 5xx): waits with [`Backoff`] (0.1 s doubling to 5 s) and
 //!   tries the round again; every pair is kept;
 //! - **the run is gone** (the server restarted on a fresh database): creates the run again
 //!   (same name, env and config), records the new id in `server.json`, and re-posts every
@@ -10,10 +11,12 @@
 //! - **refused** (4xx) or **another protocol** (a 2xx that is not the API's JSON): tells the
 //!   loop, which stops the run with the message.
 
-use super::server_client::{CallError, MAX_BACKOFF, ServerClient};
-use super::server_source::{ServerSourceConfig, Shared, client_id};
+use super::client::{CallError, ServerClient};
+use super::retry::{Backoff, MAX_BACKOFF};
+use super::server_run::ServerSourceConfig;
 use super::source::{Answered, Query};
-use std::sync::Arc;
+use std::collections::{HashMap, VecDeque};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use wire::{MetricPoint, NewMetrics, NewQueries, NewQuery};
 
@@ -25,6 +28,41 @@ const POST_MAX_BYTES: usize = 1 << 20;
 const PAGE: usize = 500;
 /// On drop: how long the worker may still try to deliver metrics.
 const FINAL_FLUSH: Duration = Duration::from_secs(5);
+
+/// The `client_id` of query `id` on the server: `q<id>`, unique in the run.
+pub(super) fn client_id(id: u64) -> String {
+    format!("q{id}")
+}
+
+/// What the loop and the worker share.
+#[derive(Default)]
+pub(super) struct State {
+    /// Asked, not yet acknowledged by the server (in asking order).
+    pub outbox: VecDeque<Query>,
+    /// Acknowledged, not yet answered, by `client_id`.
+    pub posted: HashMap<String, Query>,
+    pub answered: Vec<Answered>,
+    pub metrics: VecDeque<MetricPoint>,
+    pub metrics_dropped: usize,
+    /// What the worker is waiting for, if anything.
+    pub status: Option<String>,
+    /// Why the run must stop (a refusal, another protocol), for the loop to hear at its poll.
+    pub fatal: Option<String>,
+    pub stop: bool,
+    /// Answers for queries this source did not ask (e.g. another run's trainer). Counted only.
+    pub unknown_answers: usize,
+}
+
+pub(super) struct Shared {
+    pub state: Mutex<State>,
+    pub wake: Condvar,
+}
+
+impl Shared {
+    pub fn lock(&self) -> MutexGuard<'_, State> {
+        self.state.lock().expect("the server worker panicked")
+    }
+}
 
 /// The thread that talks to the server.
 pub(super) struct Worker {
@@ -47,7 +85,7 @@ impl Worker {
     }
 
     pub fn run(mut self) {
-        let mut backoff = Duration::from_millis(100);
+        let mut backoff = Backoff::default();
         let mut stopping_since: Option<Instant> = None;
         loop {
             let stop = self.shared.lock().stop;
@@ -68,7 +106,7 @@ impl Worker {
             };
             match result {
                 Ok(()) => {
-                    backoff = Duration::from_millis(100);
+                    backoff.reset();
                     self.shared.lock().status = None;
                     if stop {
                         return;
@@ -78,19 +116,19 @@ impl Worker {
                     if stopping_since.is_some_and(|t| t.elapsed() > FINAL_FLUSH) {
                         return;
                     }
+                    let wait = backoff.wait();
                     let mut s = self.shared.lock();
                     let kept = s.outbox.len() + s.posted.len();
                     let msg = format!(
                         "the labelling server at {} is unavailable ({why}); {kept} queries kept, retrying in {:.1} s",
                         self.client.base(),
-                        backoff.as_secs_f64()
+                        wait.as_secs_f64()
                     );
                     if s.status.is_none() {
                         tracing::warn!("{msg}");
                     }
                     s.status = Some(msg);
-                    let _ = self.shared.wake.wait_timeout(s, backoff);
-                    backoff = (backoff * 2).min(MAX_BACKOFF);
+                    let _ = self.shared.wake.wait_timeout(s, wait);
                     continue;
                 }
                 // Stopping: the metrics have no run to go to.

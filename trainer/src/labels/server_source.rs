@@ -5,7 +5,7 @@
 //!
 //! The loop never waits on the network: [`ServerSource::ask`] writes the queries to the run
 //! folder's journal (`queries.jsonl`) and hands them to a worker thread
-//! (`server_worker.rs`), which posts them, polls the answers and pushes the trainer's
+//! ([`super::server_worker`]), which posts them, polls the answers and pushes the trainer's
 //! metrics over a [`ServerClient`]. When the server is down or slow the worker retries with
 //! backoff and keeps every pair: a pair leaves the outbox only once the server has
 //! acknowledged it, and a retried post creates nothing twice (the `client_id` of query `n` is
@@ -13,38 +13,20 @@
 //! creates it again and re-posts every pair still unanswered. The journal lets a resumed
 //! trainer re-post and adopt the queries that were still unanswered when it stopped.
 
-use super::server_client::ServerClient;
-use super::server_worker::Worker;
+use super::client::ServerClient;
+use super::server_run::ServerSourceConfig;
+use super::server_worker::{Shared, State, Worker, client_id};
 use super::source::{Answered, PreferenceSource, Query};
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
-use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
+use std::collections::{BTreeMap, HashSet};
 use std::io::{BufRead, Write};
-use std::path::{Path, PathBuf};
-use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
-use std::time::Duration;
-use wire::{MetricPoint, NewRun};
+use wire::MetricPoint;
 
 /// Metric points kept for the server at most (older ones are dropped when it is away long).
 const METRICS_KEPT: usize = 10_000;
-
-/// How the source talks to its run on the server.
-#[derive(Clone, Debug)]
-pub struct ServerSourceConfig {
-    /// Which run on which server; rewritten to `run_file` when the run is created again.
-    pub run: ServerRun,
-    /// The run folder's `server.json`.
-    pub run_file: PathBuf,
-    /// The run as created (name, env, config): what creates it again on a server that lost it.
-    pub new_run: NewRun,
-    /// Labels each query needs from different labellers (1–9).
-    pub labels_required: u8,
-    /// Time between polls of the answers.
-    pub poll_interval: Duration,
-    /// The journal of asked queries (`queries.jsonl` in the run folder).
-    pub journal: PathBuf,
-}
 
 /// One line of the journal: a query as asked.
 #[derive(Debug, Serialize, Deserialize)]
@@ -53,40 +35,6 @@ struct JournalEntry {
     client_id: String,
     left: wire::Clip,
     right: wire::Clip,
-}
-
-pub(super) fn client_id(id: u64) -> String {
-    format!("q{id}")
-}
-
-/// What the loop and the worker share.
-#[derive(Default)]
-pub(super) struct State {
-    /// Asked, not yet acknowledged by the server (in asking order).
-    pub outbox: VecDeque<Query>,
-    /// Acknowledged, not yet answered, by `client_id`.
-    pub posted: HashMap<String, Query>,
-    pub answered: Vec<Answered>,
-    pub metrics: VecDeque<MetricPoint>,
-    pub metrics_dropped: usize,
-    /// What the worker is waiting for, if anything.
-    pub status: Option<String>,
-    /// Why the run must stop (a refusal, another protocol), for the loop to hear at its poll.
-    pub fatal: Option<String>,
-    pub stop: bool,
-    /// Answers for queries this source did not ask (e.g. another run's trainer). Counted only.
-    pub unknown_answers: usize,
-}
-
-pub(super) struct Shared {
-    pub state: Mutex<State>,
-    pub wake: Condvar,
-}
-
-impl Shared {
-    pub fn lock(&self) -> MutexGuard<'_, State> {
-        self.state.lock().expect("the server worker panicked")
-    }
 }
 
 /// Pushes the trainer's metrics to the run's page on the server (through the source's worker).
@@ -235,31 +183,5 @@ impl Drop for ServerSource {
         if let Some(w) = self.worker.take() {
             let _ = w.join();
         }
-    }
-}
-
-/// What a run folder's `server.json` holds: which run on which server it is.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct ServerRun {
-    pub server: String,
-    pub run_id: i64,
-    pub name: String,
-    /// Earlier ids of this run, oldest first: runs the server lost (a fresh database), each
-    /// created again under the next id. Their answers are in `preferences.jsonl`.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub previous_run_ids: Vec<i64>,
-}
-
-impl ServerRun {
-    pub fn path(out: &Path) -> PathBuf {
-        out.join("server.json")
-    }
-
-    /// Writes `path` whole or not at all (a temporary file renamed over it).
-    pub fn save(&self, path: &Path) -> Result<()> {
-        let tmp = path.with_extension("json.tmp");
-        std::fs::write(&tmp, serde_json::to_string_pretty(self)?)
-            .with_context(|| format!("{}: cannot write", tmp.display()))?;
-        std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot write", path.display()))
     }
 }

@@ -1,7 +1,9 @@
-//! The admin side of the labelling server's HTTP API (docs/SERVER.md), blocking: the trainer is
-//! plain threads. [`ServerClient`] makes the calls and sorts every failure into a
-//! [`CallError`] that says what to do about it; [`with_retry`] is the one retry policy (backoff
-//! while the server is unavailable, stop on anything else).
+//! The labelling server's HTTP API (docs/SERVER.md) as the trainer and the label-bot call it,
+//! blocking: they are plain threads. [`ServerClient`] makes the calls — the admin side (runs,
+//! queries, preferences, metrics) with the admin token, the labeller side (next query, answer)
+//! with a labeller's — and sorts every failure into a [`CallError`] that says what to do about
+//! it; [`super::retry`] is the one retry policy (backoff while the server is unavailable, stop
+//! on anything else).
 //!
 //! What counts as what:
 //! - not reached, timed out, a 5xx (a proxy's 502 while the server restarts): **unavailable**,
@@ -15,9 +17,9 @@
 use anyhow::{Result, bail};
 use reqwest::StatusCode;
 use reqwest::blocking::{Client, RequestBuilder};
-use serde::de::DeserializeOwned;
+use serde::de::{DeserializeOwned, IgnoredAny};
 use std::time::Duration;
-use wire::{NewMetrics, NewQueries, NewRun, PreferencesPage, QueryIds, Run};
+use wire::{Answer, NewMetrics, NewQueries, NewRun, NextQuery, PreferencesPage, QueryIds, Run};
 
 /// Why a call to the server did not succeed. Each names the endpoint (`GET /api/v1/runs`).
 #[derive(Debug)]
@@ -77,7 +79,7 @@ impl std::fmt::Display for CallError {
     }
 }
 
-/// The admin side of the labelling API.
+/// The labelling API, with the admin token or a labeller's.
 #[derive(Clone, Debug)]
 pub struct ServerClient {
     http: Client,
@@ -86,8 +88,9 @@ pub struct ServerClient {
 }
 
 impl ServerClient {
-    /// A client for the server at `base` (`http://host:port`, optionally with a path prefix).
-    pub fn new(base: &str, admin_token: &str) -> Result<Self> {
+    /// A client for the server at `base` (`http://host:port`, optionally with a path prefix),
+    /// calling with `token`.
+    pub fn new(base: &str, token: &str) -> Result<Self> {
         match reqwest::Url::parse(base) {
             Ok(url) if matches!(url.scheme(), "http" | "https") => {}
             _ => bail!("--server {base}: expected an http:// or https:// URL"),
@@ -99,7 +102,7 @@ impl ServerClient {
         Ok(Self {
             http,
             base: base.trim_end_matches('/').to_string(),
-            token: admin_token.to_string(),
+            token: token.to_string(),
         })
     }
 
@@ -107,7 +110,15 @@ impl ServerClient {
         &self.base
     }
 
+    /// A call whose answer is JSON of type `T`.
     fn call<T: DeserializeOwned>(&self, req: RequestBuilder) -> Result<T, CallError> {
+        let (endpoint, status, body) = self.send(req)?;
+        decode(endpoint, status, &body)
+    }
+
+    /// Sends `req` with the token; a 2xx as (endpoint, status, body), anything else sorted
+    /// into a [`CallError`].
+    fn send(&self, req: RequestBuilder) -> Result<(String, StatusCode, Vec<u8>), CallError> {
         let req = req
             .bearer_auth(&self.token)
             .build()
@@ -129,7 +140,8 @@ impl ServerClient {
         // A body cut short by a dropped connection is the network's doing: retry.
         let body = resp
             .bytes()
-            .map_err(|e| CallError::Unavailable(format!("{endpoint}: reading the answer: {e}")))?;
+            .map_err(|e| CallError::Unavailable(format!("{endpoint}: reading the answer: {e}")))?
+            .to_vec();
         if !status.is_success() {
             if status == StatusCode::NOT_FOUND && is_run_not_found(&body) {
                 return Err(CallError::RunGone { endpoint });
@@ -141,15 +153,7 @@ impl ServerClient {
                 body,
             });
         }
-        serde_json::from_slice(&body).map_err(|e| CallError::Protocol {
-            endpoint,
-            status,
-            why: e.to_string(),
-            body: String::from_utf8_lossy(&body)
-                .chars()
-                .take(BODY_SHOWN)
-                .collect(),
-        })
+        Ok((endpoint, status, body))
     }
 
     /// `POST /api/v1/runs`.
@@ -189,6 +193,27 @@ impl ServerClient {
         )))
     }
 
+    /// `GET /api/v1/queries/next` (labeller): the query leased to this labeller, `None` when
+    /// none is waiting (204).
+    pub fn next_query(&self) -> Result<Option<NextQuery>, CallError> {
+        let (endpoint, status, body) =
+            self.send(self.http.get(format!("{}/api/v1/queries/next", self.base)))?;
+        if status == StatusCode::NO_CONTENT {
+            return Ok(None);
+        }
+        decode(endpoint, status, &body).map(Some)
+    }
+
+    /// `POST /api/v1/queries/{query_id}/answer` (labeller; idempotent for the same answer).
+    pub fn answer(&self, query_id: i64, answer: &Answer) -> Result<(), CallError> {
+        self.call::<IgnoredAny>(
+            self.http
+                .post(format!("{}/api/v1/queries/{query_id}/answer", self.base))
+                .json(answer),
+        )
+        .map(|_| ())
+    }
+
     /// `POST /api/v1/runs/{run_id}/metrics` (an upsert per step and name).
     pub fn post_metrics(&self, run_id: i64, body: &NewMetrics) -> Result<(), CallError> {
         self.call::<serde_json::Value>(
@@ -200,40 +225,27 @@ impl ServerClient {
     }
 }
 
+/// A 2xx body as the API's JSON answer of type `T`, else a [`CallError::Protocol`].
+fn decode<T: DeserializeOwned>(
+    endpoint: String,
+    status: StatusCode,
+    body: &[u8],
+) -> Result<T, CallError> {
+    serde_json::from_slice(body).map_err(|e| CallError::Protocol {
+        endpoint,
+        status,
+        why: e.to_string(),
+        body: String::from_utf8_lossy(body)
+            .chars()
+            .take(BODY_SHOWN)
+            .collect(),
+    })
+}
+
 /// Whether a 404's body is the server's "this run does not exist" (not a route or a query).
 fn is_run_not_found(body: &[u8]) -> bool {
     serde_json::from_slice::<wire::ErrorBody>(body)
         .is_ok_and(|b| b.error.code == NOT_FOUND_CODE && b.error.message == RUN_NOT_FOUND)
-}
-
-/// The longest wait between two attempts.
-pub const MAX_BACKOFF: Duration = Duration::from_secs(5);
-
-/// Calls `f` until it does not fail with [`CallError::Unavailable`], sleeping with
-/// exponential backoff (0.1 s doubling to 5 s) and logging what it waits for. Any other error
-/// is returned naming `what`; `--admin-token` is named when the token was refused.
-pub fn with_retry<T>(what: &str, mut f: impl FnMut() -> Result<T, CallError>) -> Result<T> {
-    let mut backoff = Duration::from_millis(100);
-    let mut attempts = 0;
-    loop {
-        match f() {
-            Ok(v) => return Ok(v),
-            Err(CallError::Unavailable(why)) => {
-                attempts += 1;
-                if attempts == 1 || attempts % 5 == 0 {
-                    tracing::warn!(%why, attempts, retry_in = ?backoff, "waiting for the labelling server: {what}");
-                }
-                std::thread::sleep(backoff);
-                backoff = (backoff * 2).min(MAX_BACKOFF);
-            }
-            Err(CallError::Refused { status, body, .. })
-                if status == StatusCode::UNAUTHORIZED || status == StatusCode::FORBIDDEN =>
-            {
-                bail!("--admin-token: the server refused it while {what} ({status}): {body}")
-            }
-            Err(e) => bail!("{what}: the server {e}"),
-        }
-    }
 }
 
 #[cfg(test)]
