@@ -25,7 +25,8 @@
 //! - [`openapi`]: the generated OpenAPI document and its route.
 //! - [`clock`], [`telemetry`]: time and logging.
 //!
-//! The wire format itself is the `wire` crate, shared with the trainer.
+//! The wire format itself is the `wire` crate, shared with the trainer. The layers of this
+//! crate, and one preference through the whole project file by file: `docs/ARCHITECTURE.md`.
 
 pub mod auth;
 pub mod checkpoint;

@@ -15,6 +15,9 @@
 //!   each task's true reward, the labelling server's HTTP client and the source over it, and
 //!   the `label-bot`.
 //! - [`cli`]: the `trainer` binary's subcommands (`train`, `eval`, `replay`, `plot`, `bench`).
+//!
+//! One preference from the labeller's key press to the reward model's gradient step, file by
+//! file across the crates: `docs/ARCHITECTURE.md`.
 
 pub mod cli;
 pub mod env;
