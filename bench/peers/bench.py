@@ -1,4 +1,4 @@
-"""Side-by-side benchmark of this project against Stable-Baselines3 and imitation (issue 8).
+"""Side-by-side benchmark of this project against Stable-Baselines3 and imitation.
 
 Runs, on this machine, interleaved A B A B (ours, theirs, ours, theirs, ...) for --repeats
 seeds:

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Side-by-side benchmark against Stable-Baselines3 and imitation (issue 8); see
+# Side-by-side benchmark against Stable-Baselines3 and imitation; see
 # docs/BENCHMARKS.md. From a fresh clone:
 #
 #   bash bench/peers/run.sh                 # 2 seeds per task and side, ~30-45 min on 2 cores

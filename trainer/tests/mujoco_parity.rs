@@ -2,7 +2,7 @@
 //! `scripts/record_mujoco_fixtures.py` in `fixtures/mujoco_*.json` is replayed from its start
 //! state (`qpos ++ qvel`) through our port.
 //!
-//! Tolerance (the issue's): observations (the float64 ones, [`Env::obs_f64`]) and rewards within
+//! Tolerance: observations (the float64 ones, [`Env::obs_f64`]) and rewards within
 //! 1e-6 relative (plus 1e-9 absolute, for values at zero), termination and truncation flags
 //! identical, on every step. The public `replay` path (f32 observations) is checked too, within
 //! f32 rounding of the same. Each test prints its figures (run with `--nocapture`): cases,

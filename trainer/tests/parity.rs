@@ -1,6 +1,6 @@
 //! Parity with Gymnasium 1.4.0: every recorded case in `fixtures/` (made by
 //! `scripts/record_gym_fixtures.py` from the real Gymnasium under numpy 2) is replayed through our
-//! ports. Tolerances are the (|Δobs| ≤ 1e-5, |Δreward| ≤ 1e-4, flags identical); the ports
+//! ports. Tolerances: |Δobs| ≤ 1e-5, |Δreward| ≤ 1e-4, flags identical; the ports
 //! are in fact bit-exact, which the test also checks so that a regression shows at once.
 
 use serde::Deserialize;

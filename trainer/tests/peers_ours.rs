@@ -1,4 +1,4 @@
-//! Our half of the side-by-side benchmark (`bench/peers/bench.py`, docs/BENCHMARKS.md, issue 8)
+//! Our half of the side-by-side benchmark (`bench/peers/bench.py`, docs/BENCHMARKS.md)
 //! with tiny budgets: the driver's own `--only ours --tiny` mode runs the same `trainer train`
 //! commands as the real benchmark (PPO on the true reward, then RLHF with the oracle) and parses
 //! their `summary.json` as it does for the table. The Python peers (torch, Stable-Baselines3,

@@ -3,7 +3,9 @@
 //! A clip is a segment σ = ((o₀, a₀), …, (o_{T-1}, a_{T-1})) of the seed's §2.1 plus the final
 //! observation o_T, so it holds T actions and T+1 observations. `render` carries env-specific
 //! drawing state (one row per observation) where the observations alone cannot be drawn.
-//! [`Clip::validate`] is the one check both the server and the trainer run on a clip.
+//! [`Clip::validate`] is the one check of a clip: the server runs it on every clip posted to it
+//! (`server/src/domain.rs`, `QueryDraft::parse`); the trainer does not run it, and its tests
+//! check that the clips it builds pass it (`trainer/src/rlhf/segment.rs`).
 
 use std::fmt;
 

@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
-    /// Env steps of the whole-run benchmark (the figure is 1,000,000).
+    /// Env steps of the whole-run benchmark (the figure quoted in the docs is 1,000,000).
     #[arg(long, default_value_t = 1_000_000)]
     pub run_steps: usize,
     /// Skip the whole-run benchmark.

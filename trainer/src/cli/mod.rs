@@ -66,7 +66,7 @@ pub struct EvalArgs {
 
 #[derive(clap::Args, Debug)]
 pub struct BenchRlhfArgs {
-    /// Env steps of the whole-run benchmark (the figure is 1,000,000; 0 = skip it).
+    /// Env steps of the whole-run benchmark (the figure quoted in the docs is 1,000,000; 0 = skip it).
     #[arg(long, default_value_t = 1_000_000)]
     pub run_steps: usize,
 }

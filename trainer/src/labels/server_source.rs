@@ -1,7 +1,7 @@
-//! The labelling server as a [`PreferenceSource`] (issue 5; DESIGN's HTTP branch): queries are
-//! posted to `POST /api/v1/runs/{id}/queries`, people or bots answer them in the browser or by
-//! API, and answers come back from `GET /api/v1/runs/{id}/preferences?after=<cursor>` with μ
-//! already aggregated over the labels.
+//! The labelling server as a [`PreferenceSource`] (docs/PIPELINE.md, "The trainer against any
+//! server"): queries are posted to `POST /api/v1/runs/{id}/queries`, people or bots answer them
+//! in the browser or by API, and answers come back from
+//! `GET /api/v1/runs/{id}/preferences?after=<cursor>` with μ already aggregated over the labels.
 //!
 //! The loop never waits on the network: [`ServerSource::ask`] writes the queries to the run
 //! folder's journal (`queries.jsonl`) and hands them to a worker thread

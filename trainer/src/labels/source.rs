@@ -1,5 +1,5 @@
-//! Where answers come from: the one seam between the RLHF loop and its labellers (DESIGN:
-//! "one `PreferenceSource`"). The loop asks about pairs of clips and later receives answered
+//! Where answers come from: the one seam between the RLHF loop and its labellers, whoever
+//! they are (one `PreferenceSource` trait). The loop asks about pairs of clips and later receives answered
 //! pairs; it never waits for an answer (unless `--max-pending` queries are unanswered). Two
 //! implementations: [`TeacherSource`] here (a synthetic teacher answering in-process, for fast
 //! experiments), and [`super::server_source::ServerSource`], the labelling server's HTTP client

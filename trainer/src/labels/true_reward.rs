@@ -1,6 +1,6 @@
 //! The task's true reward of one transition, computed from what a clip holds: the observation
 //! before the step, the action, the observation after it, and the env's render rows at both
-//! (DESIGN: a teacher judges a clip only from its contents). The tests step the real
+//! (a teacher judges a clip only from its contents, as a person in the browser does). The tests step the real
 //! environments and compare, step by step, terminal steps included.
 //!
 //! - `Pendulum-v1`: the reward depends on the state before the step; θ = atan2(sin θ, cos θ)

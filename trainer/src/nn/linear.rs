@@ -3,7 +3,7 @@
 //! `W` is stored row-major as `(in_dim, out_dim)`, so a batch `x` of shape `(B, in_dim)`
 //! multiplies it directly. From a batch of ~8 rows up the product goes through sgemm; a single
 //! row (the policy acting in one env) uses a plain vector × matrix loop, which is ~9× faster
-//! than sgemm's packing at that size (shared/MEASURED.md).
+//! than sgemm's packing at that size (`trainer bench` times both paths).
 
 use super::gemm::{MatRef, gemm};
 use super::init::orthogonal;

@@ -2,8 +2,8 @@
 //! thousand parameters (policy, value function, reward predictor).
 //!
 //! For networks this small, a framework's per-op overhead and `tanh` dominate the cost
-//! (shared/MEASURED.md: candle 477 µs, burn 562 µs, this module ~70 µs for a batch-64 train step
-//! of a 3→64→64→1 MLP), so the layers are written here with manual gradients, on top of the
+//! (measured on this project's machine: candle 477 µs, burn 562 µs, this module ~70 µs for a
+//! batch-64 train step of a 3→64→64→1 MLP; README, "The neural-net module"), so the layers are written here with manual gradients, on top of the
 //! `matrixmultiply` sgemm kernel. The API keeps candle's shape — a struct with `new(...)` and
 //! `forward` — so a framework can replace it if we ever need convolutions or a GPU.
 //!

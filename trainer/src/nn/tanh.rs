@@ -1,7 +1,7 @@
 //! A fast, accurate `tanh` for `f32`.
 //!
 //! glibc's `tanhf` costs ~84 ns a call on these machines and would dominate the small
-//! networks' train step (see shared/MEASURED.md). This is the rational minimax approximation
+//! networks' train step (`trainer bench` prints the MLP's step times). This is the rational minimax approximation
 //! Eigen uses (`generic_fast_tanh_float`): a degree-13 odd polynomial over a degree-6 even one,
 //! on inputs clamped to ±7.9053, where `tanh` already rounds to ±1 in `f32`. Plain `*`/`+`
 //! rather than `mul_add`: without the FMA target feature `mul_add` is a libm call (~20× slower). Max abs error
