@@ -14,6 +14,7 @@ use super::plot::PlotArgs;
 use super::train::{RewardSource, TrainArgs};
 use super::train_rlhf::RlhfSummary;
 use crate::labels::bot::{self as label_bot, BotArgs};
+use crate::labels::client::ServerClient;
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use std::path::{Path, PathBuf};
@@ -94,15 +95,12 @@ pub fn run(args: &PipelineArgs) -> Result<RlhfSummary> {
     tracing::info!(%url, database = %db, "labelling server up");
 
     // 2. The labellers.
-    let client = reqwest::blocking::Client::new();
+    let client = ServerClient::new(&url, &admin)?;
     let new_labeller = |name: &str| -> Result<String> {
-        let resp = client
-            .post(format!("{url}/api/v1/labellers"))
-            .bearer_auth(&admin)
-            .json(&wire::NewLabeller { name: name.into() })
-            .send()?
-            .error_for_status()?;
-        Ok(resp.json::<wire::CreatedLabeller>()?.token)
+        let created = client
+            .create_labeller(name)
+            .map_err(|e| anyhow::anyhow!("creating labeller {name:?}: the server {e}"))?;
+        Ok(created.token)
     };
     let stop = Arc::new(AtomicBool::new(false));
     let mut bots = Vec::new();

@@ -1,7 +1,7 @@
 //! The labelling server's HTTP API (docs/SERVER.md) as the trainer and the label-bot call it,
-//! blocking: they are plain threads. [`ServerClient`] makes the calls — the admin side (runs,
-//! queries, preferences, metrics) with the admin token, the labeller side (next query, answer)
-//! with a labeller's — and sorts every failure into a [`CallError`] that says what to do about
+//! blocking: they are plain threads. [`ServerClient`] makes the calls — the admin side
+//! (labellers, runs, queries, preferences, metrics) with the admin token, the labeller side
+//! (next query, answer) with a labeller's — and sorts every failure into a [`CallError`] that says what to do about
 //! it; [`super::retry`] is the one retry policy (backoff while the server is unavailable, stop
 //! on anything else).
 //!
@@ -19,7 +19,10 @@ use reqwest::StatusCode;
 use reqwest::blocking::{Client, RequestBuilder};
 use serde::de::{DeserializeOwned, IgnoredAny};
 use std::time::Duration;
-use wire::{Answer, NewMetrics, NewQueries, NewRun, NextQuery, PreferencesPage, QueryIds, Run};
+use wire::{
+    Answer, CreatedLabeller, NewLabeller, NewMetrics, NewQueries, NewRun, NextQuery,
+    PreferencesPage, QueryIds, Run,
+};
 
 /// Why a call to the server did not succeed. Each names the endpoint (`GET /api/v1/runs`).
 #[derive(Debug)]
@@ -162,6 +165,15 @@ impl ServerClient {
             self.http
                 .post(format!("{}/api/v1/runs", self.base))
                 .json(run),
+        )
+    }
+
+    /// `POST /api/v1/labellers`: a new labeller and its token (shown only this once).
+    pub fn create_labeller(&self, name: &str) -> Result<CreatedLabeller, CallError> {
+        self.call(
+            self.http
+                .post(format!("{}/api/v1/labellers", self.base))
+                .json(&NewLabeller { name: name.into() }),
         )
     }
 
