@@ -3,7 +3,9 @@
 /// What a store call can fail with.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    #[error("database")]
+    /// The database's own error (the 500's logged cause is "database: <this>", as before the
+    /// store existed).
+    #[error(transparent)]
     Database(#[from] sqlx::Error),
     /// A stored row that cannot be read back (say, a run's config that is not JSON).
     #[error("{0}")]
