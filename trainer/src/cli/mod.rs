@@ -129,7 +129,14 @@ fn colour_stderr() -> bool {
 /// Runs the parsed command.
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Train(args) => train::run(&args),
+        Command::Train(args) => {
+            // The RLHF run plugs into the same loop (`train::run_loop`) as plain PPO.
+            if args.reward == train::RewardSource::Learned || args.resume.is_some() {
+                train_rlhf::run(&args).map(|_| ())
+            } else {
+                train::run(&args)
+            }
+        }
         #[cfg(feature = "pipeline")]
         Command::Pipeline(args) => pipeline::run(&args).map(|_| ()),
         Command::Eval(args) => {

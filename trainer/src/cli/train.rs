@@ -1,4 +1,6 @@
-//! `trainer train`: PPO on an environment, writing a run folder:
+//! `trainer train`: its flags ([`TrainArgs`]) and the one training loop ([`run_loop`], as
+//! minGPT's `Trainer.run` with callbacks), into which a run plugs its [`Hooks`]: plain PPO here
+//! ([`PpoRun`]), the RLHF loop in `cli::train_rlhf`. A run folder holds:
 //!
 //! - `config.json` — every setting of the run (so it can be reproduced),
 //! - `metrics.jsonl` — one JSON object per PPO update, with CleanRL's metric names,
@@ -6,11 +8,11 @@
 //! - `agent.safetensors` — the final policy, found by `eval --checkpoint DIR`,
 //! - `summary.json` — the final deterministic evaluation and the wall-time split.
 //!
-//! With `--reward learned` the policy learns from preferences instead (see
-//! [`super::train_rlhf`] for the extra files: reward model, preference set, resume state).
+//! With `--reward learned` the policy learns from preferences instead (`cli::train_rlhf`
+//! writes the extra files: reward model, preference set, resume state).
 
 use crate::env::VecEnv;
-use crate::ppo::{Ppo, PpoConfig, evaluate};
+use crate::ppo::{EvalResult, Ppo, PpoConfig, evaluate};
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
@@ -76,7 +78,44 @@ pub struct TrainArgs {
     /// Where the preferences come from (with --reward learned): a labelling server.
     #[command(flatten)]
     #[serde(default)]
-    pub server: super::train_rlhf::ServerArgs,
+    pub server: ServerArgs,
+}
+
+/// Where the preferences come from when they are not the in-process teacher's: a labelling
+/// server (docs/SERVER.md), whose labellers are people in a browser or `label-bot`s.
+#[derive(clap::Args, Clone, Debug, Default, Serialize, Deserialize)]
+pub struct ServerArgs {
+    /// Base URL of a labelling server to ask instead of the in-process teacher: queries are
+    /// posted to a new run there (or, with --resume, the run's own), answers polled.
+    #[arg(long)]
+    pub server: Option<String>,
+    /// The server's admin token (with --server). Never written to the run folder.
+    #[arg(long, env = "RLHF_ADMIN_TOKEN", hide_env_values = true)]
+    #[serde(skip)]
+    pub admin_token: Option<String>,
+    /// With --server: labels each query needs, from different labellers (1–9); μ averages them.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=9))]
+    #[serde(default = "one")]
+    pub labels_required: u8,
+    /// With --server: the run's name there (default: the run folder's name).
+    #[arg(long)]
+    pub run_name: Option<String>,
+    /// With --server: seconds between polls for answers.
+    #[arg(long, default_value_t = 0.5)]
+    #[serde(default = "half")]
+    pub poll_seconds: f64,
+    /// With --server: don't push the training curves to the server's index page.
+    #[arg(long)]
+    #[serde(default)]
+    pub no_push_metrics: bool,
+}
+
+fn one() -> u8 {
+    1
+}
+
+fn half() -> f64 {
+    0.5
 }
 
 /// PPO settings that a learned-reward run uses unless its command line sets them: PPO's own
@@ -174,14 +213,152 @@ pub fn resolve_checkpoint(path: &Path) -> Result<PathBuf> {
     }
 }
 
-pub fn run(args: &TrainArgs) -> Result<()> {
-    if args.reward == RewardSource::Learned || args.resume.is_some() {
-        return super::train_rlhf::run(args).map(|_| ());
+/// What a run plugs into [`run_loop`], the one training loop (minGPT's `Trainer.run` with its
+/// callbacks): plain PPO ([`PpoRun`]) and the RLHF loop (`cli::train_rlhf`).
+pub trait Hooks {
+    /// What `summary.json` holds for this kind of run.
+    type Summary: Serialize;
+    /// The PPO learner the loop steps, evaluates and checkpoints.
+    fn ppo(&self) -> &Ppo;
+    /// Before the first batch, with the progress bar running (the RLHF loop asks its initial
+    /// queries here).
+    fn start(&mut self, _bar: &ProgressBar) -> Result<()> {
+        Ok(())
     }
+    /// One PPO batch.
+    fn iterate(&mut self) -> Result<Batch>;
+    /// The batch's finished metrics line (evaluation included), before it is written.
+    fn on_line(&mut self, _line: &serde_json::Map<String, serde_json::Value>) {}
+    /// A periodic checkpoint into `checkpoints/` (`metrics.jsonl` is flushed first).
+    fn checkpoint(&mut self, out: &Path, seed: u64) -> Result<()>;
+    /// The progress bar's message, given the mean of the recent training returns.
+    fn progress(&self, recent_return: f64) -> String;
+    /// The progress line logged when the bar is hidden (every few updates).
+    fn log_progress(&self, recent_return: f64);
+    /// After the last batch, before `agent.safetensors` is saved and the policy evaluated.
+    fn finish_training(&mut self, _out: &Path, _seed: u64) -> Result<()> {
+        Ok(())
+    }
+    /// What `summary.json` holds, from the wall time and the final evaluation.
+    fn summary(&self, wall_seconds: f64, eval: &EvalResult) -> Self::Summary;
+}
+
+/// One PPO batch, as the loop needs it.
+pub struct Batch {
+    /// The batch's metrics under their namespaced names (`global_step`, `losses/…`, …).
+    pub line: serde_json::Map<String, serde_json::Value>,
+    /// True returns of the training episodes that ended in the batch (for the progress bar).
+    pub true_returns: Vec<f64>,
+}
+
+/// The one training loop: PPO batches until `--total-steps`, each a line of `metrics.jsonl`
+/// (with `charts/SPS`, `time/wall_seconds` and, every `--eval-every` steps, `eval/…`), a
+/// checkpoint every `--checkpoint-every` steps, then `agent.safetensors`, the final evaluation
+/// and `summary.json`. The run folder exists already (see [`create_run_folder`]); a resumed run
+/// continues from its learner's `global_step`, appending to `metrics.jsonl`.
+pub fn run_loop<H: Hooks>(
+    args: &TrainArgs,
+    out: &Path,
+    hooks: &mut H,
+) -> Result<(H::Summary, EvalResult)> {
+    let mut metrics = std::io::BufWriter::new(
+        std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(out.join("metrics.jsonl"))?,
+    );
+    let start = Instant::now();
+    let bar = ProgressBar::new(args.total_steps as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} steps {per_sec} {msg}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    bar.set_position(hooks.ppo().global_step as u64);
+    hooks.start(&bar)?;
+    let (mut next_eval, mut next_ckpt) = (
+        next_multiple(hooks.ppo().global_step, args.eval_every),
+        next_multiple(hooks.ppo().global_step, args.checkpoint_every),
+    );
+    let mut recent = std::collections::VecDeque::new();
+    while hooks.ppo().global_step < args.total_steps {
+        let Batch {
+            mut line,
+            true_returns,
+        } = hooks.iterate()?;
+        let step = hooks.ppo().global_step;
+        let elapsed = start.elapsed().as_secs_f64();
+        line.insert(
+            "charts/SPS".into(),
+            serde_json::json!(step as f64 / elapsed),
+        );
+        line.insert("time/wall_seconds".into(), serde_json::json!(elapsed));
+        if args.eval_every > 0 && step >= next_eval {
+            next_eval = next_multiple(step, args.eval_every);
+            let r = evaluate(&hooks.ppo().agent, args.eval_episodes, args.eval_seed)?;
+            line.insert("eval/mean_return".into(), serde_json::json!(r.mean_return));
+            line.insert("eval/std_return".into(), serde_json::json!(r.std_return));
+        }
+        hooks.on_line(&line);
+        writeln!(metrics, "{}", serde_json::Value::Object(line))?;
+        if args.checkpoint_every > 0 && step >= next_ckpt {
+            next_ckpt = next_multiple(step, args.checkpoint_every);
+            metrics.flush()?;
+            hooks.checkpoint(out, args.seed)?;
+        }
+        recent.extend(true_returns);
+        while recent.len() > 20 {
+            recent.pop_front();
+        }
+        bar.set_position(step.min(args.total_steps) as u64);
+        if !recent.is_empty() {
+            let mean = recent.iter().sum::<f64>() / recent.len() as f64;
+            bar.set_message(hooks.progress(mean));
+            if bar.is_hidden() {
+                hooks.log_progress(mean);
+            }
+        }
+    }
+    bar.finish_and_clear();
+    metrics.flush()?;
+    let wall = start.elapsed().as_secs_f64();
+    hooks.finish_training(out, args.seed)?;
+    let ppo = hooks.ppo();
+    ppo.agent.save(
+        &out.join("agent.safetensors"),
+        checkpoint_meta(ppo.global_step, args.seed),
+    )?;
+    let r = evaluate(&ppo.agent, args.final_eval_episodes, args.eval_seed)?;
+    let summary = hooks.summary(wall, &r);
+    std::fs::write(
+        out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
+    Ok((summary, r))
+}
+
+/// The settings' checks common to every run.
+pub fn validate(args: &TrainArgs) -> Result<()> {
     args.ppo.validate().map_err(anyhow::Error::msg)?;
     if args.total_steps == 0 {
         bail!("--total-steps must be positive");
     }
+    Ok(())
+}
+
+/// Makes the run folder: `checkpoints/` and `config.json`.
+pub fn create_run_folder(args: &TrainArgs, out: &Path) -> Result<()> {
+    std::fs::create_dir_all(out.join("checkpoints"))
+        .with_context(|| format!("--out {}: cannot create", out.display()))?;
+    std::fs::write(out.join("config.json"), serde_json::to_string_pretty(args)?)?;
+    Ok(())
+}
+
+/// `trainer train --reward true`: plain PPO on the environment's reward.
+pub fn run(args: &TrainArgs) -> Result<()> {
+    validate(args)?;
     let mut envs =
         VecEnv::new(&args.env, args.ppo.num_envs).map_err(|e| anyhow::anyhow!("--env: {e}"))?;
     let out = args.out.clone().unwrap_or_else(|| {
@@ -191,13 +368,10 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             .unwrap_or(0);
         PathBuf::from(format!("runs/{}__s{}__{t}", args.env, args.seed))
     });
-    std::fs::create_dir_all(out.join("checkpoints"))
-        .with_context(|| format!("--out {}: cannot create", out.display()))?;
-    std::fs::write(out.join("config.json"), serde_json::to_string_pretty(args)?)?;
-    let mut metrics = std::io::BufWriter::new(std::fs::File::create(out.join("metrics.jsonl"))?);
-
+    create_run_folder(args, &out)?;
+    std::fs::write(out.join("metrics.jsonl"), "")?;
     let spec = envs.spec().clone();
-    let mut ppo = Ppo::new(
+    let ppo = Ppo::new(
         args.ppo.clone(),
         spec.id,
         spec.obs_dim,
@@ -207,102 +381,101 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     );
     envs.reset(args.seed);
     tracing::info!(env = %args.env, seed = args.seed, total_steps = args.total_steps, out = %out.display(), "training");
-
-    let bar = ProgressBar::new(args.total_steps as u64);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:30}] {pos}/{len} steps {per_sec} {msg}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
-    );
-    let start = Instant::now();
-    let (mut t_env, mut t_policy, mut t_update) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);
-    let (mut next_eval, mut next_ckpt) = (args.eval_every, args.checkpoint_every);
-    let mut recent = std::collections::VecDeque::new();
-    while ppo.global_step < args.total_steps {
-        let m = ppo.iterate(&mut envs);
-        t_env += m.time_env;
-        t_policy += m.time_policy;
-        t_update += m.time_update;
-        let mut line: serde_json::Map<String, serde_json::Value> = m
-            .named()
-            .into_iter()
-            .map(|(k, v)| (k.to_string(), serde_json::json!(v)))
-            .collect();
-        let elapsed = start.elapsed().as_secs_f64();
-        line.insert(
-            "charts/SPS".into(),
-            serde_json::json!(ppo.global_step as f64 / elapsed),
-        );
-        line.insert("time/wall_seconds".into(), serde_json::json!(elapsed));
-        if args.eval_every > 0 && ppo.global_step >= next_eval {
-            next_eval += args.eval_every;
-            let r = evaluate(&ppo.agent, args.eval_episodes, args.eval_seed)?;
-            line.insert("eval/mean_return".into(), serde_json::json!(r.mean_return));
-            line.insert("eval/std_return".into(), serde_json::json!(r.std_return));
-        }
-        writeln!(metrics, "{}", serde_json::Value::Object(line))?;
-        for r in &m.episode_returns {
-            recent.push_back(*r);
-            if recent.len() > 20 {
-                recent.pop_front();
-            }
-        }
-        if args.checkpoint_every > 0 && ppo.global_step >= next_ckpt {
-            next_ckpt += args.checkpoint_every;
-            let p = out
-                .join("checkpoints")
-                .join(format!("agent_{}.safetensors", ppo.global_step));
-            ppo.agent
-                .save(&p, checkpoint_meta(ppo.global_step, args.seed))?;
-        }
-        bar.set_position(ppo.global_step.min(args.total_steps) as u64);
-        if !recent.is_empty() {
-            let mean = recent.iter().sum::<f64>() / recent.len() as f64;
-            bar.set_message(format!("return {mean:.1}"));
-            if bar.is_hidden() && m.update.is_multiple_of(10) {
-                tracing::info!(
-                    step = ppo.global_step,
-                    recent_return = format!("{mean:.1}"),
-                    "progress"
-                );
-            }
-        }
-    }
-    bar.finish_and_clear();
-    metrics.flush()?;
-    let wall = start.elapsed().as_secs_f64();
-    ppo.agent.save(
-        &out.join("agent.safetensors"),
-        checkpoint_meta(ppo.global_step, args.seed),
-    )?;
-    let r = evaluate(&ppo.agent, args.final_eval_episodes, args.eval_seed)?;
-    let summary = Summary {
-        env: args.env.clone(),
-        seed: args.seed,
-        global_step: ppo.global_step,
-        episodes: r.episodes,
-        mean_return: r.mean_return,
-        std_return: r.std_return,
-        wall_seconds: wall,
-        env_seconds: t_env.as_secs_f64(),
-        policy_seconds: t_policy.as_secs_f64(),
-        update_seconds: t_update.as_secs_f64(),
+    let mut run = PpoRun {
+        args,
+        ppo,
+        envs,
+        update: 0,
+        times: [Duration::ZERO; 3],
     };
-    std::fs::write(
-        out.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?,
-    )?;
+    let (summary, r) = run_loop(args, &out, &mut run)?;
     tracing::info!(
         mean_return = format!("{:.1}", r.mean_return),
         episodes = r.episodes,
-        wall_seconds = format!("{wall:.1}"),
+        wall_seconds = format!("{:.1}", summary.wall_seconds),
         out = %out.display(),
         "done"
     );
     println!("{}", serde_json::to_string(&r)?);
     Ok(())
+}
+
+/// Plain PPO as [`Hooks`]: the batch is PPO's own, with the environment's reward.
+pub struct PpoRun<'a> {
+    args: &'a TrainArgs,
+    ppo: Ppo,
+    envs: VecEnv,
+    /// The last batch's update number.
+    update: usize,
+    /// Env stepping, policy inference, PPO update.
+    times: [Duration; 3],
+}
+
+impl Hooks for PpoRun<'_> {
+    type Summary = Summary;
+
+    fn ppo(&self) -> &Ppo {
+        &self.ppo
+    }
+
+    fn iterate(&mut self) -> Result<Batch> {
+        let m = self.ppo.iterate(&mut self.envs);
+        self.times[0] += m.time_env;
+        self.times[1] += m.time_policy;
+        self.times[2] += m.time_update;
+        self.update = m.update;
+        Ok(Batch {
+            line: m
+                .named()
+                .into_iter()
+                .map(|(k, v)| (k.to_string(), serde_json::json!(v)))
+                .collect(),
+            true_returns: m.episode_returns,
+        })
+    }
+
+    fn checkpoint(&mut self, out: &Path, seed: u64) -> Result<()> {
+        let step = self.ppo.global_step;
+        let p = out
+            .join("checkpoints")
+            .join(format!("agent_{step}.safetensors"));
+        self.ppo.agent.save(&p, checkpoint_meta(step, seed))
+    }
+
+    fn progress(&self, recent_return: f64) -> String {
+        format!("return {recent_return:.1}")
+    }
+
+    fn log_progress(&self, recent_return: f64) {
+        if self.update.is_multiple_of(10) {
+            tracing::info!(
+                step = self.ppo.global_step,
+                recent_return = format!("{recent_return:.1}"),
+                "progress"
+            );
+        }
+    }
+
+    fn summary(&self, wall_seconds: f64, r: &EvalResult) -> Summary {
+        Summary {
+            env: self.args.env.clone(),
+            seed: self.args.seed,
+            global_step: self.ppo.global_step,
+            episodes: r.episodes,
+            mean_return: r.mean_return,
+            std_return: r.std_return,
+            wall_seconds,
+            env_seconds: self.times[0].as_secs_f64(),
+            policy_seconds: self.times[1].as_secs_f64(),
+            update_seconds: self.times[2].as_secs_f64(),
+        }
+    }
+}
+
+/// The first multiple of `every` above `step` (`usize::MAX` when `every` is 0: never).
+fn next_multiple(step: usize, every: usize) -> usize {
+    step.checked_div(every)
+        .map_or(usize::MAX, |k| (k + 1) * every)
 }
 
 pub(crate) fn checkpoint_meta(step: usize, seed: u64) -> HashMap<String, String> {

@@ -8,45 +8,7 @@ use crate::labels::retry::with_retry;
 use crate::labels::server_run::{ServerRun, ServerSourceConfig};
 use crate::labels::server_source::{MetricsPusher, ServerSource};
 use anyhow::{Context, Result, bail};
-use serde::{Deserialize, Serialize};
 use std::path::Path;
-
-/// Where the preferences come from when they are not the in-process teacher's: a labelling
-/// server (docs/SERVER.md), whose labellers are people in a browser or `label-bot`s.
-#[derive(clap::Args, Clone, Debug, Default, Serialize, Deserialize)]
-pub struct ServerArgs {
-    /// Base URL of a labelling server to ask instead of the in-process teacher: queries are
-    /// posted to a new run there (or, with --resume, the run's own), answers polled.
-    #[arg(long)]
-    pub server: Option<String>,
-    /// The server's admin token (with --server). Never written to the run folder.
-    #[arg(long, env = "RLHF_ADMIN_TOKEN", hide_env_values = true)]
-    #[serde(skip)]
-    pub admin_token: Option<String>,
-    /// With --server: labels each query needs, from different labellers (1–9); μ averages them.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=9))]
-    #[serde(default = "one")]
-    pub labels_required: u8,
-    /// With --server: the run's name there (default: the run folder's name).
-    #[arg(long)]
-    pub run_name: Option<String>,
-    /// With --server: seconds between polls for answers.
-    #[arg(long, default_value_t = 0.5)]
-    #[serde(default = "half")]
-    pub poll_seconds: f64,
-    /// With --server: don't push the training curves to the server's index page.
-    #[arg(long)]
-    #[serde(default)]
-    pub no_push_metrics: bool,
-}
-
-fn one() -> u8 {
-    1
-}
-
-fn half() -> f64 {
-    0.5
-}
 
 /// Connects to the labelling server: creates the run there (or finds the run folder's own with
 /// --resume), then starts the source on the folder's query journal.
