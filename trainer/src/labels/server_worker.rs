@@ -251,7 +251,6 @@ impl Worker {
                     Some(query) => s.answered.push(Answered {
                         query,
                         counts: p.counts,
-                        mu: p.mu,
                     }),
                     None => s.unknown_answers += 1,
                 }

@@ -19,13 +19,11 @@ pub struct Query {
     pub right: Clip,
 }
 
-/// A query with its answer: the labels it got and μ over (left, right) from the seed's table,
-/// averaged over the labels that are not incomparable (`None`: all incomparable, discarded).
+/// A query with its answer: the labels it got.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Answered {
     pub query: Query,
     pub counts: Counts,
-    pub mu: Option<[f64; 2]>,
 }
 
 impl Answered {
@@ -34,8 +32,13 @@ impl Answered {
         Self {
             query,
             counts: Counts::from_choices([choice]),
-            mu: choice.mu(),
         }
+    }
+
+    /// μ over (left, right) from the seed's table, averaged over the labels that are not
+    /// incomparable (`None`: all incomparable, discarded): [`Counts::mu`].
+    pub fn mu(&self) -> Option<[f64; 2]> {
+        self.counts.mu()
     }
 }
 

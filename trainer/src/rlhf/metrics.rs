@@ -1,4 +1,4 @@
-//! What the RLHF loop reports: the query counts, and [`IterationMetrics`], one PPO batch's
+//! What the RLHF loop reports: the query totals, and [`IterationMetrics`], one PPO batch's
 //! metrics with the preference pipeline's around it, under the namespaced names of
 //! docs/RLHF.md (`charts/`, `reward/`, `queries/`, `time/`, and PPO's `losses/`).
 
@@ -7,9 +7,10 @@ use crate::labels::source::Answered;
 use crate::ppo::UpdateMetrics;
 use std::time::Duration;
 
-/// Query counts so far.
+/// The loop's running totals of its queries (what `summary.json` and `state.json` call
+/// `queries`; not the server's per-run `wire::QueryCounts`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct QueryCounts {
+pub struct QueryTotals {
     /// Queries sent to the preference source.
     pub asked: usize,
     /// Answers with a μ (left, right or equal), now in the preference set.
@@ -28,7 +29,7 @@ pub struct IterationMetrics {
     /// Correlation of r̂ with r over the batch's steps.
     pub spearman: f64,
     pub pearson: f64,
-    pub queries: QueryCounts,
+    pub queries: QueryTotals,
     /// The reward model the wrappers use now, and its learner's statistics.
     pub model_version: u64,
     pub fit: FitStats,

@@ -32,6 +32,6 @@ pub mod trainer;
 pub mod wrapper;
 
 pub use config::RlhfConfig;
-pub use metrics::{IterationMetrics, QueryCounts};
+pub use metrics::{IterationMetrics, QueryTotals};
 pub use reward_model::{Pair, RewardModel};
 pub use trainer::Rlhf;

@@ -44,6 +44,23 @@ pub struct Pair {
     pub mu: [f64; 2],
 }
 
+impl Pair {
+    /// The pair of an answered query: both clips' features ([`super::segment::clip_features`])
+    /// and μ from its labels' counts (`None`: all incomparable, so the pair is discarded). The
+    /// one way from an answer to training data, for the loop and for a resumed run alike.
+    pub fn from_answer(
+        left: &wire::Clip,
+        right: &wire::Clip,
+        counts: wire::Counts,
+    ) -> Option<Self> {
+        counts.mu().map(|mu| Pair {
+            left: super::segment::clip_features(left),
+            right: super::segment::clip_features(right),
+            mu,
+        })
+    }
+}
+
 /// The loss of one pair and its derivative by the left segment's summed prediction.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PairLoss {

@@ -72,15 +72,15 @@ impl Segment {
         self.true_rewards.is_empty()
     }
 
-    /// `(T, obs_dim + act_dim)`: the reward model's input rows [o_t, a_t].
+    /// `(T, obs_dim + act_dim)`: the reward model's input rows [o_t, a_t] ([`features`]).
     pub fn features(&self) -> Vec<f32> {
         let (d, a) = (self.obs_dim, self.act_dim);
-        let mut x = Vec::with_capacity(self.len() * (d + a));
-        for t in 0..self.len() {
-            x.extend_from_slice(&self.obs[t * d..(t + 1) * d]);
-            x.extend_from_slice(&self.actions[t * a..(t + 1) * a]);
-        }
-        x
+        features(
+            self.obs
+                .chunks_exact(d)
+                .zip(self.actions.chunks_exact(a))
+                .take(self.len()),
+        )
     }
 
     /// The segment as the wire's clip: what a teacher (or a person) sees.
@@ -111,13 +111,27 @@ impl Segment {
     }
 }
 
-/// Features `(T, obs_dim + act_dim)` of a clip, for the reward model.
-pub fn clip_features(clip: &wire::Clip) -> Vec<f32> {
+/// The reward model's input `(T, obs_dim + act_dim)`: one row [o_t, a_t] per step, in f32.
+/// The one feature function: a segment's f32 rows and a clip's f64 rows (the same numbers
+/// widened, so narrowing them back is exact) give the same input.
+pub fn features<'a, X: Copy + Into<f64> + 'a>(
+    steps: impl Iterator<Item = (&'a [X], &'a [X])>,
+) -> Vec<f32> {
     let mut x = Vec::new();
-    for (o, a) in clip.observations.iter().zip(&clip.actions) {
-        x.extend(o.iter().chain(a).map(|&v| v as f32));
+    for (o, a) in steps {
+        x.extend(o.iter().chain(a).map(|&v| v.into() as f32));
     }
     x
+}
+
+/// [`features`] of a clip (T actions, so the last of its T+1 observations is not a row).
+pub fn clip_features(clip: &wire::Clip) -> Vec<f32> {
+    features(
+        clip.observations
+            .iter()
+            .zip(&clip.actions)
+            .map(|(o, a)| (o.as_slice(), a.as_slice())),
+    )
 }
 
 /// What the collector does with a partial segment that a termination cuts short.

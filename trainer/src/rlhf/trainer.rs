@@ -20,11 +20,11 @@
 use super::config::RlhfConfig;
 use super::correlation::{pearson, spearman};
 use super::fit::{FitConfig, RewardLearner};
-use super::metrics::{IterationMetrics, QueryCounts};
+use super::metrics::{IterationMetrics, QueryTotals};
 use super::refit::{Refit, Snapshot};
 use super::reward_model::{Pair, RewardModel};
 use super::schedule::QuerySchedule;
-use super::segment::{Segment, SegmentCollector, Transition, clip_features};
+use super::segment::{Segment, SegmentCollector, Transition};
 use super::select::{PairIndex, disagreement_pairs, random_pairs};
 use super::wrapper::RewardWrapper;
 use crate::env::{Env, VecEnv, make};
@@ -64,7 +64,7 @@ pub struct Rlhf {
     source: Box<dyn PreferenceSource>,
     refit: Option<Refit>,
     rng: ChaCha8Rng,
-    pub queries: QueryCounts,
+    pub queries: QueryTotals,
     reward_updates_asked: usize,
     /// Reward-model updates asked since the last labelled answer arrived (for --reward-tail).
     updates_since_label: usize,
@@ -170,7 +170,7 @@ impl Rlhf {
             source,
             refit: Some(refit),
             rng: ChaCha8Rng::seed_from_u64(seed ^ seeds::QUERIES),
-            queries: QueryCounts::default(),
+            queries: QueryTotals::default(),
             reward_updates_asked: 0,
             updates_since_label: 0,
             episode_true: vec![0.0; ppo_cfg.num_envs],
@@ -216,7 +216,7 @@ impl Rlhf {
     }
 
     /// Continues counting from a restored run: PPO's counters and the queries already asked.
-    pub fn restore_counters(&mut self, global_step: usize, update: usize, queries: QueryCounts) {
+    pub fn restore_counters(&mut self, global_step: usize, update: usize, queries: QueryTotals) {
         self.ppo.global_step = global_step;
         self.ppo.update = update;
         self.queries = queries;
@@ -330,7 +330,7 @@ impl Rlhf {
 
         // 5. Reward-model updates due: one per --reward-updates-every steps, but no more than
         //    --reward-tail after the last new label (then r̂ stays fixed until labels arrive).
-        if m.answers.iter().any(|a| a.mu.is_some()) {
+        if m.answers.iter().any(|a| a.mu().is_some()) {
             self.updates_since_label = 0;
         }
         let target = self.ppo.global_step / self.cfg.reward_updates_every;
@@ -426,14 +426,10 @@ impl Rlhf {
     pub fn pairs_from(&mut self, answers: &[Answered]) -> Vec<Pair> {
         let mut pairs = Vec::new();
         for a in answers {
-            match a.mu {
-                Some(mu) => {
+            match Pair::from_answer(&a.query.left, &a.query.right, a.counts) {
+                Some(pair) => {
                     self.queries.labelled += 1;
-                    pairs.push(Pair {
-                        left: clip_features(&a.query.left),
-                        right: clip_features(&a.query.right),
-                        mu,
-                    });
+                    pairs.push(pair);
                 }
                 None => self.queries.discarded += 1,
             }

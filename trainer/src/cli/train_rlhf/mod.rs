@@ -232,7 +232,7 @@ impl Hooks for RlhfRun<'_> {
     }
 
     fn log_progress(&self, mean: f64) {
-        if self.last.update % 20 == 0 {
+        if self.last.update.is_multiple_of(20) {
             tracing::info!(
                 step = self.rlhf.ppo.global_step,
                 recent_return = format!("{mean:.1}"),

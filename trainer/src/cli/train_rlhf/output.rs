@@ -2,7 +2,7 @@
 //! and the wall-time split and late-training correlation the summary reports.
 
 use crate::labels::source::Answered;
-use crate::rlhf::QueryCounts;
+use crate::rlhf::QueryTotals;
 use anyhow::Result;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
@@ -18,7 +18,8 @@ pub struct PreferenceRecord {
     pub right: wire::Clip,
     /// The labels the query got (one, from the in-process teacher).
     pub counts: wire::Counts,
-    /// μ over (left, right); absent for incomparable (discarded) answers.
+    /// μ over (left, right), written for readers of the file (derived from `counts`, which is
+    /// what a resumed run reads); absent for incomparable (discarded) answers.
     pub mu: Option<[f64; 2]>,
 }
 
@@ -35,7 +36,7 @@ pub struct RlhfSummary {
     /// Mean per-batch Spearman and Pearson of r̂ vs r over the last 10% of PPO batches.
     pub late_spearman: f64,
     pub late_pearson: f64,
-    pub queries: QueryCounts,
+    pub queries: QueryTotals,
     pub reward_updates: usize,
     /// Wall time, and its split: env stepping (without r̂), r̂ inference in the wrappers, the
     /// policy's inference, PPO's update, the reward model's training (on its own thread unless
@@ -87,7 +88,7 @@ pub(super) fn write_answers(w: &mut impl Write, answers: &[Answered], step: usiz
             left: a.query.left.clone(),
             right: a.query.right.clone(),
             counts: a.counts,
-            mu: a.mu,
+            mu: a.mu(),
         };
         writeln!(w, "{}", serde_json::to_string(&rec)?)?;
     }

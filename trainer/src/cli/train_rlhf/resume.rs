@@ -9,7 +9,7 @@ use crate::labels::PreferenceSource;
 use crate::ppo::Agent;
 use crate::rlhf::fit::{FitConfig, RewardLearner};
 use crate::rlhf::trainer::seeds;
-use crate::rlhf::{QueryCounts, RewardModel, Rlhf};
+use crate::rlhf::{Pair, QueryTotals, RewardModel, Rlhf};
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use std::io::BufRead;
@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 pub struct ResumeState {
     pub global_step: usize,
     pub update: usize,
-    pub queries: QueryCounts,
+    pub queries: QueryTotals,
 }
 
 /// The settings, the run folder and (with `--resume`) the state to continue from: a resumed
@@ -123,13 +123,7 @@ pub(super) fn restore(
     );
     learner.add(
         kept.iter()
-            .filter_map(|rec| {
-                rec.mu.map(|mu| crate::rlhf::Pair {
-                    left: crate::rlhf::segment::clip_features(&rec.left),
-                    right: crate::rlhf::segment::clip_features(&rec.right),
-                    mu,
-                })
-            })
+            .filter_map(|rec| Pair::from_answer(&rec.left, &rec.right, rec.counts))
             .collect(),
     );
     truncate_metrics(&out.join("metrics.jsonl"), state.global_step)?;
