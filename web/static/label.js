@@ -6,19 +6,6 @@
 "use strict";
 (function () {
   const POLL_MS = 3000;
-  const INSTRUCTIONS = {
-    "Pendulum-v1": "Prefer the clip where the pendulum is held upright with less effort.",
-    "MountainCarContinuous-v0": "Prefer the clip where the car gets closer to the flag on the right hill.",
-    "InvertedPendulum-v5": "Prefer the clip where the pole stays upright longer.",
-    "InvertedDoublePendulum-v5": "Prefer the clip where the two-link pole stays upright and tall.",
-    "Reacher-v5": "Prefer the clip where the arm's tip gets closer to the red dot.",
-    "Swimmer-v5": "Prefer the clip where the swimmer moves further to the right.",
-    "HalfCheetah-v5": "Prefer the clip where the cheetah runs further to the right.",
-    "Hopper-v5": "Prefer the clip where the hopper moves further to the right without falling.",
-    "Walker2d-v5": "Prefer the clip where the walker moves further to the right without falling.",
-    "Ant-v5": "Prefer the clip where the ant moves further to the right without flipping over.",
-  };
-  const GENERIC_INSTRUCTION = "Prefer the clip where the agent does the task better.";
   const KEYS = { ArrowLeft: "left", ArrowRight: "right", ArrowUp: "equal", ArrowDown: "incomparable" };
 
   const $ = (id) => document.getElementById(id);
@@ -35,6 +22,9 @@
     clock: $("clock"),
     canvases: [$("left"), $("right")],
   };
+  // Each environment's instruction, from the registry (wire/src/envs.rs) through the page.
+  const { instructions: INSTRUCTIONS, generic: GENERIC_INSTRUCTION } =
+    JSON.parse(el.instruction.dataset.instructions);
 
   const state = {
     query: null, // the NextQuery being shown

@@ -11,20 +11,9 @@ use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
-/// The Gymnasium ids a clip may name. The browser has a renderer for each (or falls back to
-/// plotting observation traces) and the teachers know their reward functions.
-pub const KNOWN_ENVS: &[&str] = &[
-    "Pendulum-v1",
-    "MountainCarContinuous-v0",
-    "InvertedPendulum-v5",
-    "InvertedDoublePendulum-v5",
-    "Reacher-v5",
-    "Swimmer-v5",
-    "HalfCheetah-v5",
-    "Hopper-v5",
-    "Walker2d-v5",
-    "Ant-v5",
-];
+/// The Gymnasium ids a clip may name: the ids of the registry ([`crate::envs::ENVS`]), where
+/// each has its renderer and instruction; the teachers know their reward functions.
+pub const KNOWN_ENVS: &[&str] = &crate::envs::ids::<{ crate::envs::count(None) }>(None);
 
 /// The longest clip, in steps (actions). The paper's clips are 1–2 seconds long; 1000 steps is
 /// a whole Gymnasium episode for most of these tasks.

@@ -6,6 +6,7 @@
 //! carry μ, aggregated from the labels by [`Counts::mu`] with the seed's table (§2.2.1).
 //!
 //! Modules:
+//! - [`envs`]: the environments, registered once ([`envs::ENVS`]: id, renderer, instruction).
 //! - [`clip`]: the [`Clip`] and its validation ([`Clip::validate`], [`KNOWN_ENVS`]).
 //! - [`preference`]: [`Choice`], [`Counts`] and the μ table.
 //! - [`api`]: every request and response body of `/api/v1` (including the trainer's metrics,
@@ -16,6 +17,7 @@
 
 pub mod api;
 pub mod clip;
+pub mod envs;
 pub mod preference;
 
 pub use api::{

@@ -42,10 +42,34 @@ struct SignIn {
     token: Option<String>,
 }
 
-/// The labelling page for a signed-in labeller.
+/// The labelling page for a signed-in labeller. What it shows of each environment comes from
+/// the registry ([`wire::envs::ENVS`]): the renderers' script tags and, for `label.js`, the
+/// instructions as JSON in a data attribute (the page runs no inline script).
 #[derive(Template, WebTemplate)]
 #[template(path = "label.html")]
-struct LabelPage;
+struct LabelPage {
+    /// The scripts of `web/static/renderers/` to load (without `.js`).
+    renderers: Vec<&'static str>,
+    /// `{"instructions": {id: text, …}, "generic": text}`.
+    instructions: String,
+}
+
+impl LabelPage {
+    fn new() -> Self {
+        let by_id: serde_json::Map<String, serde_json::Value> = wire::envs::ENVS
+            .iter()
+            .map(|e| (e.id.to_string(), e.instruction.into()))
+            .collect();
+        Self {
+            renderers: wire::envs::renderers(),
+            instructions: serde_json::json!({
+                "instructions": by_id,
+                "generic": wire::envs::GENERIC_INSTRUCTION,
+            })
+            .to_string(),
+        }
+    }
+}
 
 /// The page for a visitor without a valid sign-in.
 #[derive(Template, WebTemplate)]
@@ -106,7 +130,7 @@ async fn label(
             ),
             (header::CACHE_CONTROL, HeaderValue::from_static("no-store")),
         ],
-        LabelPage,
+        LabelPage::new(),
     )
         .into_response())
 }

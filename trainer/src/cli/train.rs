@@ -140,6 +140,7 @@ impl TrainArgs {
     /// `--steps-per-query` given without `--query-until` turns the spread schedule off, so the
     /// rate asked for is the rate used.
     pub fn apply_learned_defaults(&mut self, explicit: impl Fn(&str) -> bool) {
+        self.rlhf.fold_aliases();
         if self.reward != RewardSource::Learned {
             return;
         }
@@ -483,4 +484,52 @@ pub(crate) fn checkpoint_meta(step: usize, seed: u64) -> HashMap<String, String>
         ("global_step".into(), step.to_string()),
         ("seed".into(), seed.to_string()),
     ])
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::cli::{Cli, Command};
+    use crate::rlhf::QuerySelection;
+
+    fn parse(flags: &[&str]) -> super::TrainArgs {
+        let argv = ["trainer", "train", "--reward", "learned"]
+            .iter()
+            .chain(flags);
+        match Cli::parse_args(argv).expect("parses").command {
+            Command::Train(args) => *args,
+            _ => unreachable!("train"),
+        }
+    }
+
+    #[test]
+    fn disagreement_is_a_query_selection_and_its_old_flag_still_works() {
+        assert_eq!(parse(&[]).rlhf.query_selection, QuerySelection::Random);
+        for flags in [
+            &["--disagreement"][..],
+            &["--query-selection", "disagreement"],
+        ] {
+            let args = parse(flags);
+            assert_eq!(args.rlhf.query_selection, QuerySelection::Disagreement);
+            assert!(!args.rlhf.disagreement, "folded into --query-selection");
+            let json = serde_json::to_value(&args).expect("serialises");
+            assert_eq!(json["rlhf"]["query_selection"], "disagreement");
+            assert!(json["rlhf"].get("disagreement").is_none());
+        }
+    }
+
+    #[test]
+    fn an_old_config_json_with_the_disagreement_bool_still_reads() {
+        let args = parse(&[]);
+        for (old, want) in [
+            (true, QuerySelection::Disagreement),
+            (false, QuerySelection::Random),
+        ] {
+            let mut json = serde_json::to_value(&args).expect("serialises");
+            let rlhf = json["rlhf"].as_object_mut().expect("an object");
+            rlhf.remove("query_selection");
+            rlhf.insert("disagreement".into(), old.into());
+            let back: super::TrainArgs = serde_json::from_value(json).expect("reads");
+            assert_eq!(back.rlhf.selection(), want);
+        }
+    }
 }

@@ -177,36 +177,17 @@ impl Env for TimeLimit {
     }
 }
 
-/// Every environment id [`make`] knows.
+/// Every environment id [`make`] knows: the registry's ([`wire::envs::ENVS`]), the MuJoCo
+/// tasks only with the `mujoco` feature.
 #[cfg(not(feature = "mujoco"))]
-pub const KNOWN_IDS: &[&str] = &[pendulum::ID, mountain_car::ID];
-/// Every environment id [`make`] knows.
+pub const KNOWN_IDS: &[&str] = &wire::envs::ids::<{ wire::envs::count(Some(false)) }>(Some(false));
+/// Every environment id [`make`] knows: the registry's ([`wire::envs::ENVS`]).
 #[cfg(feature = "mujoco")]
-pub const KNOWN_IDS: &[&str] = &[
-    pendulum::ID,
-    mountain_car::ID,
-    mujoco::inverted_pendulum::ID,
-    mujoco::inverted_double_pendulum::ID,
-    mujoco::reacher::ID,
-    mujoco::swimmer::ID,
-    mujoco::half_cheetah::ID,
-    mujoco::hopper::ID,
-    mujoco::walker2d::ID,
-    mujoco::ant::ID,
-];
+pub const KNOWN_IDS: &[&str] = wire::KNOWN_ENVS;
 
-/// The MuJoCo tasks' ids, with or without the `mujoco` feature (a build without it says how to
-/// get them).
-pub const MUJOCO_IDS: &[&str] = &[
-    "InvertedPendulum-v5",
-    "InvertedDoublePendulum-v5",
-    "Reacher-v5",
-    "Swimmer-v5",
-    "HalfCheetah-v5",
-    "Hopper-v5",
-    "Walker2d-v5",
-    "Ant-v5",
-];
+/// The MuJoCo tasks' ids in the registry ([`wire::envs::ENVS`]), with or without the `mujoco`
+/// feature (a build without it says how to get them).
+pub const MUJOCO_IDS: &[&str] = &wire::envs::ids::<{ wire::envs::count(Some(true)) }>(Some(true));
 
 /// Makes an environment by its Gymnasium id, with its registered time limit, as `gym.make`.
 pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {

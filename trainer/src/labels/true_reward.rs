@@ -420,6 +420,15 @@ mod tests {
     }
 
     #[test]
+    fn every_registered_env_has_a_true_reward() {
+        for e in wire::envs::ENVS {
+            let known = [pendulum::ID, mountain_car::ID].contains(&e.id)
+                || MujocoTask::from_id(e.id).is_some();
+            assert!(known, "{}: no true reward in this file", e.id);
+        }
+    }
+
+    #[test]
     fn every_known_mujoco_id_has_a_task() {
         for t in MujocoTask::ALL {
             assert!(wire::is_known_env(t.id()), "{t:?}");

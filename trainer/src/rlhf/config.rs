@@ -12,6 +12,36 @@ use super::segment::TerminatedSegments;
 use crate::labels::teacher::Teacher;
 use serde::{Deserialize, Serialize};
 
+/// Which pairs of segments to ask about ([`super::select`]): a new rule is one variant here and
+/// one function there.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum QuerySelection {
+    /// Two distinct segments drawn uniformly from the pool (the seed's).
+    #[default]
+    Random,
+    /// The candidate pairs the ensemble members disagree on most (paper §2.2.4).
+    Disagreement,
+}
+
+impl QuerySelection {
+    /// Reads the value, or the boolean `disagreement` of a run folder's `config.json` written
+    /// before the enum (`true` → disagreement, `false` → random), so `--resume` still works.
+    fn deserialize_or_bool<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Either {
+            Rule(QuerySelection),
+            Flag(bool),
+        }
+        Ok(match Either::deserialize(d)? {
+            Either::Rule(rule) => rule,
+            Either::Flag(true) => Self::Disagreement,
+            Either::Flag(false) => Self::Random,
+        })
+    }
+}
+
 #[derive(clap::Args, Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RlhfConfig {
     // ---- Segments and queries (seed §2, §4.2, §4.3.3).
@@ -109,11 +139,20 @@ pub struct RlhfConfig {
     /// mean of the normalised members. 1 = a single predictor, as the seed.
     #[arg(long, default_value_t = 3)]
     pub ensemble: usize,
-    /// Ask about the candidate pairs with the largest variance of P̂ across ensemble members
-    /// (paper §2.2.4; needs --ensemble ≥ 2) instead of uniformly random pairs.
+    /// Which pairs to ask about: uniformly random ones, or the candidate pairs with the largest
+    /// variance of P̂ across ensemble members (paper §2.2.4; needs --ensemble ≥ 2).
+    #[arg(long, value_enum, default_value_t = QuerySelection::Random)]
+    #[serde(
+        default,
+        alias = "disagreement",
+        deserialize_with = "QuerySelection::deserialize_or_bool"
+    )]
+    pub query_selection: QuerySelection,
+    /// Same as --query-selection disagreement (the flag's first name, which study sets use).
     #[arg(long)]
+    #[serde(skip)]
     pub disagreement: bool,
-    /// With --disagreement: candidate pairs sampled per query asked.
+    /// With --query-selection disagreement: candidate pairs sampled per query asked.
     #[arg(long, default_value_t = 10)]
     pub candidates_per_query: usize,
     /// Hold out 1/e of the labels and adapt the L2 penalty so the validation loss stays between
@@ -174,6 +213,7 @@ impl Default for RlhfConfig {
             reward_tail: 50,
             reward_minibatches: 4,
             ensemble: 3,
+            query_selection: QuerySelection::Random,
             disagreement: false,
             candidates_per_query: 10,
             adaptive_l2: true,
@@ -250,6 +290,22 @@ impl RlhfConfig {
     }
 
     /// Checks the values make sense, naming the flag that doesn't.
+    /// The query rule, `--disagreement` folded in.
+    pub fn selection(&self) -> QuerySelection {
+        if self.disagreement {
+            QuerySelection::Disagreement
+        } else {
+            self.query_selection
+        }
+    }
+
+    /// Folds `--disagreement` into `--query-selection`, so the settings (and `config.json`)
+    /// say the rule once.
+    pub fn fold_aliases(&mut self) {
+        self.query_selection = self.selection();
+        self.disagreement = false;
+    }
+
     pub fn validate(&self) -> Result<(), String> {
         let checks: [(bool, &str); 11] = [
             (self.segment_len >= 1, "--segment-len must be at least 1"),
@@ -276,7 +332,7 @@ impl RlhfConfig {
             ),
             (self.ensemble >= 1, "--ensemble must be at least 1"),
             (
-                !self.disagreement || self.ensemble >= 2,
+                self.selection() != QuerySelection::Disagreement || self.ensemble >= 2,
                 "--disagreement needs --ensemble 2 or more",
             ),
             (

@@ -31,7 +31,7 @@ pub mod select;
 pub mod trainer;
 pub mod wrapper;
 
-pub use config::RlhfConfig;
+pub use config::{QuerySelection, RlhfConfig};
 pub use metrics::{IterationMetrics, QueryTotals};
 pub use reward_model::{Pair, RewardModel};
 pub use trainer::Rlhf;

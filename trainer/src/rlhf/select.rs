@@ -2,7 +2,7 @@
 //!
 //! - random (the seed's and the paper's "no ensemble" ablation): two distinct segments drawn
 //!   uniformly from the pool of recent segments;
-//! - disagreement (`--disagreement`): draw `candidates_per_query`× as many random pairs, and ask
+//! - disagreement (`--query-selection disagreement`, or `--disagreement`): draw `candidates_per_query`× as many random pairs, and ask
 //!   about those whose predicted preference P̂[σ¹ ≻ σ²] = sigmoid(S¹ − S²) varies most across
 //!   the ensemble members.
 

@@ -17,7 +17,7 @@
 //!
 //! The caller owns the outer loop (logging, evaluation, checkpoints), as with [`Ppo`].
 
-use super::config::RlhfConfig;
+use super::config::{QuerySelection, RlhfConfig};
 use super::correlation::{pearson, spearman};
 use super::fit::{FitConfig, RewardLearner};
 use super::metrics::{IterationMetrics, QueryTotals};
@@ -387,18 +387,19 @@ impl Rlhf {
 
     /// Selects `n` pairs from the pool and asks the source about them.
     fn ask(&mut self, n: usize) -> Result<()> {
-        let pairs: Vec<PairIndex> = if self.cfg.disagreement {
-            let features: Vec<Vec<f32>> = self.pool.iter().map(Segment::features).collect();
-            let model = self.snapshot().load();
-            disagreement_pairs(
-                &features,
-                n,
-                self.cfg.candidates_per_query,
-                &model.model,
-                &mut self.rng,
-            )
-        } else {
-            random_pairs(self.pool.len(), n, &mut self.rng)
+        let pairs: Vec<PairIndex> = match self.cfg.selection() {
+            QuerySelection::Disagreement => {
+                let features: Vec<Vec<f32>> = self.pool.iter().map(Segment::features).collect();
+                let model = self.snapshot().load();
+                disagreement_pairs(
+                    &features,
+                    n,
+                    self.cfg.candidates_per_query,
+                    &model.model,
+                    &mut self.rng,
+                )
+            }
+            QuerySelection::Random => random_pairs(self.pool.len(), n, &mut self.rng),
         };
         let queries = pairs
             .into_iter()

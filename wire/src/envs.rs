@@ -1,0 +1,185 @@
+//! The environments, registered once: every Gymnasium id a clip may name, with what the
+//! labelling page needs to show it (the instruction above the clips, the renderer script that
+//! draws them) and whether it is a MuJoCo task (which the trainer builds only with its `mujoco`
+//! feature). The server accepts a clip's env from this table ([`crate::KNOWN_ENVS`]), its
+//! labelling page reads the instructions and the renderers' script tags from it, and the
+//! trainer's `env::make` (`MUJOCO_IDS`, `KNOWN_IDS`) and teachers check their ids against it.
+//! The environment's own facts — its spaces, time limit and reward — are in its port in
+//! `trainer/src/env/` and in `trainer/src/labels/true_reward.rs`.
+
+/// One registered environment.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EnvEntry {
+    /// Gymnasium id, e.g. `Pendulum-v1`.
+    pub id: &'static str,
+    /// One of Gymnasium's MuJoCo v5 tasks (the trainer needs its `mujoco` feature for it).
+    pub mujoco: bool,
+    /// The script in `web/static/renderers/` (without `.js`) that draws its clips.
+    pub renderer: &'static str,
+    /// What the labelling page asks a person to prefer.
+    pub instruction: &'static str,
+}
+
+const fn env(
+    id: &'static str,
+    mujoco: bool,
+    renderer: &'static str,
+    instruction: &'static str,
+) -> EnvEntry {
+    EnvEntry {
+        id,
+        mujoco,
+        renderer,
+        instruction,
+    }
+}
+
+/// Every environment, the classic-control ports first, then the MuJoCo tasks in the order of
+/// the paper's table.
+pub const ENVS: &[EnvEntry] = &[
+    env(
+        "Pendulum-v1",
+        false,
+        "pendulum",
+        "Prefer the clip where the pendulum is held upright with less effort.",
+    ),
+    env(
+        "MountainCarContinuous-v0",
+        false,
+        "mountain_car",
+        "Prefer the clip where the car gets closer to the flag on the right hill.",
+    ),
+    env(
+        "InvertedPendulum-v5",
+        true,
+        "mujoco_planar",
+        "Prefer the clip where the pole stays upright longer.",
+    ),
+    env(
+        "InvertedDoublePendulum-v5",
+        true,
+        "mujoco_planar",
+        "Prefer the clip where the two-link pole stays upright and tall.",
+    ),
+    env(
+        "Reacher-v5",
+        true,
+        "mujoco_planar",
+        "Prefer the clip where the arm's tip gets closer to the red dot.",
+    ),
+    env(
+        "Swimmer-v5",
+        true,
+        "mujoco_planar",
+        "Prefer the clip where the swimmer moves further to the right.",
+    ),
+    env(
+        "HalfCheetah-v5",
+        true,
+        "mujoco_planar",
+        "Prefer the clip where the cheetah runs further to the right.",
+    ),
+    env(
+        "Hopper-v5",
+        true,
+        "mujoco_planar",
+        "Prefer the clip where the hopper moves further to the right without falling.",
+    ),
+    env(
+        "Walker2d-v5",
+        true,
+        "mujoco_planar",
+        "Prefer the clip where the walker moves further to the right without falling.",
+    ),
+    env(
+        "Ant-v5",
+        true,
+        "mujoco_ant",
+        "Prefer the clip where the ant moves further to the right without flipping over.",
+    ),
+];
+
+/// What the labelling page asks for an environment it has no instruction for.
+pub const GENERIC_INSTRUCTION: &str = "Prefer the clip where the agent does the task better.";
+
+/// The renderer that draws any clip by plotting its observation traces (the fallback).
+pub const TRACES_RENDERER: &str = "traces";
+
+/// The registered environment `id`, if any.
+pub fn env_entry(id: &str) -> Option<&'static EnvEntry> {
+    ENVS.iter().find(|e| e.id == id)
+}
+
+/// The ids of [`ENVS`] whose `mujoco` is `mujoco`, in order (`N` of them).
+pub const fn ids<const N: usize>(mujoco: Option<bool>) -> [&'static str; N] {
+    let mut out = [""; N];
+    let (mut i, mut n) = (0, 0);
+    while i < ENVS.len() {
+        let keep = match mujoco {
+            None => true,
+            Some(m) => ENVS[i].mujoco == m,
+        };
+        if keep {
+            out[n] = ENVS[i].id;
+            n += 1;
+        }
+        i += 1;
+    }
+    assert!(n == N, "N is the number of matching entries");
+    out
+}
+
+/// How many entries of [`ENVS`] have `mujoco` (all with `None`).
+pub const fn count(mujoco: Option<bool>) -> usize {
+    let (mut i, mut n) = (0, 0);
+    while i < ENVS.len() {
+        match mujoco {
+            None => n += 1,
+            Some(m) => n += (ENVS[i].mujoco == m) as usize,
+        }
+        i += 1;
+    }
+    n
+}
+
+/// The renderer scripts the labelling page loads, each once, in the table's order, with the
+/// traces fallback last.
+pub fn renderers() -> Vec<&'static str> {
+    let mut out: Vec<&'static str> = Vec::new();
+    for e in ENVS {
+        if !out.contains(&e.renderer) {
+            out.push(e.renderer);
+        }
+    }
+    out.push(TRACES_RENDERER);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ids_are_unique_and_every_entry_has_a_renderer_and_an_instruction() {
+        for (i, e) in ENVS.iter().enumerate() {
+            assert!(ENVS[..i].iter().all(|o| o.id != e.id), "{} twice", e.id);
+            assert!(
+                !e.renderer.is_empty() && !e.instruction.is_empty(),
+                "{}",
+                e.id
+            );
+            assert_eq!(env_entry(e.id), Some(e));
+        }
+        assert_eq!(env_entry("CartPole-v1"), None);
+        assert_eq!(
+            renderers(),
+            [
+                "pendulum",
+                "mountain_car",
+                "mujoco_planar",
+                "mujoco_ant",
+                "traces"
+            ]
+        );
+    }
+}
