@@ -29,39 +29,14 @@ pub mod walker2d;
 use crate::env::{Env, EnvError, EnvSpec};
 use model::Sim;
 
-/// The MuJoCo task ids, in the order of the paper's table.
-pub const IDS: &[&str] = &[
-    inverted_pendulum::ID,
-    inverted_double_pendulum::ID,
-    reacher::ID,
-    swimmer::ID,
-    half_cheetah::ID,
-    hopper::ID,
-    walker2d::ID,
-    ant::ID,
-];
+/// The MuJoCo task ids, in the order of the paper's table: the registry's
+/// ([`crate::env::MUJOCO_IDS`], from `wire::envs::ENVS`); [`make_mujoco`] builds each.
+pub const IDS: &[&str] = crate::env::MUJOCO_IDS;
 
 /// What the MuJoCo tasks have beyond [`Env`] (whose `render_state` they all implement: layout
 /// in each task's docs and in docs/MUJOCO.md).
 pub trait MujocoEnv: Env {
     fn sim(&self) -> &Sim;
-}
-
-/// A task by id, without the time limit (`env::make` adds it).
-pub fn make_raw(id: &str) -> Option<Box<dyn Env>> {
-    Some(match id {
-        inverted_pendulum::ID => Box::new(inverted_pendulum::InvertedPendulum::new()),
-        inverted_double_pendulum::ID => {
-            Box::new(inverted_double_pendulum::InvertedDoublePendulum::new())
-        }
-        reacher::ID => Box::new(reacher::Reacher::new()),
-        swimmer::ID => Box::new(swimmer::Swimmer::new()),
-        half_cheetah::ID => Box::new(half_cheetah::HalfCheetah::new()),
-        hopper::ID => Box::new(hopper::Hopper::new()),
-        walker2d::ID => Box::new(walker2d::Walker2d::new()),
-        ant::ID => Box::new(ant::Ant::new()),
-        _ => return None,
-    })
 }
 
 /// A task by id behind [`MujocoEnv`] (for its [`Sim`]), no time limit.
@@ -79,6 +54,11 @@ pub fn make_mujoco(id: &str) -> Option<Box<dyn MujocoEnv>> {
         ant::ID => Box::new(ant::Ant::new()),
         _ => return None,
     })
+}
+
+/// A task by id, without the time limit (`env::make` adds it).
+pub fn make_raw(id: &str) -> Option<Box<dyn Env>> {
+    make_mujoco(id).map(|env| env as Box<dyn Env>)
 }
 
 pub(crate) fn to_f32(x: &[f64]) -> Vec<f32> {
