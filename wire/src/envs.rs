@@ -182,4 +182,12 @@ mod tests {
             ]
         );
     }
+
+    #[test]
+    fn every_renderer_is_a_script_of_the_web_folder() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../web/static/renderers");
+        for r in renderers() {
+            assert!(dir.join(format!("{r}.js")).is_file(), "{r}.js");
+        }
+    }
 }
