@@ -44,13 +44,15 @@ pub struct PpoConfig {
     /// Clip the value loss around the old values, as CleanRL does (off: it slowed Pendulum).
     #[arg(long)]
     pub clip_vloss: bool,
-    /// Entropy bonus coefficient (the seed's key finding: 0.01–0.1 for RLHF).
+    /// Entropy bonus coefficient (the seed's key finding: 0.01–0.1 for RLHF; a --reward learned
+    /// run uses 0.05 unless this flag is given).
     #[arg(long, default_value_t = 0.0)]
     pub ent_coef: f64,
     /// Penalty that keeps the policy's mean inside the action space: this coefficient times
     /// the batch mean of Σⱼ max(0, |zⱼ| − 1.1)², zⱼ the mean rescaled so the bounds are ±1
     /// (rl_games' bounds loss). Without it a mean can drift far past a bound where every sample
-    /// clips to the same action, and that state's action is never explored again (0 = off).
+    /// clips to the same action, and that state's action is never explored again (0 = off;
+    /// a --reward learned run uses 1 unless this flag is given: docs/RLHF.md).
     #[arg(long, default_value_t = 0.0)]
     #[serde(default)]
     pub bound_coef: f64,
@@ -66,7 +68,9 @@ pub struct PpoConfig {
     /// Hidden layer width of the policy and value MLPs (two hidden layers).
     #[arg(long, default_value_t = 64)]
     pub hidden: usize,
-    /// Initial log standard deviation of the Gaussian policy.
+    /// Initial log standard deviation of the Gaussian policy (a --reward learned run uses 1,
+    /// σ ≈ 2.7, unless this flag is given: exploring the whole action range while the first
+    /// rewards are learned kept policies out of the saturation trap, docs/RLHF.md).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub init_log_std: f32,
     /// Don't normalise observations with running statistics (CleanRL normalises and clips ±10).
