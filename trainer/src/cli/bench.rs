@@ -184,15 +184,18 @@ pub struct RunSplit {
     pub late_spearman: f64,
 }
 
-/// Runs the learned-reward defaults (oracle, 1000 queries, the entropy bonus of
+/// Runs the learned-reward defaults (oracle, 1000 queries, the PPO settings of
 /// `trainer train --reward learned`) for `steps` env steps and returns the split.
 pub fn whole_run(steps: usize, sync: bool, seed: u64) -> Result<RunSplit> {
     let cfg = RlhfConfig {
         sync_reward: sync,
         ..Default::default()
     };
+    use crate::cli::train::learned_defaults;
     let ppo = PpoConfig {
-        ent_coef: crate::cli::train::learned_defaults::ENT_COEF,
+        ent_coef: learned_defaults::ENT_COEF,
+        init_log_std: learned_defaults::INIT_LOG_STD,
+        bound_coef: learned_defaults::BOUND_COEF,
         ..Default::default()
     };
     let teacher = TeacherSource::new(cfg.teacher.clone(), seed ^ seeds::TEACHER);
@@ -258,6 +261,12 @@ pub fn run_rlhf(run_steps: usize) -> Result<()> {
         );
         let t = median_us(300, || learner.update());
         println!("rlhf reward-model update (64 pairs × 2 × 25 steps), ensemble {k} {t:>9.1} µs");
+        if k > 1 {
+            let t = median_us(300, || learner.update_parallel());
+            println!(
+                "rlhf reward-model update, members in parallel (the fit before PPO), ensemble {k} {t:>9.1} µs"
+            );
+        }
     }
     if run_steps > 0 {
         for sync in [false, true] {

@@ -129,6 +129,13 @@ fn mlp_backward_sgemm_path() {
 }
 
 #[test]
+fn mlp_backward_scalar_head_path() {
+    // A scalar output at a batch past the small-batch loop, and an input width that is no
+    // multiple of the dot product's eight lanes.
+    check_mlp(&[5, 13, 1], 11);
+}
+
+#[test]
 fn mlp_backward_policy_sized() {
     check_mlp(&[3, 64, 64, 1], 9);
 }

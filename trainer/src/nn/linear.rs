@@ -52,7 +52,13 @@ impl Linear {
         for row in y.chunks_exact_mut(o) {
             row.copy_from_slice(&self.bias);
         }
-        if batch < SMALL_BATCH {
+        if o == 1 && batch >= SMALL_BATCH {
+            // A scalar head (the value function, the reward predictor): one dot product per
+            // row. sgemm would pack the whole (B, in) input to produce one column.
+            for (xr, yv) in x.chunks_exact(i).zip(y.iter_mut()) {
+                *yv += dot(xr, &self.weight);
+            }
+        } else if batch < SMALL_BATCH {
             for (xr, yr) in x.chunks_exact(i).zip(y.chunks_exact_mut(o)) {
                 for (&xv, wr) in xr.iter().zip(self.weight.chunks_exact(o)) {
                     for (yv, &wv) in yr.iter_mut().zip(wr) {
@@ -81,6 +87,23 @@ impl Linear {
         dx: Option<&mut [f32]>,
     ) {
         let (i, o) = (self.in_dim, self.out_dim);
+        if o == 1 {
+            // A scalar head: dW += Σ_r dy_r·x_r, db += Σ dy, dx_r = dy_r·w (no packing).
+            for (xr, &d) in x.chunks_exact(i).zip(dy) {
+                for (g, &xv) in grad.weight.iter_mut().zip(xr) {
+                    *g += d * xv;
+                }
+            }
+            grad.bias[0] += dy.iter().sum::<f32>();
+            if let Some(dx) = dx {
+                for (dxr, &d) in dx.chunks_exact_mut(i).zip(dy) {
+                    for (v, &w) in dxr.iter_mut().zip(&self.weight) {
+                        *v = d * w;
+                    }
+                }
+            }
+            return;
+        }
         gemm(
             1.0,
             MatRef::new(x, batch, i).t(),
@@ -103,4 +126,22 @@ impl Linear {
             );
         }
     }
+}
+
+/// `Σ a_j·b_j` over eight partial sums, so the loop vectorises.
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f32 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (xa, xb) in ca.zip(cb) {
+        for k in 0..8 {
+            acc[k] += xa[k] * xb[k];
+        }
+    }
+    acc.iter().sum::<f32>() + tail
 }

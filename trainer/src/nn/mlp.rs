@@ -5,6 +5,9 @@ use super::linear::Linear;
 use super::tanh::{tanh, tanh_inplace};
 use rand::Rng;
 
+/// The widest layer [`Mlp::forward_one`] keeps on the stack.
+pub const ONE_ROW_WIDTH: usize = 256;
+
 /// Layers `sizes[0] → sizes[1] → … → sizes[n]`, `tanh` after every layer but the last.
 /// The same struct holds an MLP's gradients (see [`Mlp::zeros_like`]).
 #[derive(Clone, Debug, PartialEq)]
@@ -78,28 +81,50 @@ impl Mlp {
         cur
     }
 
-    /// Single-sample inference without allocation beyond two small stack-like buffers.
+    /// Single-sample inference. Widths up to [`ONE_ROW_WIDTH`] stay in two stack buffers (no
+    /// allocation: r̂ runs this once per member on every env step); wider layers use the heap.
     pub fn forward_one(&self, x: &[f32], out: &mut [f32]) {
-        // Hidden widths are small; two reusable buffers hold the ping-pong activations.
-        let mut a = x.to_vec();
-        let mut b = Vec::new();
+        let widest = self
+            .layers
+            .iter()
+            .map(|l| l.in_dim.max(l.out_dim))
+            .max()
+            .unwrap_or(0);
+        if widest <= ONE_ROW_WIDTH {
+            let (mut a, mut b) = ([0.0f32; ONE_ROW_WIDTH], [0.0f32; ONE_ROW_WIDTH]);
+            self.forward_one_in(x, out, &mut a, &mut b);
+        } else {
+            let (mut a, mut b) = (vec![0.0f32; widest], vec![0.0f32; widest]);
+            self.forward_one_in(x, out, &mut a, &mut b);
+        }
+    }
+
+    /// [`Mlp::forward_one`] with the ping-pong activations in `a` and `b`.
+    fn forward_one_in(&self, x: &[f32], out: &mut [f32], a: &mut [f32], b: &mut [f32]) {
+        let (mut a, mut b) = (a, b);
+        a[..x.len()].copy_from_slice(x);
+        let mut width = x.len();
         let last = self.layers.len() - 1;
         for (l, layer) in self.layers.iter().enumerate() {
-            b.clear();
-            b.extend_from_slice(&layer.bias);
-            for (&xv, wr) in a.iter().zip(layer.weight.chunks_exact(layer.out_dim)) {
-                for (yv, &wv) in b.iter_mut().zip(wr) {
+            let y = &mut b[..layer.out_dim];
+            y.copy_from_slice(&layer.bias);
+            for (&xv, wr) in a[..width]
+                .iter()
+                .zip(layer.weight.chunks_exact(layer.out_dim))
+            {
+                for (yv, &wv) in y.iter_mut().zip(wr) {
                     *yv += xv * wv;
                 }
             }
             if l != last {
-                for v in &mut b {
+                for v in y.iter_mut() {
                     *v = tanh(*v);
                 }
             }
+            width = layer.out_dim;
             std::mem::swap(&mut a, &mut b);
         }
-        out.copy_from_slice(&a);
+        out.copy_from_slice(&a[..width]);
     }
 
     /// Training forward pass: `(B, in) → (B, out)`, remembering activations in `cache`.

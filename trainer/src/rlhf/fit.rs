@@ -16,7 +16,8 @@
 //!
 //! The same learner runs inline (`--sync-reward`) or on its own thread ([`super::refit`]).
 
-use super::reward_model::{BatchLoss, Pair, RewardModel, TrainScratch, loss_and_grad};
+use super::reward_model::{BatchLoss, Member, Pair, RewardModel, TrainScratch, loss_and_grad};
+use crate::nn::normalize::RunningMeanStd;
 use crate::nn::{Adam, Mlp, clip_grad_norm};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -91,7 +92,8 @@ pub struct RewardLearner {
     cfg: FitConfig,
     adams: Vec<Adam>,
     grads: Vec<Mlp>,
-    scratch: TrainScratch,
+    /// Per member: the buffers of its training step.
+    scratch: Vec<TrainScratch>,
     /// Every labelled pair (training and validation).
     pairs: Vec<Pair>,
     /// Per member: indices into `pairs` (repeated by the bootstrap).
@@ -131,7 +133,7 @@ impl RewardLearner {
             cfg,
             adams,
             grads,
-            scratch: TrainScratch::default(),
+            scratch: (0..k).map(|_| TrainScratch::default()).collect(),
             pairs: Vec::new(),
             train: vec![Vec::new(); k],
             val: Vec::new(),
@@ -203,40 +205,75 @@ impl RewardLearner {
 
     /// One update: `minibatches` Adam steps per member, then the L2 adaptation.
     pub fn update(&mut self) {
+        self.update_members(false);
+    }
+
+    /// [`RewardLearner::update`] with each member on a thread of its own (for the fit before
+    /// PPO starts, when nothing else runs). The result is the same as [`RewardLearner::update`]'s,
+    /// bit for bit: the minibatches are drawn first, in the same order, and members share
+    /// nothing while they train.
+    pub fn update_parallel(&mut self) {
+        self.update_members(true);
+    }
+
+    fn update_members(&mut self, parallel: bool) {
         let start = Instant::now();
-        let k = self.model.members.len();
+        // Every member's minibatches, drawn in the order a member-by-member loop draws them.
+        let draws: Vec<Vec<Vec<usize>>> = self
+            .train
+            .iter()
+            .map(|idx| {
+                if idx.is_empty() {
+                    return Vec::new();
+                }
+                (0..self.cfg.minibatches)
+                    .map(|_| {
+                        (0..self.cfg.batch_size)
+                            .map(|_| idx[self.rng.random_range(0..idx.len())])
+                            .collect()
+                    })
+                    .collect()
+            })
+            .collect();
+        let (pairs, random_rate) = (&self.pairs, self.cfg.random_rate);
+        let RewardModel {
+            members,
+            input_norm,
+            ..
+        } = &mut self.model;
+        let input_norm = &*input_norm;
+        let l2 = self.stats.l2;
+        let jobs = members
+            .iter_mut()
+            .zip(&mut self.adams)
+            .zip(&mut self.grads)
+            .zip(&mut self.scratch)
+            .zip(&draws)
+            .map(|((((member, adam), grads), scratch), draws)| MemberSteps {
+                member,
+                adam,
+                grads,
+                scratch,
+                draws,
+            });
+        let train_member = move |job: MemberSteps| job.run(pairs, input_norm, random_rate, l2);
+        let results: Vec<Vec<BatchLoss>> = if parallel {
+            std::thread::scope(|s| {
+                let handles: Vec<_> = jobs.map(|job| s.spawn(move || train_member(job))).collect();
+                handles
+                    .into_iter()
+                    .map(|h| h.join().expect("a reward-model member's thread panicked"))
+                    .collect()
+            })
+        } else {
+            jobs.map(train_member).collect()
+        };
         let (mut loss, mut dec, mut cor, mut steps) = (0.0, 0, 0, 0);
-        for m in 0..k {
-            if self.train[m].is_empty() {
-                continue;
-            }
-            self.adams[m].weight_decay = self.stats.l2;
-            for _ in 0..self.cfg.minibatches {
-                let idx = &self.train[m];
-                let batch: Vec<&Pair> = (0..self.cfg.batch_size)
-                    .map(|_| &self.pairs[idx[self.rng.random_range(0..idx.len())]])
-                    .collect();
-                let grads = &mut self.grads[m];
-                grads.zero();
-                let member = &mut self.model.members[m];
-                let (l, raw) = loss_and_grad(
-                    &member.net,
-                    &self.model.input_norm,
-                    &batch,
-                    self.cfg.random_rate,
-                    grads,
-                    &mut self.scratch,
-                );
-                member.observe(raw);
-                let mut g = grads.params_mut();
-                clip_grad_norm(&mut g, MAX_GRAD_NORM);
-                let g: Vec<&[f32]> = g.into_iter().map(|x| &*x).collect();
-                self.adams[m].step(&mut member.net.params_mut(), &g);
-                loss += l.loss;
-                dec += l.decided;
-                cor += l.correct;
-                steps += 1;
-            }
+        for l in results.iter().flatten() {
+            loss += l.loss;
+            dec += l.decided;
+            cor += l.correct;
+            steps += 1;
         }
         if steps > 0 {
             self.stats.updates += 1;
@@ -285,6 +322,50 @@ impl RewardLearner {
     }
 }
 
+/// One member's Adam steps of an update, on minibatches drawn beforehand.
+struct MemberSteps<'a> {
+    member: &'a mut Member,
+    adam: &'a mut Adam,
+    grads: &'a mut Mlp,
+    scratch: &'a mut TrainScratch,
+    /// Per Adam step: the indices of its minibatch's pairs.
+    draws: &'a [Vec<usize>],
+}
+
+impl MemberSteps<'_> {
+    /// Runs the steps; returns each minibatch's loss.
+    fn run(
+        self,
+        pairs: &[Pair],
+        input_norm: &RunningMeanStd,
+        random_rate: f64,
+        l2: f32,
+    ) -> Vec<BatchLoss> {
+        let MemberSteps {
+            member,
+            adam,
+            grads,
+            scratch,
+            draws,
+        } = self;
+        adam.weight_decay = l2;
+        let mut losses = Vec::with_capacity(draws.len());
+        for batch in draws {
+            let batch: Vec<&Pair> = batch.iter().map(|&i| &pairs[i]).collect();
+            grads.zero();
+            let (l, raw) =
+                loss_and_grad(&member.net, input_norm, &batch, random_rate, grads, scratch);
+            member.observe(raw);
+            let mut g = grads.params_mut();
+            clip_grad_norm(&mut g, MAX_GRAD_NORM);
+            let g: Vec<&[f32]> = g.into_iter().map(|x| &*x).collect();
+            adam.step(&mut member.net.params_mut(), &g);
+            losses.push(l);
+        }
+        losses
+    }
+}
+
 /// A Poisson(1) draw (Knuth's method): how many times a pair enters a bootstrap resample.
 fn poisson1(rng: &mut ChaCha8Rng) -> usize {
     let limit = (-1.0f64).exp();
@@ -312,5 +393,42 @@ mod tests {
         );
         let zeros = xs.iter().filter(|&&x| x == 0.0).count() as f64 / xs.len() as f64;
         assert!((zeros - (-1.0f64).exp()).abs() < 0.01, "P(0) = {zeros}");
+    }
+
+    #[test]
+    fn members_in_parallel_train_exactly_as_one_after_another() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let cfg = FitConfig {
+            lr: 1e-3,
+            batch_size: 16,
+            minibatches: 3,
+            l2: 0.0,
+            adaptive_l2: true,
+            random_rate: 0.1,
+            normalize_inputs: false,
+        };
+        let model = RewardModel::new(3, 1, 16, 3, &mut rng);
+        let pairs: Vec<Pair> = (0..60)
+            .map(|i| Pair {
+                left: (0..10 * 4).map(|_| rng.random_range(-1.0..1.0)).collect(),
+                right: (0..10 * 4).map(|_| rng.random_range(-1.0..1.0)).collect(),
+                mu: if i % 3 == 0 { [0.5, 0.5] } else { [1.0, 0.0] },
+            })
+            .collect();
+        let mut serial = RewardLearner::new(model.clone(), cfg, 9);
+        let mut parallel = RewardLearner::new(model, cfg, 9);
+        serial.add(pairs.clone());
+        parallel.add(pairs);
+        for _ in 0..5 {
+            serial.update();
+            parallel.update_parallel();
+        }
+        for (a, b) in serial.model.members.iter().zip(&parallel.model.members) {
+            assert_eq!(a.net, b.net, "a member trained differently in parallel");
+        }
+        let (mut s, mut p) = (serial.stats, parallel.stats);
+        (s.train_seconds, p.train_seconds) = (0.0, 0.0);
+        assert_eq!(s, p);
+        assert!(s.updates == 5 && s.l2 != L2_START, "the updates ran: {s:?}");
     }
 }

@@ -11,11 +11,13 @@
 //! - [`Refit::Async`] (the default): a thread owns the [`RewardLearner`]; the loop sends it new
 //!   pairs and "n updates are due"; it trains while PPO collects and publishes after each
 //!   update. A slow learner makes the policy see an older model, never a blocked env, and at
-//!   most `max_lag` updates older: past that, [`Refit::update`] waits for the thread.
+//!   most `max_lag` updates older: past that, [`Refit::update`] waits for the thread, and
+//!   while it waits the thread trains the ensemble's members in parallel on the idle core.
+//!   The fit before PPO starts ([`Refit::pretrain`]) is parallel too.
 
 use super::fit::{FitStats, RewardLearner};
 use super::reward_model::{Pair, RewardModel};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
 use std::sync::{Arc, RwLock};
 use std::thread::JoinHandle;
@@ -33,6 +35,10 @@ pub struct Published {
 pub struct Snapshot {
     current: RwLock<Arc<Published>>,
     version: AtomicU64,
+    /// Set while the loop waits for the learner: its core is idle, so the learner trains the
+    /// members in parallel ([`RewardLearner::update_parallel`], the same result) until it
+    /// has caught up.
+    policy_waiting: AtomicBool,
 }
 
 impl Snapshot {
@@ -44,6 +50,7 @@ impl Snapshot {
                 version: 0,
             })),
             version: AtomicU64::new(0),
+            policy_waiting: AtomicBool::new(false),
         })
     }
 
@@ -74,6 +81,8 @@ impl Snapshot {
 pub enum Msg {
     Add(Vec<Pair>),
     Update(usize),
+    /// Updates with the members trained in parallel, done before anything else is read.
+    Pretrain(usize),
     Stop,
 }
 
@@ -170,10 +179,43 @@ impl Refit {
                     tx.send(Msg::Update(n))
                         .expect("the reward-model thread stopped");
                 }
-                while asked.saturating_sub(snapshot.version()) > *max_lag {
-                    std::thread::sleep(LAG_POLL);
+                if asked.saturating_sub(snapshot.version()) > *max_lag {
+                    snapshot.policy_waiting.store(true, Ordering::Release);
+                    while asked.saturating_sub(snapshot.version()) > *max_lag {
+                        std::thread::sleep(LAG_POLL);
+                    }
+                    snapshot.policy_waiting.store(false, Ordering::Release);
                 }
                 start.elapsed()
+            }
+        }
+    }
+
+    /// The fit before PPO starts: `n` updates, each member on a thread of its own (the policy
+    /// waits for them, so both cores are free), then published. Returns when all are done.
+    pub fn pretrain(&mut self, n: usize) {
+        if n == 0 {
+            return;
+        }
+        match self {
+            Refit::Sync { learner, snapshot } => {
+                for _ in 0..n {
+                    learner.update_parallel();
+                }
+                snapshot.publish(learner);
+            }
+            Refit::Async {
+                tx,
+                snapshot,
+                asked,
+                ..
+            } => {
+                *asked += n as u64;
+                tx.send(Msg::Pretrain(n))
+                    .expect("the reward-model thread stopped");
+                while snapshot.version() < *asked {
+                    std::thread::sleep(LAG_POLL);
+                }
             }
         }
     }
@@ -210,10 +252,20 @@ fn refit_thread(
         match msg {
             Some(Msg::Add(p)) => learner.add(p),
             Some(Msg::Update(n)) => due += n,
+            Some(Msg::Pretrain(n)) => {
+                for _ in 0..n {
+                    learner.update_parallel();
+                    snapshot.publish(&learner);
+                }
+            }
             Some(Msg::Stop) => return learner,
             None if due == 0 => return learner, // the loop is gone
             None => {
-                learner.update();
+                if snapshot.policy_waiting.load(Ordering::Acquire) {
+                    learner.update_parallel();
+                } else {
+                    learner.update();
+                }
                 snapshot.publish(&learner);
                 due -= 1;
             }

@@ -20,6 +20,7 @@
 //! returns, not the rewards' offset, so the normalisation is what pins r̂'s scale for PPO.
 
 use crate::nn::io::{self, Checkpoint};
+use crate::nn::mlp::ONE_ROW_WIDTH;
 use crate::nn::normalize::RunningMeanStd;
 use crate::nn::{Mlp, MlpCache};
 use anyhow::{Context, Result};
@@ -200,14 +201,22 @@ impl RewardModel {
 
     /// r̂(o, a): the mean of the members' normalised outputs, for one step (~1 µs per member).
     pub fn predict(&self, obs: &[f32], action: &[f32]) -> f64 {
-        let mut x = Vec::with_capacity(self.in_dim());
-        x.extend_from_slice(obs);
-        x.extend_from_slice(action);
-        self.input_norm.normalize(&mut x, INPUT_CLIP);
+        let mut buf = [0.0f32; ONE_ROW_WIDTH];
+        let mut heap = Vec::new();
+        let d = obs.len() + action.len();
+        let x = if d <= ONE_ROW_WIDTH {
+            &mut buf[..d]
+        } else {
+            heap.resize(d, 0.0);
+            &mut heap[..]
+        };
+        x[..obs.len()].copy_from_slice(obs);
+        x[obs.len()..].copy_from_slice(action);
+        self.input_norm.normalize(x, INPUT_CLIP);
         let mut out = [0.0f32];
         let mut sum = 0.0;
         for m in &self.members {
-            m.net.forward_one(&x, &mut out);
+            m.net.forward_one(x, &mut out);
             sum += m.normalize(out[0]);
         }
         sum / self.members.len() as f64

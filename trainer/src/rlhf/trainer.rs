@@ -247,7 +247,7 @@ impl Rlhf {
         // The reward model is pretrained on these before PPO starts: wait for all of them.
         let (answers, _) = self.wait_for_labels(1, "the initial queries")?;
         let updates = self.cfg.initial_updates(self.queries.labelled);
-        self.refit().update(updates);
+        self.refit().pretrain(updates);
         Ok(answers)
     }
 
