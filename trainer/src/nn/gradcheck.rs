@@ -163,3 +163,19 @@ fn gradients_accumulate_across_calls() {
     mlp.forward_one(&x[..2], &mut one);
     assert!((one[0] - mlp.forward(&x[..2], 1)[0]).abs() < 1e-6);
 }
+
+#[test]
+fn one_row_forward_matches_the_batched_one() {
+    // Full tiles (64), a partial tile (20 = 16 + 4), a narrow head (3), and a layer wider than
+    // the stack buffers (300).
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    for sizes in [&[4usize, 64, 20, 3][..], &[3, 300, 1]] {
+        let mlp = Mlp::new(sizes, 2f32.sqrt(), 1.0, &mut rng);
+        let x: Vec<f32> = (0..sizes[0]).map(|i| (i as f32 * 0.7).sin()).collect();
+        let mut one = vec![0.0f32; mlp.out_dim()];
+        mlp.forward_one(&x, &mut one);
+        for (a, b) in one.iter().zip(mlp.forward(&x, 1)) {
+            assert!((a - b).abs() < 1e-5, "{sizes:?}: {a} against {b}");
+        }
+    }
+}

@@ -5,6 +5,9 @@ use super::linear::Linear;
 use super::tanh::{tanh, tanh_inplace};
 use rand::Rng;
 
+/// Outputs [`Mlp::forward_one`] sums at once.
+const TILE: usize = 16;
+
 /// The widest layer [`Mlp::forward_one`] keeps on the stack.
 pub const ONE_ROW_WIDTH: usize = 256;
 
@@ -106,15 +109,29 @@ impl Mlp {
         let mut width = x.len();
         let last = self.layers.len() - 1;
         for (l, layer) in self.layers.iter().enumerate() {
-            let y = &mut b[..layer.out_dim];
-            y.copy_from_slice(&layer.bias);
-            for (&xv, wr) in a[..width]
-                .iter()
-                .zip(layer.weight.chunks_exact(layer.out_dim))
-            {
-                for (yv, &wv) in y.iter_mut().zip(wr) {
-                    *yv += xv * wv;
+            let (o, y) = (layer.out_dim, &mut b[..layer.out_dim]);
+            // TILE outputs at a time, summed in registers over the whole input (a row of 64
+            // sums does not fit in SSE registers and would be stored and reloaded per input).
+            for (j0, yc) in (0..o).step_by(TILE).zip(y.chunks_mut(TILE)) {
+                let mut acc = [0.0f32; TILE];
+                let n = yc.len();
+                acc[..n].copy_from_slice(&layer.bias[j0..j0 + n]);
+                let rows = a[..width].iter().zip(layer.weight.chunks_exact(o));
+                if n == TILE {
+                    for (&xv, wr) in rows {
+                        let wr: &[f32; TILE] = wr[j0..j0 + TILE].try_into().expect("a full tile");
+                        for (s, &wv) in acc.iter_mut().zip(wr) {
+                            *s += xv * wv;
+                        }
+                    }
+                } else {
+                    for (&xv, wr) in rows {
+                        for (s, &wv) in acc.iter_mut().zip(&wr[j0..]) {
+                            *s += xv * wv;
+                        }
+                    }
                 }
+                yc.copy_from_slice(&acc[..n]);
             }
             if l != last {
                 for v in y.iter_mut() {
