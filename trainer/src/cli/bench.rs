@@ -184,6 +184,31 @@ pub struct RunSplit {
     pub late_spearman: f64,
 }
 
+/// PPO's settings in `trainer train --reward learned` (its learned-reward defaults).
+fn learned_ppo() -> PpoConfig {
+    use crate::cli::train::learned_defaults;
+    PpoConfig {
+        ent_coef: learned_defaults::ENT_COEF,
+        init_log_std: learned_defaults::INIT_LOG_STD,
+        bound_coef: learned_defaults::BOUND_COEF,
+        ..Default::default()
+    }
+}
+
+/// PPO on the true reward with the learned-reward runs' PPO settings for `steps` env steps:
+/// the wall time a learned-reward run is measured against.
+pub fn true_reward_run(steps: usize, seed: u64) -> Result<Duration> {
+    let cfg = learned_ppo();
+    let mut envs = VecEnv::new("Pendulum-v1", cfg.num_envs)?;
+    envs.reset(seed);
+    let start = Instant::now();
+    let mut ppo = Ppo::new(cfg, "Pendulum-v1", 3, 1, seed, steps);
+    while ppo.global_step < steps {
+        ppo.iterate(&mut envs);
+    }
+    Ok(start.elapsed())
+}
+
 /// Runs the learned-reward defaults (oracle, 1000 queries, the PPO settings of
 /// `trainer train --reward learned`) for `steps` env steps and returns the split.
 pub fn whole_run(steps: usize, sync: bool, seed: u64) -> Result<RunSplit> {
@@ -191,13 +216,7 @@ pub fn whole_run(steps: usize, sync: bool, seed: u64) -> Result<RunSplit> {
         sync_reward: sync,
         ..Default::default()
     };
-    use crate::cli::train::learned_defaults;
-    let ppo = PpoConfig {
-        ent_coef: learned_defaults::ENT_COEF,
-        init_log_std: learned_defaults::INIT_LOG_STD,
-        bound_coef: learned_defaults::BOUND_COEF,
-        ..Default::default()
-    };
+    let ppo = learned_ppo();
     let teacher = TeacherSource::new(cfg.teacher.clone(), seed ^ seeds::TEACHER);
     let start = Instant::now();
     let mut r = Rlhf::new(cfg, ppo, "Pendulum-v1", seed, steps, Box::new(teacher))?;
@@ -269,8 +288,17 @@ pub fn run_rlhf(run_steps: usize) -> Result<()> {
         }
     }
     if run_steps > 0 {
+        let ppo = true_reward_run(run_steps, 1)?.as_secs_f64();
+        println!(
+            "rlhf reference: PPO on the true reward, the same PPO settings, {run_steps} steps: {ppo:.1} s wall"
+        );
         for sync in [false, true] {
             let s = whole_run(run_steps, sync, 1)?;
+            println!(
+                "rlhf run / PPO on the true reward ({}): {:.2}×   (the target for the async refit, docs/RLHF.md \"Speed\": ≤ 1.5×)",
+                if sync { "--sync-reward" } else { "async refit" },
+                s.wall.as_secs_f64() / ppo
+            );
             println!(
                 "rlhf run Pendulum-v1 {} steps, {} labels ({}): {:.1} s wall: env {:.1} s, r̂ {:.1} s, policy {:.1} s, PPO update {:.1} s, reward-model training {:.1} s{}, loop {:.1} s; late Spearman {:.2}",
                 s.steps,
