@@ -34,6 +34,9 @@ pub enum ApiError {
     /// The request conflicts with what is stored (`code` says how).
     #[error("{message}")]
     Conflict { code: &'static str, message: String },
+    /// What was asked for is over for good (`code` says what).
+    #[error("{message}")]
+    Gone { code: &'static str, message: String },
     /// The body is larger than the configured limit.
     #[error("the request body is larger than the limit")]
     PayloadTooLarge,
@@ -64,6 +67,7 @@ impl ApiError {
             ApiError::CrossSite => (StatusCode::FORBIDDEN, "cross_site_request"),
             ApiError::NotFound(_) => (StatusCode::NOT_FOUND, "not_found"),
             ApiError::Conflict { code, .. } => (StatusCode::CONFLICT, code),
+            ApiError::Gone { code, .. } => (StatusCode::GONE, code),
             ApiError::PayloadTooLarge => (StatusCode::PAYLOAD_TOO_LARGE, "payload_too_large"),
             ApiError::UnsupportedMediaType => {
                 (StatusCode::UNSUPPORTED_MEDIA_TYPE, "unsupported_media_type")

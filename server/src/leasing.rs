@@ -9,6 +9,11 @@
 //!   answer on an expired lease is still accepted while the query needs labels.
 //! - Answering is idempotent: the same answer again is `AlreadyStored`; a different one is a
 //!   conflict. An answer to a complete query is refused.
+//! - Only an `active` run's queries are leased (a held lease on a paused or finished run's
+//!   query is not handed back either). A paused run's queries still take answers on the
+//!   leases already held; a finished run's take none ([`AnswerOutcome::RunFinished`]).
+//!   A run's status changes here ([`Book::set_run_status`]), in the writer's order, so an
+//!   answer is either committed before the run finished or refused after.
 //!
 //! Who may take what is decided in memory by the [`Book`]: the open queries in lease order,
 //! their labels and leases, loaded from the store at start-up. The store stays the record:
@@ -30,13 +35,16 @@ use std::collections::{BTreeSet, BinaryHeap, HashMap};
 use std::time::Duration;
 
 use rusqlite::{Connection, OptionalExtension, params};
-use wire::Choice;
+use wire::{Choice, RunStatus};
 
 use crate::clock::UnixMillis;
 
 /// The queries posted since the last look ([`Book::refresh`]).
 pub(crate) const NEW_QUERIES_SQL: &str =
-    "SELECT id, priority, labels_required FROM queries WHERE id > ?1 ORDER BY id";
+    "SELECT id, priority, labels_required, run_id FROM queries WHERE id > ?1 ORDER BY id";
+
+/// Change a run's status ([`Book::set_run_status`]).
+pub(crate) const RUN_STATUS_SQL: &str = "UPDATE runs SET status = ?2 WHERE id = ?1";
 
 /// Grant or renew a lease ([`Book::lease_next`]).
 pub(crate) const LEASE_SQL: &str =
@@ -73,6 +81,8 @@ pub enum AnswerOutcome {
     NotLeased,
     /// No such query (404).
     UnknownQuery,
+    /// The query's run is finished: nothing more is needed (409).
+    RunFinished,
 }
 
 /// A query's place in the lease order: highest priority first, then oldest (lowest id).
@@ -118,6 +128,7 @@ struct HeldLease {
 #[derive(Debug)]
 struct OpenQuery {
     rank: Rank,
+    run: i64,
     labels_required: i64,
     /// Labellers who answered it, in order; its label count is their number.
     answered_by: Vec<i64>,
@@ -152,18 +163,34 @@ pub struct Book {
     held: HashMap<i64, Vec<i64>>,
     /// The highest query id read from the store.
     last_id: i64,
+    /// The runs that are not `active` (a run not here is).
+    inactive: HashMap<i64, RunStatus>,
 }
 
 impl Book {
     /// Read the open queries with their labels and leases from the store.
     pub fn load(conn: &Connection, now: UnixMillis) -> rusqlite::Result<Book> {
         let mut book = Book::default();
+        let mut runs = conn.prepare("SELECT id, status FROM runs WHERE status != 'active'")?;
+        let mut rows = runs.query([])?;
+        while let Some(row) = rows.next()? {
+            let status: String = row.get(1)?;
+            let status = RunStatus::parse(&status).ok_or_else(|| {
+                rusqlite::Error::FromSqlConversionFailure(
+                    1,
+                    rusqlite::types::Type::Text,
+                    format!("unknown run status {status:?}").into(),
+                )
+            })?;
+            book.inactive.insert(row.get(0)?, status);
+        }
         let mut open = conn.prepare(
-            "SELECT id, priority, labels_required FROM queries WHERE completed_seq IS NULL",
+            "SELECT id, priority, labels_required, run_id FROM queries
+             WHERE completed_seq IS NULL",
         )?;
         let mut rows = open.query([])?;
         while let Some(row) = rows.next()? {
-            book.insert(row.get(0)?, row.get(1)?, row.get(2)?);
+            book.insert(row.get(0)?, row.get(1)?, row.get(2)?, row.get(3)?);
         }
         book.last_id = conn.query_row("SELECT COALESCE(MAX(id), 0) FROM queries", [], |row| {
             row.get(0)
@@ -209,7 +236,7 @@ impl Book {
         let mut rows = new.query([self.last_id])?;
         while let Some(row) = rows.next()? {
             let id = row.get(0)?;
-            self.insert(id, row.get(1)?, row.get(2)?);
+            self.insert(id, row.get(1)?, row.get(2)?, row.get(3)?);
             self.last_id = id;
         }
         drop(rows);
@@ -217,7 +244,7 @@ impl Book {
         Ok(())
     }
 
-    fn insert(&mut self, id: i64, priority: f64, labels_required: i64) {
+    fn insert(&mut self, id: i64, priority: f64, labels_required: i64, run: i64) {
         let rank = Rank {
             // −0.0 and 0.0 are one priority to SQLite; `total_cmp` would split them.
             priority: priority + 0.0,
@@ -227,13 +254,52 @@ impl Book {
             id,
             OpenQuery {
                 rank,
+                run,
                 labels_required,
                 answered_by: Vec::new(),
                 leases: Vec::new(),
                 parked_until: None,
             },
         );
-        self.free.insert(rank);
+        if !self.inactive.contains_key(&run) {
+            self.free.insert(rank);
+        }
+    }
+
+    /// Set run `run`'s status in the store and the book; `false` if there is no such run.
+    /// Its open queries leave the lease order unless it is `active` (and come back when it is
+    /// again); the leases held on them stay in the store, unrenewed.
+    pub fn set_run_status(
+        &mut self,
+        conn: &Connection,
+        run: i64,
+        status: RunStatus,
+        now: UnixMillis,
+    ) -> rusqlite::Result<bool> {
+        let changed = conn
+            .prepare_cached(RUN_STATUS_SQL)?
+            .execute(params![run, status.as_str()])?;
+        if changed == 0 {
+            return Ok(false);
+        }
+        match status {
+            RunStatus::Active => self.inactive.remove(&run),
+            other => self.inactive.insert(run, other),
+        };
+        let ids: Vec<i64> = self
+            .open
+            .values()
+            .filter(|q| q.run == run)
+            .map(|q| q.rank.id)
+            .collect();
+        for id in ids {
+            self.place(id, now.0);
+        }
+        Ok(true)
+    }
+
+    fn run_active(&self, run: i64) -> bool {
+        !self.inactive.contains_key(&run)
     }
 
     /// Lease the next query to `labeller`, or `None` when nothing is waiting for it. The
@@ -301,6 +367,9 @@ impl Book {
         if query.answered_by.contains(&labeller) {
             return refusal(conn, labeller, query_id, choice);
         }
+        if self.inactive.get(&query.run) == Some(&RunStatus::Finished) {
+            return Ok(AnswerOutcome::RunFinished);
+        }
         let Some(lease) = query.lease_of(labeller).copied() else {
             return Ok(AnswerOutcome::NotLeased);
         };
@@ -336,8 +405,10 @@ impl Book {
             .get(&labeller)?
             .iter()
             .filter_map(|id| {
-                let lease = self.open.get(id)?.lease_of(labeller)?;
-                (lease.expires_at > now).then_some((lease.expires_at, *id))
+                let query = self.open.get(id)?;
+                let lease = query.lease_of(labeller)?;
+                (lease.expires_at > now && self.run_active(query.run))
+                    .then_some((lease.expires_at, *id))
             })
             .min()
             .map(|(_, id)| id)
@@ -353,11 +424,16 @@ impl Book {
     }
 
     /// Put `query_id` in `free` if it has a free slot at `now`, else park it until its first
-    /// live lease expires.
+    /// live lease expires; neither while its run is not active.
     fn place(&mut self, query_id: i64, now: i64) {
         let Some(query) = self.open.get_mut(&query_id) else {
             return;
         };
+        if self.inactive.contains_key(&query.run) {
+            query.parked_until = None;
+            self.free.remove(&query.rank);
+            return;
+        }
         if query.free_slots(now) > 0 {
             query.parked_until = None;
             self.free.insert(query.rank);
@@ -587,6 +663,42 @@ pub(crate) mod tests {
             assert_eq!(lease(book, &conn, 1, 1), Some(1), "held lease handed back");
             assert_eq!(lease(book, &conn, 3, 1), Some(3), "the third slot of 3");
         }
+    }
+
+    #[test]
+    fn only_an_active_runs_queries_are_leased() {
+        let conn = store(2, &[(1, 0.0), (1, 0.0)]);
+        let mut book = Book::load(&conn, UnixMillis(0)).expect("load");
+        assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
+        let set = |book: &mut Book, status| {
+            book.set_run_status(&conn, 1, status, UnixMillis(1))
+                .expect("status")
+        };
+        assert!(set(&mut book, RunStatus::Paused));
+        assert!(
+            !book
+                .set_run_status(&conn, 9, RunStatus::Paused, UnixMillis(1))
+                .expect("status")
+        );
+        assert_eq!(lease(&mut book, &conn, 2, 1), None, "paused");
+        assert_eq!(
+            lease(&mut book, &conn, 1, 1),
+            None,
+            "a held lease is not handed back"
+        );
+        // A reloaded book reads the status from the store.
+        let mut reloaded = Book::load(&conn, UnixMillis(1)).expect("reload");
+        assert_eq!(lease(&mut reloaded, &conn, 2, 1), None);
+        assert_eq!(
+            answer(&mut book, &conn, 1, 1),
+            AnswerOutcome::Stored { complete: true },
+            "an answer on a held lease is taken while paused"
+        );
+        assert!(set(&mut book, RunStatus::Active));
+        assert_eq!(lease(&mut book, &conn, 2, 2), Some(2));
+        assert!(set(&mut book, RunStatus::Finished));
+        assert_eq!(answer(&mut book, &conn, 2, 2), AnswerOutcome::RunFinished);
+        assert_eq!(lease(&mut book, &conn, 1, 2), None);
     }
 
     #[test]

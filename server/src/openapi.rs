@@ -36,6 +36,7 @@ async fn openapi() -> Json<utoipa::openapi::OpenApi> {
         routes::labellers::create,
         routes::runs::create,
         routes::runs::list,
+        routes::runs::update,
         routes::queries::create,
         routes::queries::next,
         routes::queries::answer,

@@ -22,7 +22,7 @@ use anyhow::Context;
 use rusqlite::{Connection, TransactionBehavior};
 use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinHandle;
-use wire::Choice;
+use wire::{Choice, RunStatus};
 
 use crate::clock::UnixMillis;
 use crate::db::Db;
@@ -95,6 +95,11 @@ enum Job {
         now: UnixMillis,
         reply: oneshot::Sender<anyhow::Result<AnswerOutcome>>,
     },
+    RunStatus {
+        run: i64,
+        status: RunStatus,
+        reply: oneshot::Sender<anyhow::Result<bool>>,
+    },
 }
 
 /// What one job produced, held until the batch commits.
@@ -106,6 +111,10 @@ enum Done {
     Answer(
         oneshot::Sender<anyhow::Result<AnswerOutcome>>,
         rusqlite::Result<AnswerOutcome>,
+    ),
+    RunStatus(
+        oneshot::Sender<anyhow::Result<bool>>,
+        rusqlite::Result<bool>,
     ),
 }
 
@@ -174,6 +183,14 @@ impl Writer {
         })
         .await?;
         result.await.context("the writer dropped an answer")?
+    }
+
+    /// [`Book::set_run_status`], committed: `false` if there is no such run. In the writer's
+    /// order, so every answer is either committed before the change or judged after it.
+    pub async fn set_run_status(&self, run: i64, status: RunStatus) -> anyhow::Result<bool> {
+        let (reply, result) = oneshot::channel();
+        self.submit(Job::RunStatus { run, status, reply }).await?;
+        result.await.context("the writer dropped a run status")?
     }
 
     /// Ask the thread to take in new queries soon. Never waits: if the queue is full, a
@@ -288,6 +305,10 @@ fn run_batch(
                 reply,
                 book.answer(&tx, labeller, query_id, choice, now),
             )),
+            Job::RunStatus { run, status, reply } => Some(Done::RunStatus(
+                reply,
+                book.set_run_status(&tx, run, status, UnixMillis::now()),
+            )),
         })
         .collect();
     let committed = tx.commit();
@@ -302,6 +323,9 @@ fn run_batch(
                 let _ = reply.send(outcome(result, failure.as_deref()));
             }
             Done::Answer(reply, result) => {
+                let _ = reply.send(outcome(result, failure.as_deref()));
+            }
+            Done::RunStatus(reply, result) => {
                 let _ = reply.send(outcome(result, failure.as_deref()));
             }
         }
@@ -347,6 +371,9 @@ impl Job {
                 let _ = reply.send(Err(anyhow::anyhow!("{message}")));
             }
             Job::Answer { reply, .. } => {
+                let _ = reply.send(Err(anyhow::anyhow!("{message}")));
+            }
+            Job::RunStatus { reply, .. } => {
                 let _ = reply.send(Err(anyhow::anyhow!("{message}")));
             }
         }

@@ -123,6 +123,7 @@ fn fake_server(html_on: &'static str) -> String {
                     env: "Pendulum-v1".into(),
                     config: None,
                     created_at: "2026-12-13T00:00:00Z".into(),
+                    status: wire::RunStatus::Active,
                     counts: wire::QueryCounts::default(),
                 };
                 (

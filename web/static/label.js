@@ -13,6 +13,7 @@
     loading: $("loading"),
     error: $("error"),
     empty: $("empty"),
+    finished: $("finished"),
     query: $("query"),
     instruction: $("instruction"),
     answered: $("answered"),
@@ -62,6 +63,16 @@
     return "The server answered " + response.status + ": " + detail;
   }
 
+  // The code of an API error without consuming the response's body.
+  async function errorCode(response) {
+    try {
+      const body = await response.clone().json();
+      return body && body.error ? body.error.code : "";
+    } catch (_) {
+      return "";
+    }
+  }
+
   function api(path, options) {
     const init = Object.assign({ credentials: "same-origin", cache: "no-store" }, options || {});
     init.headers = Object.assign({ "X-Requested-With": "rlhf", Accept: "application/json" }, init.headers || {});
@@ -89,7 +100,14 @@
     el.loading.hidden = true;
     if (response.status === 204) {
       if (!keepError) clearError();
-      showEmpty();
+      showEmpty(el.empty);
+      schedulePoll();
+      return;
+    }
+    if (response.status === 410) {
+      // Every run is finished: say so, not an error. Keep asking (a new run may start).
+      clearError();
+      showEmpty(el.finished);
       schedulePoll();
       return;
     }
@@ -110,16 +128,19 @@
     showQuery(query);
   }
 
-  function showEmpty() {
+  // Show `which` of the two states without a pair (nothing waiting, or the run finished).
+  function showEmpty(which) {
     stopPlayback();
     state.query = null;
     el.query.hidden = true;
-    el.empty.hidden = false;
+    el.empty.hidden = which !== el.empty;
+    el.finished.hidden = which !== el.finished;
   }
 
   function showQuery(query) {
     state.query = query;
     el.empty.hidden = true;
+    el.finished.hidden = true;
     el.query.hidden = false;
     const env = query.left.env;
     el.instruction.textContent = INSTRUCTIONS[env] || GENERIC_INSTRUCTION;
@@ -212,6 +233,13 @@
         headers: { "Content-Type": "application/json" },
         body: JSON.stringify({ choice: choice }),
       });
+      if (response.status === 409 && (await errorCode(response)) === "run_finished") {
+        // The run ended while this pair was shown: nothing more is needed.
+        clearError();
+        showEmpty(el.finished);
+        schedulePoll();
+        return;
+      }
       if (response.status === 404 || response.status === 409) {
         // This pair can no longer take this answer (completed by others, lease lost, ...):
         // say why and move on to the next one.

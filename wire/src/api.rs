@@ -53,7 +53,56 @@ pub struct Run {
     #[cfg_attr(feature = "openapi", schema(value_type = Option<Object>))]
     pub config: Option<serde_json::Value>,
     pub created_at: String,
+    /// Whether its queries are being handed out (`active`), held back (`paused`), or never
+    /// again (`finished`). A server older than this field sent none: `active`.
+    #[serde(default)]
+    pub status: RunStatus,
     pub counts: QueryCounts,
+}
+
+/// Where a run is in its life. The trainer sets it with `PATCH /api/v1/runs/{id}` and ends
+/// its run with `finished`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "lowercase")]
+pub enum RunStatus {
+    /// Its queries are leased to labellers.
+    #[default]
+    Active,
+    /// Its queries are kept but not leased; answers on leases already held are accepted, and
+    /// new queries may still be posted.
+    Paused,
+    /// Nothing more: its queries are not leased, answers to them are refused (409
+    /// `run_finished`), and so are new queries.
+    Finished,
+}
+
+impl RunStatus {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RunStatus::Active => "active",
+            RunStatus::Paused => "paused",
+            RunStatus::Finished => "finished",
+        }
+    }
+
+    /// The stored name back (`None` for anything else).
+    pub fn parse(s: &str) -> Option<RunStatus> {
+        match s {
+            "active" => Some(RunStatus::Active),
+            "paused" => Some(RunStatus::Paused),
+            "finished" => Some(RunStatus::Finished),
+            _ => None,
+        }
+    }
+}
+
+/// `PATCH /api/v1/runs/{run_id}` (admin): what to change about a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct RunUpdate {
+    pub status: RunStatus,
 }
 
 /// Where a run's queries stand. Every query is in exactly one of the four states.

@@ -1,7 +1,7 @@
 //! The HTTP surface: each module owns a slice of the API and exposes `fn router()`.
 //!
 //! - [`labellers`]: `POST /api/v1/labellers` (admin).
-//! - [`runs`]: `POST /api/v1/runs`, `GET /api/v1/runs` (admin).
+//! - [`runs`]: `POST /api/v1/runs`, `GET /api/v1/runs`, `PATCH /api/v1/runs/{run_id}` (admin).
 //! - [`queries`]: posting query pairs (admin); `next` and `answer` (labeller).
 //! - [`preferences`]: the answered pairs with μ, by cursor (admin).
 //! - [`stats`]: a run's progress and each labeller's work (admin).

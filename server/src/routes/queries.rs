@@ -11,7 +11,7 @@ use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
-use wire::{Answer, AnswerReceipt, ErrorBody, NewQueries, NextQuery, QueryIds};
+use wire::{Answer, AnswerReceipt, ErrorBody, NewQueries, NextQuery, QueryIds, RunStatus};
 
 use crate::auth::{Admin, Labeller};
 use crate::clock::UnixMillis;
@@ -40,6 +40,7 @@ pub fn router() -> Router<AppState> {
         (status = 200, body = QueryIds, description = "every query already existed"),
         (status = 400, body = ErrorBody), (status = 401, body = ErrorBody),
         (status = 403, body = ErrorBody), (status = 404, body = ErrorBody),
+        (status = 409, body = ErrorBody, description = "the run is finished (`run_finished`)"),
         (status = 413, body = ErrorBody), (status = 422, body = ErrorBody),
     ),
     security(("admin_token" = [])))]
@@ -50,9 +51,12 @@ async fn create(
     ApiPath(run_id): ApiPath<i64>,
     ApiJson(body): ApiJson<NewQueries>,
 ) -> Result<(StatusCode, Json<QueryIds>), ApiError> {
-    let env = store::runs::env(&state.db.reader, run_id)
+    let (env, status) = store::runs::env_and_status(&state.db.reader, run_id)
         .await?
         .ok_or(ApiError::NotFound("run"))?;
+    if status == RunStatus::Finished {
+        return Err(run_finished());
+    }
     if body.queries.is_empty() {
         return Err(Invalid {
             code: "invalid_field",
@@ -108,8 +112,10 @@ fn next_query_body(leased: &LeasedQuery) -> String {
 #[utoipa::path(get, path = "/api/v1/queries/next", tag = "labeller",
     responses(
         (status = 200, body = NextQuery),
-        (status = 204, description = "no query is waiting for this labeller"),
+        (status = 204, description = "no query is waiting for this labeller now"),
         (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+        (status = 410, body = ErrorBody,
+         description = "every run is finished (`run_finished`): no more queries will come"),
     ),
     security(("labeller_token" = []), ("labeller_cookie" = [])))]
 // The labellers' two calls come thousands of times a second: their spans are at debug
@@ -123,6 +129,13 @@ async fn next(labeller: Labeller, State(state): State<AppState>) -> Result<Respo
         .lease_next(labeller.id, now, state.lease)
         .await?
     else {
+        // The rare path (nothing to lease): is it a lull, or is the labelling over?
+        if store::runs::all_finished(&state.db.reader).await? {
+            return Err(ApiError::Gone {
+                code: "run_finished",
+                message: "the run is finished: thank you, no more pairs will come".into(),
+            });
+        }
         return Ok(StatusCode::NO_CONTENT.into_response());
     };
     Ok((
@@ -142,8 +155,8 @@ async fn next(labeller: Labeller, State(state): State<AppState>) -> Result<Respo
         (status = 400, body = ErrorBody), (status = 401, body = ErrorBody),
         (status = 403, body = ErrorBody), (status = 404, body = ErrorBody),
         (status = 409, body = ErrorBody,
-         description = "a different answer is stored, the query is complete, or it was never \
-                        leased to this labeller"),
+         description = "a different answer is stored, the query is complete, it was never \
+                        leased to this labeller, or its run is finished (`run_finished`)"),
         (status = 422, body = ErrorBody),
     ),
     security(("labeller_token" = []), ("labeller_cookie" = [])))]
@@ -180,7 +193,16 @@ async fn answer(
             "this query was not leased to you; fetch it from /api/v1/queries/next first",
         )),
         AnswerOutcome::UnknownQuery => Err(ApiError::NotFound("query")),
+        AnswerOutcome::RunFinished => Err(run_finished()),
     }
+}
+
+/// The 409 of an answer or a post to a finished run.
+fn run_finished() -> ApiError {
+    ApiError::conflict(
+        "run_finished",
+        "the run is finished: thank you, no more answers are needed",
+    )
 }
 
 #[cfg(test)]

@@ -1,7 +1,7 @@
 //! The `runs` table: a run, its env, and where its queries stand.
 
 use sqlx::SqlitePool;
-use wire::{QueryCounts, Run};
+use wire::{QueryCounts, Run, RunStatus};
 
 use super::error::{Error, Result, count};
 use crate::clock::UnixMillis;
@@ -33,6 +33,7 @@ struct RunRow {
     env: String,
     config: Option<String>,
     created_at: i64,
+    status: String,
     total: i64,
     complete: i64,
     discarded: i64,
@@ -42,7 +43,7 @@ struct RunRow {
 /// All runs, or only `only`, with their query counts as of now.
 pub async fn list(pool: &SqlitePool, only: Option<i64>) -> Result<Vec<Run>> {
     let rows: Vec<RunRow> = sqlx::query_as(
-        "SELECT r.id, r.name, r.env, r.config, r.created_at,
+        "SELECT r.id, r.name, r.env, r.config, r.created_at, r.status,
            COUNT(q.id) AS total,
            COALESCE(SUM(q.completed_seq IS NOT NULL
                         AND q.n_left + q.n_right + q.n_equal > 0), 0) AS complete,
@@ -68,12 +69,15 @@ fn run_from_row(row: RunRow) -> Result<Run> {
         .map(serde_json::from_str)
         .transpose()
         .map_err(|err| Error::Corrupt(format!("run {} has unreadable config: {err}", row.id)))?;
+    let status = RunStatus::parse(&row.status)
+        .ok_or_else(|| Error::Corrupt(format!("run {} has status {:?}", row.id, row.status)))?;
     Ok(Run {
         id: row.id,
         name: row.name,
         env: row.env,
         config,
         created_at: UnixMillis(row.created_at).rfc3339(),
+        status,
         counts: QueryCounts {
             pending: count(row.total - row.complete - row.discarded - row.leased),
             leased: count(row.leased),
@@ -81,6 +85,33 @@ fn run_from_row(row: RunRow) -> Result<Run> {
             discarded: count(row.discarded),
         },
     })
+}
+
+/// The env and status of run `run_id`, if there is such a run.
+pub async fn env_and_status(pool: &SqlitePool, run_id: i64) -> Result<Option<(String, RunStatus)>> {
+    let row: Option<(String, String)> =
+        sqlx::query_as("SELECT env, status FROM runs WHERE id = ?1")
+            .bind(run_id)
+            .fetch_optional(pool)
+            .await?;
+    row.map(|(env, status)| match RunStatus::parse(&status) {
+        Some(status) => Ok((env, status)),
+        None => Err(Error::Corrupt(format!(
+            "run {run_id} has status {status:?}"
+        ))),
+    })
+    .transpose()
+}
+
+/// Whether there is at least one run and every run is finished: a labeller asking for work
+/// then hears that the labelling is over, not that nothing is waiting yet.
+pub async fn all_finished(pool: &SqlitePool) -> Result<bool> {
+    Ok(sqlx::query_scalar(
+        "SELECT EXISTS (SELECT 1 FROM runs)
+            AND NOT EXISTS (SELECT 1 FROM runs WHERE status != 'finished')",
+    )
+    .fetch_one(pool)
+    .await?)
 }
 
 /// The env of run `run_id`, if there is such a run.

@@ -481,6 +481,61 @@ async fn an_answer_the_server_refuses_is_shown_and_the_page_moves_on() {
     session.close().await;
 }
 
+const FINISHED_STATE: &str = r#"
+const f = document.getElementById('finished');
+return !f.hidden && document.getElementById('query').hidden
+  && document.getElementById('empty').hidden && document.getElementById('error').hidden
+  && f.innerText;
+"#;
+
+#[tokio::test]
+async fn when_the_run_finishes_the_page_says_so_and_thanks_the_labeller() {
+    let app = spawn_app().await;
+    let ada = app.create_labeller("ada").await;
+    let run_id = app.create_run("finishing").await;
+    let ids = app
+        .add_queries(
+            run_id,
+            vec![
+                json!({"client_id": "f1", "left": pendulum(20, 0.0, 0.05, 1.0),
+                        "right": pendulum(20, 1.0, 0.05, -1.0)}),
+            ],
+        )
+        .await;
+    let driver = Driver::start().await;
+    let profile = tempfile::tempdir().expect("profile dir");
+    let session = driver.session(profile.path(), "1280,1000").await;
+    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .wait_for("both canvases have drawn", CANVASES_DRAWN)
+        .await;
+
+    // The trainer finishes the run while the pair is on screen: the answer is refused, and
+    // the page says the run is over instead of showing an error.
+    app.set_status(run_id, "finished").await;
+    session.press("\u{E012}").await; // ArrowLeft
+    let text = session
+        .wait_for("the finished state is shown", FINISHED_STATE)
+        .await;
+    assert!(
+        text.as_str()
+            .expect("text")
+            .contains("This run is finished — thank you"),
+        "{text}"
+    );
+    assert_eq!(stored_choice(&app, ids[0]).await, None);
+    session
+        .screenshot(&target_dir().join("label-page-finished.png"))
+        .await;
+
+    // Opened afresh (next is 410), the page says the same.
+    session.goto(&app.url("/label")).await;
+    session
+        .wait_for("the finished state is shown on load", FINISHED_STATE)
+        .await;
+    session.close().await;
+}
+
 /// Pixels of a chart canvas in a curve's colour (grid, axes and text are grey).
 fn curve_pixels(canvas_id: &str) -> String {
     format!(

@@ -207,6 +207,27 @@ impl TestApp {
         response.json::<wire::QueryIds>().await.expect("ids").ids
     }
 
+    /// `PATCH /api/v1/runs/{run_id}` with `body`, as `token`.
+    pub async fn patch_run(&self, run_id: i64, token: Option<&str>, body: &Value) -> Response {
+        let mut req = self
+            .client
+            .patch(self.url(&format!("/api/v1/runs/{run_id}")))
+            .json(body);
+        if let Some(token) = token {
+            req = req.bearer_auth(token);
+        }
+        req.send().await.expect("request sent")
+    }
+
+    /// Set run `run_id`'s status with the admin token; the run as returned.
+    pub async fn set_status(&self, run_id: i64, status: &str) -> wire::Run {
+        let response = self
+            .patch_run(run_id, Some(ADMIN_TOKEN), &json!({ "status": status }))
+            .await;
+        assert_eq!(response.status(), StatusCode::OK, "PATCH run {run_id}");
+        response.json().await.expect("run")
+    }
+
     pub async fn next(&self, token: &str) -> Response {
         self.get("/api/v1/queries/next", Some(token)).await
     }

@@ -83,3 +83,126 @@ async fn a_run_needs_a_known_env_and_a_name() {
     assert_eq!(error_code(response).await, "invalid_body");
     assert_eq!(app.count("runs").await, 0);
 }
+
+#[tokio::test]
+async fn a_paused_run_leases_nothing_and_takes_the_answers_already_leased() {
+    let app = spawn_app().await;
+    let run = app.create_run("r").await;
+    let ids = app
+        .add_queries(run, vec![query("a", 1), query("b", 1), query("c", 1)])
+        .await;
+    let (ada, bob) = (
+        app.create_labeller("ada").await,
+        app.create_labeller("bob").await,
+    );
+    let held = app.next_id(&ada).await.expect("a query");
+    assert_eq!(held, ids[0]);
+
+    let paused = app.set_status(run, "paused").await;
+    assert_eq!(paused.status, wire::RunStatus::Paused);
+    assert_eq!(app.runs().await[0].status, wire::RunStatus::Paused);
+    // Nothing is leased, not even ada's held lease back; the run is not over: 204, not 410.
+    assert_eq!(app.next(&bob).await.status(), StatusCode::NO_CONTENT);
+    assert_eq!(app.next(&ada).await.status(), StatusCode::NO_CONTENT);
+    // Queries may still be posted while paused.
+    app.add_queries(run, vec![query("d", 1)]).await;
+    assert_eq!(app.next(&bob).await.status(), StatusCode::NO_CONTENT);
+    // The answer on the lease ada already held is taken.
+    assert_eq!(
+        app.answer(&ada, held, "left").await.status(),
+        StatusCode::CREATED
+    );
+    assert_eq!(app.preferences(run, 0).await.preferences.len(), 1);
+
+    // Active again: leasing resumes in the same order.
+    assert_eq!(
+        app.set_status(run, "active").await.status,
+        wire::RunStatus::Active
+    );
+    assert_eq!(app.next_id(&bob).await, Some(ids[1]));
+}
+
+#[tokio::test]
+async fn a_finished_run_leases_nothing_and_refuses_answers_and_queries() {
+    let app = spawn_app().await;
+    let run = app.create_run("r").await;
+    let ids = app
+        .add_queries(run, vec![query("a", 2), query("b", 1)])
+        .await;
+    let ada = app.create_labeller("ada").await;
+    let bob = app.create_labeller("bob").await;
+    assert_eq!(app.next_id(&ada).await, Some(ids[0]));
+    assert_eq!(app.next_id(&bob).await, Some(ids[0]));
+    assert_eq!(
+        app.answer(&bob, ids[0], "right").await.status(),
+        StatusCode::CREATED
+    );
+
+    let finished = app.set_status(run, "finished").await;
+    assert_eq!(finished.status, wire::RunStatus::Finished);
+    // Every run is finished: the labeller hears that the labelling is over (410), with a
+    // body that says so.
+    let response = app.next(&bob).await;
+    assert_eq!(response.status(), StatusCode::GONE);
+    assert_eq!(error_code(response).await, "run_finished");
+    // The answer on a lease held when the run finished is refused, and nothing is written.
+    let response = app.answer(&ada, ids[0], "left").await;
+    assert_eq!(response.status(), StatusCode::CONFLICT);
+    assert_eq!(error_code(response).await, "run_finished");
+    assert_eq!(app.count("labels").await, 1);
+    // bob's stored answer is still his (the same answer again is 200, not refused).
+    assert_eq!(
+        app.answer(&bob, ids[0], "right").await.status(),
+        StatusCode::OK
+    );
+    let response = app.post_queries(run, vec![query("c", 1)]).await;
+    assert_eq!(response.status(), StatusCode::CONFLICT);
+    assert_eq!(error_code(response).await, "run_finished");
+    assert_eq!(app.count("queries").await, 2);
+
+    // The status is in the store: a restarted server leases nothing either.
+    let app = app.restart().await;
+    assert_eq!(app.next(&ada).await.status(), StatusCode::GONE);
+    assert_eq!(app.runs().await[0].status, wire::RunStatus::Finished);
+
+    // Another run still active: a lull (204), not the end.
+    let other = app.create_run("s").await;
+    assert_eq!(app.next(&ada).await.status(), StatusCode::NO_CONTENT);
+    app.add_queries(other, vec![query("a", 1)]).await;
+    assert!(app.next_id(&ada).await.is_some());
+}
+
+#[tokio::test]
+async fn a_run_status_is_set_by_the_admin_only_and_must_be_known() {
+    let app = spawn_app().await;
+    let run = app.create_run("r").await;
+    let ada = app.create_labeller("ada").await;
+    let body = json!({"status": "paused"});
+    assert_eq!(
+        app.patch_run(run, None, &body).await.status(),
+        StatusCode::UNAUTHORIZED
+    );
+    assert_eq!(
+        app.patch_run(run, Some(&ada), &body).await.status(),
+        StatusCode::FORBIDDEN
+    );
+    let response = app.patch_run(run + 1, Some(ADMIN_TOKEN), &body).await;
+    assert_eq!(response.status(), StatusCode::NOT_FOUND);
+    assert_eq!(error_code(response).await, "not_found");
+    for bad in [
+        json!({"status": "done"}),
+        json!({}),
+        json!({"status": "paused", "name": "x"}),
+    ] {
+        let response = app.patch_run(run, Some(ADMIN_TOKEN), &bad).await;
+        assert_eq!(response.status(), StatusCode::UNPROCESSABLE_ENTITY, "{bad}");
+        let err: wire::ErrorBody = response.json().await.expect("error");
+        assert_eq!(err.error.code, "invalid_body");
+        assert!(
+            err.error.message.contains("status") || err.error.message.contains("name"),
+            "{}",
+            err.error.message
+        );
+    }
+    assert_eq!(app.runs().await[0].status, wire::RunStatus::Active);
+}

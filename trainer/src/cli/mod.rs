@@ -95,6 +95,9 @@ impl Cli {
                 args.train.reward = train::RewardSource::Learned;
                 args.train
                     .apply_learned_defaults(|id| explicit("pipeline", id));
+                if args.human && !explicit("pipeline", "max_pending") {
+                    args.train.rlhf.max_pending = pipeline::HUMAN_MAX_PENDING;
+                }
             }
             _ => {}
         }

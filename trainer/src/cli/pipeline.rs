@@ -5,7 +5,11 @@
 //!    `--human` none — the labelling URL with a labeller token is printed instead;
 //! 3. the RLHF trainer posting its queries to that server over HTTP (`train --server`), exactly
 //!    as a trainer on another machine would, and pushing its curves to the server's `/`;
-//! 4. at the end: the summary (eval return, labels used, r̂-vs-r correlation) and the figures.
+//! 4. at the end: the trainer finishes the run on the server (the labellers answer the pairs
+//!    on their screens first, and every answer is used), then the summary (eval return, labels
+//!    used, r̂-vs-r correlation) and the figures. With `--human` the server then stays up, so
+//!    the page can say "this run is finished — thank you" and the dashboard stays readable,
+//!    until Ctrl-C (or at once with `--exit-when-done`).
 //!
 //! Every piece is the same code the separate processes run (`server`, `label-bot`,
 //! `trainer train --server`); only the process boundary is gone.
@@ -33,6 +37,10 @@ pub struct PipelineArgs {
     /// Where the server listens (default 127.0.0.1:8080 with --human, else a free port).
     #[arg(long)]
     pub bind: Option<std::net::SocketAddr>,
+    /// With --human: stop the server as soon as training is done, instead of keeping the
+    /// labelling page and the dashboard up until Ctrl-C.
+    #[arg(long)]
+    pub exit_when_done: bool,
     #[command(flatten)]
     pub train: TrainArgs,
 }
@@ -146,19 +154,45 @@ pub fn run(args: &PipelineArgs) -> Result<RlhfSummary> {
             Err(_) => tracing::warn!("a label-bot panicked"),
         }
     }
-    let summary = result?;
-    server.stop();
+    let summary = match result {
+        Ok(summary) => summary,
+        Err(e) => {
+            server.stop();
+            return Err(e);
+        }
+    };
 
     // 4. Figures and the summary.
     let figures = out.join("figures");
-    super::plot::run(&PlotArgs {
+    let plotted = super::plot::run(&PlotArgs {
         runs: vec![out.clone()],
         out: figures.clone(),
         smooth: 10,
-    })?;
-    print_summary(&summary, &out, &figures, answered, args.human);
+    });
+    if plotted.is_ok() {
+        print_summary(&summary, &out, &figures, answered, args.human);
+    }
+    if args.human && !args.exit_when_done && plotted.is_ok() {
+        println!();
+        println!(
+            "The run is finished; the labelling page says so. Progress and curves stay at {url}/"
+        );
+        println!("Press Ctrl-C to stop the server (or pass --exit-when-done next time).");
+        if let Err(e) = server.wait_for_ctrl_c() {
+            tracing::warn!("waiting for Ctrl-C: {e:#}; stopping the server now");
+        }
+    }
+    server.stop();
+    plotted?;
     Ok(summary)
 }
+
+/// `--max-pending` for `--human` when not given: a person answers a pair every few seconds
+/// while PPO runs a batch in well under one, so a small bound keeps the person ahead of PPO —
+/// the trainer waits for them rather than asking far ahead about segments of an older policy
+/// — and leaves few pairs unanswered when training ends, while still keeping the next few
+/// pairs ready on the server.
+pub const HUMAN_MAX_PENDING: usize = 8;
 
 fn print_summary(s: &RlhfSummary, out: &Path, figures: &Path, bot_answers: usize, human: bool) {
     println!();
@@ -233,6 +267,15 @@ impl EmbeddedServer {
             shutdown: Some(shutdown),
             thread: Some(thread),
         })
+    }
+
+    /// Blocks until the process receives Ctrl-C (SIGINT).
+    fn wait_for_ctrl_c(&self) -> Result<()> {
+        tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()?
+            .block_on(tokio::signal::ctrl_c())
+            .context("listening for Ctrl-C")
     }
 
     fn stop(mut self) {

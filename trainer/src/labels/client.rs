@@ -21,7 +21,7 @@ use serde::de::{DeserializeOwned, IgnoredAny};
 use std::time::Duration;
 use wire::{
     Answer, CreatedLabeller, NewLabeller, NewMetrics, NewQueries, NewRun, NextQuery,
-    PreferencesPage, QueryIds, Run,
+    PreferencesPage, QueryIds, Run, RunStatus, RunUpdate,
 };
 
 /// Why a call to the server did not succeed. Each names the endpoint (`GET /api/v1/runs`).
@@ -205,11 +205,26 @@ impl ServerClient {
         )))
     }
 
+    /// `PATCH /api/v1/runs/{run_id}`: set the run's status; the run as it is now.
+    pub fn set_run_status(&self, run_id: i64, status: RunStatus) -> Result<Run, CallError> {
+        self.call(
+            self.http
+                .patch(format!("{}/api/v1/runs/{run_id}", self.base))
+                .json(&RunUpdate { status }),
+        )
+    }
+
     /// `GET /api/v1/queries/next` (labeller): the query leased to this labeller, `None` when
-    /// none is waiting (204).
+    /// none is waiting (204) or every run is finished (410 `run_finished`: a bot then idles
+    /// as it would on a lull, in case a new run starts).
     pub fn next_query(&self) -> Result<Option<NextQuery>, CallError> {
-        let (endpoint, status, body) =
-            self.send(self.http.get(format!("{}/api/v1/queries/next", self.base)))?;
+        let sent = self.send(self.http.get(format!("{}/api/v1/queries/next", self.base)));
+        let (endpoint, status, body) = match sent {
+            Err(CallError::Refused { status, .. }) if status == StatusCode::GONE => {
+                return Ok(None);
+            }
+            other => other?,
+        };
         if status == StatusCode::NO_CONTENT {
             return Ok(None);
         }

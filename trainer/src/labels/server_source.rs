@@ -114,6 +114,7 @@ impl ServerSource {
         let shared = Arc::new(Shared {
             state: Mutex::new(state),
             wake: Condvar::new(),
+            done: Condvar::new(),
         });
         let worker = {
             let shared = shared.clone();
@@ -136,6 +137,51 @@ impl ServerSource {
         MetricsPusher {
             shared: self.shared.clone(),
         }
+    }
+
+    /// A handle that finishes the run at the end of training.
+    pub fn closer(&self) -> RunCloser {
+        RunCloser {
+            shared: self.shared.clone(),
+        }
+    }
+}
+
+/// Ends the run on the server when training is over ([`RunCloser::finish`]).
+pub struct RunCloser {
+    shared: Arc<Shared>,
+}
+
+impl RunCloser {
+    /// Stops asking and finishes the run on the server (the worker's `finish_run`: pause,
+    /// let the labellers answer the pairs they have on screen, mark it finished, read every
+    /// answer); returns every answer that arrived and the loop has not polled. Blocks until
+    /// then, calling `on_wait` with what it waits for every few seconds. The loop must not
+    /// ask again afterwards (the server refuses queries to a finished run).
+    pub fn finish(&self, mut on_wait: impl FnMut(&str)) -> Result<Vec<Answered>> {
+        let mut s = self.shared.lock();
+        s.finish = true;
+        s.outbox.clear();
+        self.shared.wake.notify_all();
+        let mut said: Option<String> = None;
+        while !s.finished {
+            if let Some(status) = s.status.clone()
+                && said.as_ref() != Some(&status)
+            {
+                on_wait(&status);
+                said = Some(status);
+            }
+            s = self
+                .shared
+                .done
+                .wait_timeout(s, std::time::Duration::from_millis(200))
+                .expect("the server worker panicked")
+                .0;
+        }
+        if let Some(why) = s.fatal.take() {
+            bail!("finishing the run: {why}");
+        }
+        Ok(std::mem::take(&mut s.answered))
     }
 }
 

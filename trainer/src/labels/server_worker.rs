@@ -10,6 +10,15 @@
 //!   query not yet answered; the answers already received stay with the loop;
 //! - **refused** (4xx) or **another protocol** (a 2xx that is not the API's JSON): tells the
 //!   loop, which stops the run with the message.
+//!
+//! At the end of training ([`super::server_source::RunCloser`]) it finishes the run
+//! ([`Worker::finish_run`]): it posts nothing more, pauses the run (the server leases none of
+//! its queries), keeps reading answers while any labeller still holds a live lease on one
+//! (people finish the pair on their screen; a lease is never renewed while paused, so this
+//! ends within the server's lease time), marks the run `finished` and reads the answers a
+//! last time. The server orders the status change with the answers, so every answer it
+//! accepted is read, and any later one is refused (409 `run_finished`, which the labelling
+//! page shows as "this run is finished — thank you").
 
 use super::client::{CallError, ServerClient};
 use super::retry::{Backoff, MAX_BACKOFF};
@@ -18,7 +27,7 @@ use super::source::{Answered, Query};
 use std::collections::{HashMap, VecDeque};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
-use wire::{MetricPoint, NewMetrics, NewQueries, NewQuery};
+use wire::{MetricPoint, NewMetrics, NewQueries, NewQuery, RunStatus};
 
 /// Most queries per post, and most bytes of clips per post (the server's default body limit is
 /// 4 MiB).
@@ -49,13 +58,21 @@ pub(super) struct State {
     /// Why the run must stop (a refusal, another protocol), for the loop to hear at its poll.
     pub fatal: Option<String>,
     pub stop: bool,
+    /// The loop asked the worker to finish the run (see the module doc).
+    pub finish: bool,
+    /// The run is finished on the server (or cannot be) and every answer it took is in
+    /// `answered`.
+    pub finished: bool,
     /// Answers for queries this source did not ask (e.g. another run's trainer). Counted only.
     pub unknown_answers: usize,
 }
 
 pub(super) struct Shared {
     pub state: Mutex<State>,
+    /// Wakes the worker.
     pub wake: Condvar,
+    /// Wakes whoever waits for `finished`.
+    pub done: Condvar,
 }
 
 impl Shared {
@@ -71,6 +88,16 @@ pub(super) struct Worker {
     shared: Arc<Shared>,
     cursor: i64,
     metrics_refused: bool,
+    /// How far [`Worker::finish_run`] got (it is retried after a failed call).
+    closing: Closing,
+}
+
+/// The steps of finishing the run, in order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+enum Closing {
+    Open,
+    Paused,
+    Finished,
 }
 
 impl Worker {
@@ -81,6 +108,7 @@ impl Worker {
             shared,
             cursor: 0,
             metrics_refused: false,
+            closing: Closing::Open,
         }
     }
 
@@ -88,19 +116,30 @@ impl Worker {
         let mut backoff = Backoff::default();
         let mut stopping_since: Option<Instant> = None;
         loop {
-            let stop = self.shared.lock().stop;
+            let (stop, finish) = {
+                let s = self.shared.lock();
+                (s.stop, s.finish && !s.finished)
+            };
             if stop {
                 stopping_since.get_or_insert_with(Instant::now);
             }
             let result = if stop {
                 // Last round: deliver the metrics; queries left unposted stay in the journal.
                 self.push_metrics()
+            } else if finish {
+                self.push_metrics().and_then(|()| self.finish_run())
             } else {
                 self.post_queries()
                     .and_then(|()| self.poll_answers())
                     .and_then(|()| self.push_metrics())
             };
             let result = match result {
+                // Finishing a run the server lost: nothing to finish, nothing more to read.
+                Err(CallError::RunGone { endpoint }) if finish => {
+                    tracing::warn!(%endpoint, "the labelling server no longer has the run; nothing to finish");
+                    self.finished();
+                    Ok(())
+                }
                 Err(CallError::RunGone { endpoint }) if !stop => self.create_run_again(&endpoint),
                 other => other,
             };
@@ -138,6 +177,11 @@ impl Worker {
                     tracing::error!("{msg}");
                     let mut s = self.shared.lock();
                     s.fatal = Some(msg);
+                    if finish {
+                        // The loop is waiting for the end, not polling: it hears of it there.
+                        s.finished = true;
+                        self.shared.done.notify_all();
+                    }
                     if stop {
                         return;
                     }
@@ -147,10 +191,66 @@ impl Worker {
                 }
             }
             let s = self.shared.lock();
-            if s.outbox.is_empty() && !s.stop {
+            if (s.outbox.is_empty() || s.finish) && !s.stop {
                 let _ = self.shared.wake.wait_timeout(s, self.cfg.poll_interval);
             }
         }
+    }
+
+    /// One round of finishing the run (see the module doc): pause it, read answers until no
+    /// labeller holds a live lease on its queries, mark it finished, read the answers a last
+    /// time. Called round after round until it has; a failed call is retried from the step
+    /// it failed at.
+    fn finish_run(&mut self) -> Result<(), CallError> {
+        let run = self.cfg.run.run_id;
+        if self.closing == Closing::Open {
+            self.client.set_run_status(run, RunStatus::Paused)?;
+            self.closing = Closing::Paused;
+            tracing::info!(
+                run_id = run,
+                "run paused on the labelling server: no more pairs are handed out"
+            );
+        }
+        if self.closing == Closing::Paused {
+            self.poll_answers()?;
+            let leased = match self.client.find_run(run)? {
+                Some(r) => r.counts.leased,
+                None => {
+                    return Err(CallError::RunGone {
+                        endpoint: "GET /api/v1/runs".into(),
+                    });
+                }
+            };
+            if leased > 0 {
+                let msg = format!(
+                    "waiting for the {leased} pairs labellers have on screen (the server's lease time at most)"
+                );
+                let mut s = self.shared.lock();
+                if s.status.as_deref() != Some(&msg) {
+                    tracing::info!("{msg}");
+                }
+                s.status = Some(msg);
+                return Ok(());
+            }
+            self.client.set_run_status(run, RunStatus::Finished)?;
+            self.closing = Closing::Finished;
+        }
+        // Every answer the server accepted was committed before `finished`: read them all.
+        self.poll_answers()?;
+        let unanswered = self.shared.lock().posted.len();
+        tracing::info!(
+            run_id = run,
+            unanswered,
+            "run finished on the labelling server"
+        );
+        self.finished();
+        Ok(())
+    }
+
+    /// Tells whoever waits that the run is finished.
+    fn finished(&self) {
+        self.shared.lock().finished = true;
+        self.shared.done.notify_all();
     }
 
     /// The server no longer has the run (it restarted on a fresh database): creates it again

@@ -30,7 +30,7 @@ pub use resume::ResumeState;
 use super::train::{
     Batch, Hooks, TrainArgs, checkpoint_meta, create_run_folder, run_loop, validate,
 };
-use crate::labels::server_source::MetricsPusher;
+use crate::labels::server_source::{MetricsPusher, RunCloser};
 use crate::labels::{PreferenceSource, TeacherSource};
 use crate::ppo::{EvalResult, Ppo};
 use crate::rlhf::Rlhf;
@@ -59,23 +59,25 @@ pub fn run(args: &TrainArgs) -> Result<RlhfSummary> {
         None => Vec::new(),
     };
 
-    let (source, pusher, journal_max): (Box<dyn PreferenceSource>, _, _) = match &args.server.server
-    {
-        None => (
-            Box::new(TeacherSource::new(
-                args.rlhf.teacher.clone(),
-                args.seed ^ seeds::TEACHER,
-            )),
-            None,
-            0,
-        ),
-        Some(url) => {
-            let answered = kept.iter().map(|r| r.id).collect();
-            let (src, max_id) = connect(&args, url, &out, resume.is_some(), &answered)?;
-            let pusher = (!args.server.no_push_metrics).then(|| src.metrics());
-            (Box::new(src), pusher, max_id)
-        }
-    };
+    let (source, pusher, closer, journal_max): (Box<dyn PreferenceSource>, _, _, _) =
+        match &args.server.server {
+            None => (
+                Box::new(TeacherSource::new(
+                    args.rlhf.teacher.clone(),
+                    args.seed ^ seeds::TEACHER,
+                )),
+                None,
+                None,
+                0,
+            ),
+            Some(url) => {
+                let answered = kept.iter().map(|r| r.id).collect();
+                let (src, max_id) = connect(&args, url, &out, resume.is_some(), &answered)?;
+                let pusher = (!args.server.no_push_metrics).then(|| src.metrics());
+                let closer = src.closer();
+                (Box::new(src), pusher, Some(closer), max_id)
+            }
+        };
     let mut rlhf = match &resume {
         None => Rlhf::new(
             args.rlhf.clone(),
@@ -115,6 +117,7 @@ pub fn run(args: &TrainArgs) -> Result<RlhfSummary> {
         rlhf,
         prefs,
         pusher,
+        closer,
         times: Timings::default(),
         correlations: Vec::new(),
         last: Last::default(),
@@ -148,6 +151,8 @@ pub struct RlhfRun<'a> {
     rlhf: Rlhf,
     prefs: BufWriter<std::fs::File>,
     pusher: Option<MetricsPusher>,
+    /// With `--server`: finishes the run there at the end of training.
+    closer: Option<RunCloser>,
     times: Timings,
     /// (step, Spearman, Pearson) of every batch.
     correlations: Vec<(usize, f64, f64)>,
@@ -245,8 +250,27 @@ impl Hooks for RlhfRun<'_> {
     }
 
     fn finish_training(&mut self, out: &Path, seed: u64) -> Result<()> {
+        // With --server: stop asking, finish the run there (the labellers answer the pairs
+        // on their screens first) and take every answer that arrived since the last batch.
+        let late = match &self.closer {
+            Some(closer) => closer.finish(|msg| tracing::info!("{msg}"))?,
+            None => Vec::new(),
+        };
+        let step = self.rlhf.ppo.global_step;
+        write_answers(&mut self.prefs, &late, step)?;
         self.prefs.flush()?;
-        let learner = self.rlhf.finish();
+        let mut learner = self.rlhf.finish();
+        let pairs = self.rlhf.pairs_from(&late);
+        if !pairs.is_empty() {
+            // One more update so the saved reward model has learned from them too.
+            tracing::info!(
+                answers = late.len(),
+                pairs = pairs.len(),
+                "the answers given at the end go into the reward model"
+            );
+            learner.add(pairs);
+            learner.update();
+        }
         self.pending = self.rlhf.pending();
         learner.model.save(
             &out.join("reward_model.safetensors"),

@@ -44,10 +44,21 @@ pub(super) fn connect(
         let found = with_retry(&format!("finding run {} at {url}", run.run_id), || {
             client.find_run(run.run_id)
         })?;
-        if found.is_none() {
+        let Some(found) = found else {
             bail!(
                 "--resume: the server at {url} has no run {} (is it the same database?)",
                 run.run_id
+            );
+        };
+        if found.status != wire::RunStatus::Active {
+            // The run was paused or finished when it last stopped: training goes on.
+            with_retry(&format!("reopening run {} at {url}", run.run_id), || {
+                client.set_run_status(run.run_id, wire::RunStatus::Active)
+            })?;
+            tracing::info!(
+                run_id = run.run_id,
+                was = found.status.as_str(),
+                "run active again on the labelling server"
             );
         }
         run.server = url.to_string();
