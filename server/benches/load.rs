@@ -138,6 +138,7 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
         max_body_bytes: 4 * 1024 * 1024,
         web_dir: None,
         request_timeout: Duration::from_secs(30),
+        answers: server::config::AnswerRules::default(),
     };
     let app = server_runtime.spawn(Application::build(settings)).await??;
     let base = format!("http://127.0.0.1:{}", app.port()?);

@@ -145,6 +145,29 @@ pub struct ServeArgs {
     /// (for working on the pages' scripts and styles: `--web-dir web`).
     #[arg(long, env = "RLHF_WEB_DIR")]
     pub web_dir: Option<PathBuf>,
+    /// The labelling page takes no answer before both clips have played through once.
+    #[arg(long, env = "RLHF_WATCH_FIRST", default_value_t = true,
+          action = clap::ArgAction::Set, value_name = "BOOL")]
+    pub watch_first: bool,
+    /// The labelling page holds an answer this long ("Recorded: Left — Undo") before sending
+    /// it; 0 sends at once.
+    #[arg(long, env = "RLHF_UNDO_SECONDS", default_value_t = 2.0,
+          value_parser = parse_undo_seconds)]
+    pub undo_seconds: f64,
+    /// At most this many answers per labeller a minute (a token bucket holding a twelfth of
+    /// it, at least one); more get 429 with Retry-After. 0: no cap.
+    #[arg(long, env = "RLHF_MAX_ANSWERS_PER_MINUTE", default_value_t = 0)]
+    pub max_answers_per_minute: u32,
+}
+
+fn parse_undo_seconds(text: &str) -> Result<f64, String> {
+    let seconds: f64 = text
+        .parse()
+        .map_err(|_| "must be a number of seconds".to_owned())?;
+    if !(0.0..=30.0).contains(&seconds) {
+        return Err("must be between 0 and 30 seconds".to_owned());
+    }
+    Ok(seconds)
 }
 
 impl ServeArgs {
@@ -157,6 +180,12 @@ impl ServeArgs {
             max_body_bytes: self.max_body_bytes,
             web_dir: self.web_dir.clone(),
             request_timeout: Duration::from_secs(30),
+            answers: AnswerRules {
+                watch_first: self.watch_first,
+                undo: Duration::from_secs_f64(self.undo_seconds),
+                max_per_minute: (self.max_answers_per_minute > 0)
+                    .then_some(self.max_answers_per_minute),
+            },
         }
     }
 }
@@ -172,6 +201,30 @@ pub struct Settings {
     /// `Some(dir)`: serve `dir/static/` at /static; `None`: the files built into the binary.
     pub web_dir: Option<PathBuf>,
     pub request_timeout: Duration,
+    pub answers: AnswerRules,
+}
+
+/// How answers are taken: what the labelling page enforces (`watch_first`, `undo`) and the
+/// server's per-labeller cap.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AnswerRules {
+    /// The page takes no answer before both clips have played through once.
+    pub watch_first: bool,
+    /// The page holds an answer this long, with an Undo, before sending it.
+    pub undo: Duration,
+    /// At most this many answers per labeller a minute (429 beyond); `None`: no cap.
+    pub max_per_minute: Option<u32>,
+}
+
+impl Default for AnswerRules {
+    /// The flags' defaults.
+    fn default() -> Self {
+        AnswerRules {
+            watch_first: true,
+            undo: Duration::from_secs(2),
+            max_per_minute: None,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -189,6 +242,31 @@ mod tests {
         assert_eq!(settings.lease, Duration::from_secs(120));
         assert_eq!(settings.max_body_bytes, 4 * 1024 * 1024);
         assert_eq!(settings.database.url, "sqlite://data/rlhf.db");
+        assert_eq!(settings.answers, AnswerRules::default());
+    }
+
+    #[test]
+    fn answer_rules_come_from_their_flags() {
+        let cli = Cli::try_parse_from([
+            "server",
+            "--watch-first",
+            "false",
+            "--undo-seconds",
+            "0.5",
+            "--max-answers-per-minute",
+            "30",
+        ])
+        .expect("parses");
+        let Command::Serve(args) = cli.into_command() else {
+            panic!("expected serve");
+        };
+        let rules = args.settings().answers;
+        assert!(!rules.watch_first);
+        assert_eq!(rules.undo, Duration::from_millis(500));
+        assert_eq!(rules.max_per_minute, Some(30));
+        for bad in ["-1", "31", "x"] {
+            assert!(Cli::try_parse_from(["server", "--undo-seconds", bad]).is_err());
+        }
     }
 
     #[test]

@@ -37,6 +37,9 @@ pub enum ApiError {
     /// What was asked for is over for good (`code` says what).
     #[error("{message}")]
     Gone { code: &'static str, message: String },
+    /// A labeller answering faster than `--max-answers-per-minute` (429 with `Retry-After`).
+    #[error("at most {per_minute} answers a minute: try again in {retry_after} s")]
+    TooManyAnswers { per_minute: u32, retry_after: u64 },
     /// The body is larger than the configured limit.
     #[error("the request body is larger than the limit")]
     PayloadTooLarge,
@@ -68,6 +71,7 @@ impl ApiError {
             ApiError::NotFound(_) => (StatusCode::NOT_FOUND, "not_found"),
             ApiError::Conflict { code, .. } => (StatusCode::CONFLICT, code),
             ApiError::Gone { code, .. } => (StatusCode::GONE, code),
+            ApiError::TooManyAnswers { .. } => (StatusCode::TOO_MANY_REQUESTS, "too_many_answers"),
             ApiError::PayloadTooLarge => (StatusCode::PAYLOAD_TOO_LARGE, "payload_too_large"),
             ApiError::UnsupportedMediaType => {
                 (StatusCode::UNSUPPORTED_MEDIA_TYPE, "unsupported_media_type")
@@ -119,6 +123,11 @@ impl IntoResponse for ApiError {
             },
         };
         let mut response = (status, Json(body)).into_response();
+        if let ApiError::TooManyAnswers { retry_after, .. } = &self {
+            response
+                .headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from(*retry_after));
+        }
         if status == StatusCode::UNAUTHORIZED {
             response
                 .headers_mut()

@@ -18,6 +18,7 @@
 //! - [`writer`]: the thread that runs leases and answers in batches (group commit).
 //! - [`checkpoint`]: the WAL checkpointer beside the writer.
 //! - [`auth`]: the [`auth::Admin`] and [`auth::Labeller`] extractors; [`token`]: tokens.
+//! - [`ratecap`]: the per-labeller answer cap (429 with `Retry-After`).
 //! - [`domain`]: request fields parsed into types at the boundary.
 //! - [`extract`]: JSON, path and query extractors that reject in our error shape.
 //! - [`error`]: [`error::ApiError`], the one error type, and its responses.
@@ -38,6 +39,7 @@ pub mod error;
 pub mod extract;
 pub mod leasing;
 pub mod openapi;
+pub mod ratecap;
 pub mod routes;
 pub mod startup;
 pub mod state;

@@ -22,6 +22,7 @@ use crate::auth;
 use crate::config::Settings;
 use crate::db::Db;
 use crate::error::ApiError;
+use crate::ratecap::AnswerCap;
 use crate::state::{AppState, KnownLabellers, Shared};
 use crate::token::Token;
 use crate::writer::Writer;
@@ -76,6 +77,8 @@ impl Application {
             admin,
             lease: settings.lease,
             known_labellers: KnownLabellers::load(&db).await?,
+            answers: settings.answers,
+            answer_cap: settings.answers.max_per_minute.map(AnswerCap::new),
         });
         Ok(Application {
             listener,

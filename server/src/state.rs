@@ -9,7 +9,9 @@ use std::time::Duration;
 
 use anyhow::Context;
 
+use crate::config::AnswerRules;
 use crate::db::Db;
+use crate::ratecap::AnswerCap;
 use crate::store;
 use crate::token::TokenHash;
 use crate::writer::Writer;
@@ -45,6 +47,10 @@ pub struct Shared {
     pub lease: Duration,
     /// Labeller tokens already checked against the store.
     pub known_labellers: KnownLabellers,
+    /// How the labelling page takes answers (it reads them from the page).
+    pub answers: AnswerRules,
+    /// The per-labeller answer cap, if any.
+    pub answer_cap: Option<AnswerCap>,
 }
 
 /// Labellers by token hash, so that the hot path (`next`, `answer`) does not read the

@@ -3,10 +3,17 @@
 // The API calls authenticate by the HttpOnly sign-in cookie; every call sends the
 // X-Requested-With header the server requires of cookie requests (its CSRF check).
 // Data from the server only ever reaches the page through textContent.
+//
+// Answers are only those a person gave (docs/SERVER.md, "Answers that were given"): a held
+// key's auto-repeat is ignored; with `watch_first` no answer is taken before both clips have
+// played through once; an answer is held for `undo_ms` ("Recorded: Left — Undo") before it
+// is sent; and one the server refuses for going too fast (429) is kept and sent again after
+// its Retry-After.
 "use strict";
 (function () {
   const POLL_MS = 3000;
   const KEYS = { ArrowLeft: "left", ArrowRight: "right", ArrowUp: "equal", ArrowDown: "incomparable" };
+  const NAMES = { left: "Left is better", right: "Right is better", equal: "Equally good", incomparable: "Can't tell" };
 
   const $ = (id) => document.getElementById(id);
   const el = {
@@ -21,8 +28,14 @@
     replay: $("replay"),
     speed: $("speed"),
     clock: $("clock"),
+    watchHint: $("watch-hint"),
+    recorded: $("recorded"),
+    recordedText: $("recorded-text"),
+    undo: $("undo"),
     canvases: [$("left"), $("right")],
   };
+  // How answers are taken, from the server's flags (--watch-first, --undo-seconds).
+  const RULES = JSON.parse(el.instruction.dataset.answerRules);
   // Each environment's instruction, from the registry (wire/src/envs.rs) through the page.
   const { instructions: INSTRUCTIONS, generic: GENERIC_INSTRUCTION } =
     JSON.parse(el.instruction.dataset.instructions);
@@ -37,6 +50,8 @@
     lastTick: null,
     frameRequest: null,
     pollTimer: null,
+    watched: false, // both clips have played through once since the pair was shown
+    held: null, // {choice, timer}: an answer waiting out its undo window
     answered: Number(sessionStorage.getItem("rlhf-answered") || 0),
   };
 
@@ -144,7 +159,10 @@
     el.query.hidden = false;
     const env = query.left.env;
     el.instruction.textContent = INSTRUCTIONS[env] || GENERIC_INSTRUCTION;
-    setAnswerButtonsDisabled(false);
+    state.watched = !RULES.watch_first;
+    el.watchHint.hidden = state.watched;
+    el.recorded.hidden = true;
+    setAnswerButtonsDisabled(!state.watched);
     state.elapsed = 0;
     state.playing = true;
     el.play.textContent = "Pause";
@@ -168,6 +186,12 @@
     if (!q) return;
     const clips = [q.left, q.right];
     const period = Math.max(duration(q.left), duration(q.right));
+    if (!state.watched && state.elapsed >= period) {
+      // Both clips have played to their end once: answers are taken from now on.
+      state.watched = true;
+      el.watchHint.hidden = true;
+      if (!state.held && !state.busy) setAnswerButtonsDisabled(false);
+    }
     const time = state.elapsed % period;
     clips.forEach((clip, i) => {
       const canvas = el.canvases[i];
@@ -221,7 +245,38 @@
     document.querySelectorAll("[data-choice]").forEach((b) => (b.disabled = disabled));
   }
 
-  async function answer(choice) {
+  // An answer by button or key: held for the undo window, then sent.
+  function choose(choice) {
+    if (!state.query || state.busy || state.held || !state.watched) return;
+    setAnswerButtonsDisabled(true);
+    el.recordedText.textContent = "Recorded: " + NAMES[choice] + ".";
+    el.undo.hidden = RULES.undo_ms <= 0;
+    el.recorded.hidden = false;
+    if (RULES.undo_ms <= 0) {
+      send(choice);
+      return;
+    }
+    state.held = { choice: choice, timer: setTimeout(() => sendHeld(), RULES.undo_ms) };
+  }
+
+  function sendHeld() {
+    const held = state.held;
+    if (!held) return;
+    clearTimeout(held.timer);
+    state.held = null;
+    el.undo.hidden = true;
+    send(held.choice);
+  }
+
+  function undo() {
+    if (!state.held) return;
+    clearTimeout(state.held.timer);
+    state.held = null;
+    el.recorded.hidden = true;
+    setAnswerButtonsDisabled(false);
+  }
+
+  async function send(choice) {
     const q = state.query;
     if (!q || state.busy) return;
     state.busy = true;
@@ -248,8 +303,16 @@
         await fetchNext();
         return;
       }
+      if (response.status === 429) {
+        // Faster than this study allows: the answer is kept and sent again when allowed.
+        const wait = Math.max(1, Number(response.headers.get("Retry-After")) || 1);
+        showError((await describe(response)) + " Your answer is kept and sent in " + wait + " s.");
+        state.held = { choice: choice, timer: setTimeout(() => sendHeld(), wait * 1000) };
+        return;
+      }
       if (!response.ok) {
         showError(await describe(response));
+        el.recorded.hidden = true;
         setAnswerButtonsDisabled(false);
         return;
       }
@@ -260,6 +323,7 @@
       await fetchNext();
     } catch (err) {
       showError("Cannot send the answer (" + err.message + "); try again.");
+      el.recorded.hidden = true;
       setAnswerButtonsDisabled(false);
     } finally {
       state.busy = false;
@@ -270,9 +334,17 @@
     if (event.altKey || event.ctrlKey || event.metaKey) return;
     if (event.target instanceof HTMLSelectElement) return; // arrows change the speed there
     const choice = KEYS[event.key];
+    if (event.repeat) {
+      // A held key repeats: only its first press counts, for answers and controls alike.
+      if (choice || event.key === " ") event.preventDefault();
+      return;
+    }
     if (choice) {
       event.preventDefault();
-      answer(choice);
+      choose(choice);
+    } else if (event.key === "Backspace" && state.held) {
+      event.preventDefault();
+      undo();
     } else if (event.key === " " && !(event.target instanceof HTMLButtonElement)) {
       event.preventDefault();
       togglePlay();
@@ -281,8 +353,9 @@
     }
   });
   document.querySelectorAll("[data-choice]").forEach((button) =>
-    button.addEventListener("click", () => answer(button.dataset.choice)),
+    button.addEventListener("click", () => choose(button.dataset.choice)),
   );
+  el.undo.addEventListener("click", undo);
   el.play.addEventListener("click", togglePlay);
   el.replay.addEventListener("click", replay);
   el.speed.addEventListener("change", () => {

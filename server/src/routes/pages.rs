@@ -52,10 +52,12 @@ struct LabelPage {
     renderers: Vec<&'static str>,
     /// `{"instructions": {id: text, …}, "generic": text}`.
     instructions: String,
+    /// `{"watch_first": bool, "undo_ms": n}`: how the page takes answers.
+    answer_rules: String,
 }
 
 impl LabelPage {
-    fn new() -> Self {
+    fn new(rules: &crate::config::AnswerRules) -> Self {
         let by_id: serde_json::Map<String, serde_json::Value> = wire::envs::ENVS
             .iter()
             .map(|e| (e.id.to_string(), e.instruction.into()))
@@ -65,6 +67,11 @@ impl LabelPage {
             instructions: serde_json::json!({
                 "instructions": by_id,
                 "generic": wire::envs::GENERIC_INSTRUCTION,
+            })
+            .to_string(),
+            answer_rules: serde_json::json!({
+                "watch_first": rules.watch_first,
+                "undo_ms": rules.undo.as_millis() as u64,
             })
             .to_string(),
         }
@@ -130,7 +137,7 @@ async fn label(
             ),
             (header::CACHE_CONTROL, HeaderValue::from_static("no-store")),
         ],
-        LabelPage::new(),
+        LabelPage::new(&state.answers),
     )
         .into_response())
 }

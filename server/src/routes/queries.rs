@@ -158,6 +158,10 @@ async fn next(labeller: Labeller, State(state): State<AppState>) -> Result<Respo
          description = "a different answer is stored, the query is complete, it was never \
                         leased to this labeller, or its run is finished (`run_finished`)"),
         (status = 422, body = ErrorBody),
+        (status = 429, body = ErrorBody,
+         description = "over `--max-answers-per-minute` (`too_many_answers`): nothing was \
+                        stored; send it again after the `Retry-After` seconds",
+         headers(("Retry-After" = u64, description = "seconds until an answer is taken"))),
     ),
     security(("labeller_token" = []), ("labeller_cookie" = [])))]
 #[tracing::instrument(level = "debug", skip_all,
@@ -168,6 +172,15 @@ async fn answer(
     ApiPath(id): ApiPath<i64>,
     ApiJson(body): ApiJson<Answer>,
 ) -> Result<(StatusCode, Json<AnswerReceipt>), ApiError> {
+    if let Some(cap) = &state.answer_cap
+        && let Err(wait) = cap.take(labeller.id, std::time::Instant::now())
+    {
+        return Err(ApiError::TooManyAnswers {
+            per_minute: cap.per_minute(),
+            // Whole seconds, rounded up: the token is there by then.
+            retry_after: wait.as_secs() + u64::from(wait.subsec_nanos() > 0),
+        });
+    }
     let outcome = state
         .writer
         .answer(labeller.id, id, body.choice, UnixMillis::now())

@@ -4,7 +4,7 @@
 use reqwest::StatusCode;
 use serde_json::json;
 
-use crate::helpers::{error_code, query, spawn_app};
+use crate::helpers::{error_code, query, spawn_app, spawn_app_with};
 
 #[tokio::test]
 async fn nothing_waiting_is_204() {
@@ -160,4 +160,49 @@ async fn bad_answer_bodies_are_refused_without_writing() {
         .await;
     assert_eq!(response.status(), StatusCode::BAD_REQUEST);
     assert_eq!(app.count("labels").await, 0);
+}
+
+#[tokio::test]
+async fn answers_over_the_cap_are_429_with_retry_after_and_not_stored() {
+    // 24 a minute: a burst of 2, then one every 2.5 s.
+    let app = spawn_app_with(|settings| settings.answers.max_per_minute = Some(24)).await;
+    let run = app.create_run("r").await;
+    app.add_queries(run, vec![query("a", 1), query("b", 1), query("c", 1)])
+        .await;
+    let ada = app.create_labeller("ada").await;
+    for _ in 0..2 {
+        let id = app.next_id(&ada).await.expect("a query");
+        assert_eq!(
+            app.answer(&ada, id, "left").await.status(),
+            StatusCode::CREATED
+        );
+    }
+    let id = app.next_id(&ada).await.expect("the third");
+    let response = app.answer(&ada, id, "left").await;
+    assert_eq!(response.status(), StatusCode::TOO_MANY_REQUESTS);
+    let retry_after: u64 = response
+        .headers()
+        .get("retry-after")
+        .expect("Retry-After")
+        .to_str()
+        .expect("text")
+        .parse()
+        .expect("seconds");
+    assert!((1..=3).contains(&retry_after), "{retry_after}");
+    let err: wire::ErrorBody = response.json().await.expect("error");
+    assert_eq!(err.error.code, "too_many_answers");
+    assert!(
+        err.error.message.contains("24 answers a minute"),
+        "{}",
+        err.error.message
+    );
+    assert_eq!(app.count("labels").await, 2, "the third was not stored");
+    // Another labeller has a cap of their own.
+    app.add_queries(run, vec![query("d", 1)]).await;
+    let bob = app.create_labeller("bob").await;
+    let id = app.next_id(&bob).await.expect("the fourth");
+    assert_eq!(
+        app.answer(&bob, id, "right").await.status(),
+        StatusCode::CREATED
+    );
 }

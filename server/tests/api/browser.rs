@@ -171,6 +171,27 @@ impl Session<'_> {
         .await;
     }
 
+    /// Hold the → key down: a key-down, then `repeats` auto-repeat key-downs `pause` apart
+    /// (what a held key sends: `KeyboardEvent.repeat` is true on those), then the key-up.
+    /// Through Chromium's DevTools protocol, since WebDriver's key actions never repeat.
+    async fn hold_right_arrow(&self, repeats: usize, pause: Duration) {
+        let event = |kind: &str, auto_repeat: bool| {
+            json!({"cmd": "Input.dispatchKeyEvent", "params": {
+                "type": kind, "key": "ArrowRight", "code": "ArrowRight",
+                "windowsVirtualKeyCode": 39, "nativeVirtualKeyCode": 39,
+                "autoRepeat": auto_repeat,
+            }})
+        };
+        self.post("/goog/cdp/execute", event("rawKeyDown", false))
+            .await;
+        for _ in 0..repeats {
+            tokio::time::sleep(pause).await;
+            self.post("/goog/cdp/execute", event("rawKeyDown", true))
+                .await;
+        }
+        self.post("/goog/cdp/execute", event("keyUp", false)).await;
+    }
+
     async fn screenshot(&self, path: &Path) {
         let path_in_session = format!("/session/{}/screenshot", self.id);
         let encoded = self
@@ -282,6 +303,11 @@ const drawn = (id) => {
 return drawn('left') && drawn('right');
 "#;
 
+/// The answer buttons are enabled: both clips have played through once.
+const ANSWERABLE: &str = r#"
+return [...document.querySelectorAll('[data-choice]')].every((b) => !b.disabled);
+"#;
+
 const EMPTY_STATE: &str = r#"
 const empty = document.getElementById('empty');
 return !empty.hidden && document.getElementById('query').hidden && empty.innerText;
@@ -327,6 +353,9 @@ async fn the_page_draws_both_clips_and_the_right_arrow_answers_right() {
         .screenshot(&target_dir().join("label-page.png"))
         .await;
 
+    session
+        .wait_for("both clips have played through once", ANSWERABLE)
+        .await;
     session.press("\u{E014}").await; // ArrowRight
     let started = Instant::now();
     loop {
@@ -409,6 +438,9 @@ async fn at_phone_width_the_clips_stack_and_other_envs_are_drawn() {
         .screenshot(&target_dir().join("label-page-phone-car.png"))
         .await;
 
+    session
+        .wait_for("both clips have played through once", ANSWERABLE)
+        .await;
     session.press("\u{E012}").await; // ArrowLeft
     session
         .wait_for(
@@ -458,6 +490,9 @@ async fn an_answer_the_server_refuses_is_shown_and_the_page_moves_on() {
     assert_eq!(app.next_id(&bob).await, Some(ids[0]));
     assert_eq!(app.answer(&bob, ids[0], "left").await.status(), 201);
 
+    session
+        .wait_for("both clips have played through once", ANSWERABLE)
+        .await;
     session.press("\u{E014}").await; // ArrowRight, too late
     let error = session
         .wait_for(
@@ -512,6 +547,9 @@ async fn when_the_run_finishes_the_page_says_so_and_thanks_the_labeller() {
 
     // The trainer finishes the run while the pair is on screen: the answer is refused, and
     // the page says the run is over instead of showing an error.
+    session
+        .wait_for("both clips have played through once", ANSWERABLE)
+        .await;
     app.set_status(run_id, "finished").await;
     session.press("\u{E012}").await; // ArrowLeft
     let text = session
@@ -533,6 +571,174 @@ async fn when_the_run_finishes_the_page_says_so_and_thanks_the_labeller() {
     session
         .wait_for("the finished state is shown on load", FINISHED_STATE)
         .await;
+    session.close().await;
+}
+
+/// Three Pendulum pairs of `steps` steps for `run_id`.
+fn three_pairs(steps: usize) -> Vec<Value> {
+    (0..3)
+        .map(|i| {
+            json!({"client_id": format!("p{i}"),
+                   "left": pendulum(steps, 0.1 * i as f64, 0.05, 1.0),
+                   "right": pendulum(steps, 1.0, -0.05, -1.0)})
+        })
+        .collect()
+}
+
+/// How many labels are stored.
+async fn labels(app: &TestApp) -> i64 {
+    app.count("labels").await
+}
+
+/// A pair is shown and no answer is pending on it.
+const SHOWN_QUERY: &str = "return !document.getElementById('query').hidden \
+    && document.getElementById('recorded').hidden";
+
+#[tokio::test]
+async fn holding_a_key_answers_one_pair_not_one_per_repeat() {
+    let app = spawn_app_with(|settings| settings.answers.watch_first = false).await;
+    let ada = app.create_labeller("ada").await;
+    let run_id = app.create_run("held keys").await;
+    let ids = app.add_queries(run_id, three_pairs(20)).await;
+    let driver = Driver::start().await;
+    let profile = tempfile::tempdir().expect("profile dir");
+    let session = driver.session(profile.path(), "1280,1000").await;
+    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .wait_for("both canvases have drawn", CANVASES_DRAWN)
+        .await;
+
+    // → held for 1.2 s: the first key-down answers, the three repeats (each 400 ms later,
+    // when the next pair is long on screen) do not.
+    session
+        .hold_right_arrow(3, Duration::from_millis(400))
+        .await;
+    let started = Instant::now();
+    while labels(&app).await < 1 {
+        assert!(started.elapsed() < WAIT, "no answer was recorded");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    session
+        .wait_for("the next pair is shown", SHOWN_QUERY)
+        .await;
+    assert_eq!(labels(&app).await, 1, "one held key, one answer");
+    assert_eq!(stored_choice(&app, ids[0]).await.as_deref(), Some("right"));
+    assert_eq!(stored_choice(&app, ids[1]).await, None);
+
+    // Two separate presses are two answers.
+    session.press("\u{E012}").await;
+    while labels(&app).await < 2 {
+        assert!(
+            started.elapsed() < WAIT,
+            "the second press was not recorded"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(stored_choice(&app, ids[1]).await.as_deref(), Some("left"));
+    session.close().await;
+}
+
+#[tokio::test]
+async fn no_answer_is_taken_before_both_clips_have_played_through() {
+    let app = spawn_app().await;
+    let ada = app.create_labeller("ada").await;
+    let run_id = app.create_run("watch first").await;
+    let ids = app.add_queries(run_id, three_pairs(45)).await;
+    let driver = Driver::start().await;
+    let profile = tempfile::tempdir().expect("profile dir");
+    let session = driver.session(profile.path(), "1280,1000").await;
+    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .wait_for("both canvases have drawn", CANVASES_DRAWN)
+        .await;
+    // Paused at once (space), the 1.5-s clips cannot have played through: ← does nothing.
+    session.press(" ").await;
+    let paused = session
+        .run("return document.getElementById('play').textContent")
+        .await;
+    assert_eq!(paused, "Play");
+    session.press("\u{E012}").await; // ArrowLeft
+    let hint = session
+        .run(
+            "return !document.getElementById('watch-hint').hidden \
+             && document.querySelector('[data-choice]').disabled \
+             && document.getElementById('recorded').hidden",
+        )
+        .await;
+    assert_eq!(hint, true, "the hint shows and the buttons are disabled");
+    session
+        .screenshot(&target_dir().join("label-page-watch-first.png"))
+        .await;
+    // Played through (space again), the same key answers.
+    session.press(" ").await;
+    session
+        .wait_for("both clips have played through once", ANSWERABLE)
+        .await;
+    assert_eq!(labels(&app).await, 0, "nothing was sent before");
+    session.press("\u{E012}").await;
+    let started = Instant::now();
+    while stored_choice(&app, ids[0]).await.is_none() {
+        assert!(started.elapsed() < WAIT, "no answer was recorded");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(stored_choice(&app, ids[0]).await.as_deref(), Some("left"));
+    session.close().await;
+}
+
+#[tokio::test]
+async fn an_answer_can_be_undone_within_its_window() {
+    let app = spawn_app_with(|settings| {
+        settings.answers.watch_first = false;
+        // Long enough that the undo below always lands inside it.
+        settings.answers.undo = Duration::from_secs(5);
+    })
+    .await;
+    let ada = app.create_labeller("ada").await;
+    let run_id = app.create_run("undo").await;
+    let ids = app.add_queries(run_id, three_pairs(20)).await;
+    let driver = Driver::start().await;
+    let profile = tempfile::tempdir().expect("profile dir");
+    let session = driver.session(profile.path(), "1280,1000").await;
+    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .wait_for("both canvases have drawn", CANVASES_DRAWN)
+        .await;
+
+    session.press("\u{E012}").await; // ArrowLeft
+    let recorded = session
+        .wait_for(
+            "the answer is shown as recorded, with an undo",
+            "const r = document.getElementById('recorded'); \
+             return !r.hidden && !document.getElementById('undo').hidden && r.innerText",
+        )
+        .await;
+    assert!(
+        recorded
+            .as_str()
+            .expect("text")
+            .contains("Recorded: Left is better."),
+        "{recorded}"
+    );
+    session
+        .screenshot(&target_dir().join("label-page-undo.png"))
+        .await;
+    session.press("\u{E003}").await; // Backspace: undo
+    let undone = session
+        .run(
+            "return document.getElementById('recorded').hidden \
+             && !document.querySelector('[data-choice]').disabled",
+        )
+        .await;
+    assert_eq!(undone, true, "undone: the buttons take an answer again");
+
+    session.press("\u{E014}").await; // ArrowRight, the answer meant
+    let started = Instant::now();
+    while stored_choice(&app, ids[0]).await.is_none() {
+        assert!(started.elapsed() < WAIT, "no answer was recorded");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(stored_choice(&app, ids[0]).await.as_deref(), Some("right"));
+    assert_eq!(labels(&app).await, 1, "the undone answer was never sent");
     session.close().await;
 }
 

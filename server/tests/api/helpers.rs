@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use reqwest::{Response, StatusCode};
 use serde_json::{Value, json};
-use server::config::Settings;
+use server::config::{AnswerRules, Settings};
 use server::db::{DatabaseSettings, Synchronous};
 use server::startup::Application;
 use sqlx::SqlitePool;
@@ -50,6 +50,11 @@ pub fn test_settings(dir: &TempDir) -> Settings {
         max_body_bytes: 4 * 1024 * 1024,
         web_dir: None,
         request_timeout: Duration::from_secs(30),
+        // The page sends an answer at once; tests of the undo window set their own.
+        answers: AnswerRules {
+            undo: Duration::ZERO,
+            ..AnswerRules::default()
+        },
     }
 }
 

@@ -108,6 +108,12 @@ pub fn run_until(args: &BotArgs, stop: &AtomicBool) -> Result<BotSummary> {
                     summary.answered += 1;
                     break;
                 }
+                // Over the server's --max-answers-per-minute: nothing stored; send it again.
+                Err(CallError::Refused { status, .. })
+                    if status == StatusCode::TOO_MANY_REQUESTS =>
+                {
+                    std::thread::sleep(Duration::from_secs(1));
+                }
                 Err(CallError::Refused { status, .. })
                     if status == StatusCode::CONFLICT || status == StatusCode::NOT_FOUND =>
                 {
