@@ -56,8 +56,8 @@ pub struct Shared {
 /// Labellers by token hash, so that the hot path (`next`, `answer`) does not read the
 /// database to authenticate: every labeller stored at start-up, those created through the API
 /// since, and those added by `server labeller add` while the server runs once they first sign
-/// in (a miss reads the database). Labellers are never deleted, so an entry cannot go stale;
-/// an endpoint that revokes a labeller must remove its entry here.
+/// in (a miss reads the database). Disabling a labeller or rotating its token removes its
+/// entries ([`KnownLabellers::forget`]), so a revoked token is not found here again.
 #[derive(Debug, Clone, Default)]
 pub struct KnownLabellers(Arc<RwLock<HashMap<TokenHash, i64>>>);
 
@@ -84,5 +84,11 @@ impl KnownLabellers {
     pub fn insert(&self, hash: TokenHash, id: i64) {
         let mut map = self.0.write().unwrap_or_else(PoisonError::into_inner);
         map.insert(hash, id);
+    }
+
+    /// Forget every token of labeller `id`.
+    pub fn forget(&self, id: i64) {
+        let mut map = self.0.write().unwrap_or_else(PoisonError::into_inner);
+        map.retain(|_, known| *known != id);
     }
 }

@@ -29,6 +29,36 @@ pub struct CreatedLabeller {
     pub token: String,
 }
 
+/// A labeller in `GET /api/v1/labellers` (admin), with its figures over every run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Labeller {
+    pub id: i64,
+    pub name: String,
+    pub created_at: String,
+    /// Disabled labellers' tokens no longer work; their answers stay.
+    pub disabled: bool,
+    pub answers: u64,
+    /// Median seconds from lease to answer.
+    pub median_answer_seconds: Option<f64>,
+}
+
+/// `GET /api/v1/labellers` (admin).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct LabellerList {
+    pub labellers: Vec<Labeller>,
+}
+
+/// `PATCH /api/v1/labellers/{id}` (admin).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct LabellerUpdate {
+    /// `true`: its token stops working at once; `false`: it works again.
+    pub disabled: bool,
+}
+
 /// `POST /api/v1/runs` (admin).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]

@@ -1,22 +1,31 @@
-//! `POST /api/v1/labellers` (admin): create a labeller and hand out its token once.
+//! Labellers (admin): `POST /api/v1/labellers` creates one and hands out its token once;
+//! `GET /api/v1/labellers` lists them with their answers and median answer time;
+//! `PATCH /api/v1/labellers/{id}` disables (or enables) one — its token stops working at once;
+//! `POST /api/v1/labellers/{id}/token` rotates its token (the old one stops working).
+
+use std::collections::HashMap;
 
 use axum::extract::State;
 use axum::http::StatusCode;
-use axum::routing::post;
+use axum::routing::{patch, post};
 use axum::{Json, Router};
-use wire::{CreatedLabeller, ErrorBody, NewLabeller};
+use wire::{CreatedLabeller, ErrorBody, Labeller, LabellerList, LabellerUpdate, NewLabeller};
 
 use crate::auth::Admin;
+use crate::clock::UnixMillis;
 use crate::db::Db;
 use crate::domain::LabellerName;
 use crate::error::ApiError;
-use crate::extract::ApiJson;
+use crate::extract::{ApiJson, ApiPath};
 use crate::state::AppState;
 use crate::store;
 use crate::token::Token;
 
 pub fn router() -> Router<AppState> {
-    Router::new().route("/api/v1/labellers", post(create))
+    Router::new()
+        .route("/api/v1/labellers", post(create).get(list))
+        .route("/api/v1/labellers/{id}", patch(update))
+        .route("/api/v1/labellers/{id}/token", post(rotate))
 }
 
 /// Create a labeller; the response holds its token, which is not shown again.
@@ -53,4 +62,108 @@ pub async fn create_labeller(db: &Db, name: &LabellerName) -> anyhow::Result<(i6
     let token = Token::generate("lab")?;
     let id = store::tokens::insert_labeller(&db.writer, name, &token.hash()).await?;
     Ok((id, token))
+}
+
+/// Every labeller, by id, with its answers over every run and its median answer time.
+#[utoipa::path(get, path = "/api/v1/labellers", tag = "admin",
+    responses(
+        (status = 200, body = LabellerList),
+        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+    ),
+    security(("admin_token" = [])))]
+#[tracing::instrument(skip_all)]
+async fn list(
+    _admin: Admin,
+    State(state): State<AppState>,
+) -> Result<Json<LabellerList>, ApiError> {
+    let rows = store::tokens::all_labellers(&state.db.reader).await?;
+    let mut times: HashMap<i64, Vec<i64>> = HashMap::new();
+    for (id, ms) in store::tokens::answer_times(&state.db.reader).await? {
+        times.entry(id).or_default().push(ms);
+    }
+    let labellers = rows
+        .into_iter()
+        .map(|row| {
+            let mut ms = times.remove(&row.id).unwrap_or_default();
+            Labeller {
+                id: row.id,
+                name: row.name,
+                created_at: UnixMillis(row.created_at).rfc3339(),
+                disabled: row.disabled_at.is_some(),
+                answers: ms.len() as u64,
+                median_answer_seconds: super::stats::median(&mut ms).map(|m| m / 1000.0),
+            }
+        })
+        .collect();
+    Ok(Json(LabellerList { labellers }))
+}
+
+/// Disable a labeller (its token stops working at once; its answers stay) or enable it again.
+#[utoipa::path(patch, path = "/api/v1/labellers/{id}", tag = "admin",
+    params(("id" = i64, Path, description = "the labeller")),
+    request_body = LabellerUpdate,
+    responses(
+        (status = 200, body = Labeller, description = "the labeller as it is now"),
+        (status = 400, body = ErrorBody), (status = 401, body = ErrorBody),
+        (status = 403, body = ErrorBody), (status = 404, body = ErrorBody),
+        (status = 422, body = ErrorBody),
+    ),
+    security(("admin_token" = [])))]
+#[tracing::instrument(skip(_admin, state, body), fields(disabled = body.disabled))]
+async fn update(
+    _admin: Admin,
+    State(state): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+    ApiJson(body): ApiJson<LabellerUpdate>,
+) -> Result<Json<Labeller>, ApiError> {
+    if !store::tokens::set_disabled(&state.db.writer, id, body.disabled, UnixMillis::now()).await? {
+        return Err(ApiError::NotFound("labeller"));
+    }
+    // After the store: a request that misses the cache from now on reads the new state.
+    state.known_labellers.forget(id);
+    tracing::info!(
+        labeller_id = id,
+        disabled = body.disabled,
+        "labeller updated"
+    );
+    let Json(list) = list(_admin, State(state)).await?;
+    list.labellers
+        .into_iter()
+        .find(|l| l.id == id)
+        .map(Json)
+        .ok_or(ApiError::NotFound("labeller"))
+}
+
+/// Give a labeller a new token (shown only here); the old one stops working at once.
+#[utoipa::path(post, path = "/api/v1/labellers/{id}/token", tag = "admin",
+    params(("id" = i64, Path, description = "the labeller")),
+    responses(
+        (status = 200, body = CreatedLabeller, description = "the new token"),
+        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+        (status = 404, body = ErrorBody),
+    ),
+    security(("admin_token" = [])))]
+#[tracing::instrument(skip(_admin, state))]
+async fn rotate(
+    _admin: Admin,
+    State(state): State<AppState>,
+    ApiPath(id): ApiPath<i64>,
+) -> Result<Json<CreatedLabeller>, ApiError> {
+    let token = Token::generate("lab")?;
+    if !store::tokens::set_labeller_hash(&state.db.writer, id, &token.hash()).await? {
+        return Err(ApiError::NotFound("labeller"));
+    }
+    state.known_labellers.forget(id);
+    tracing::info!(labeller_id = id, "labeller token rotated");
+    let name = store::tokens::all_labellers(&state.db.reader)
+        .await?
+        .into_iter()
+        .find(|l| l.id == id)
+        .map(|l| l.name)
+        .ok_or(ApiError::NotFound("labeller"))?;
+    Ok(Json(CreatedLabeller {
+        id,
+        name,
+        token: token.expose().to_owned(),
+    }))
 }

@@ -1,6 +1,7 @@
 //! The HTTP surface: each module owns a slice of the API and exposes `fn router()`.
 //!
-//! - [`labellers`]: `POST /api/v1/labellers` (admin).
+//! - [`labellers`]: `POST`/`GET /api/v1/labellers`, `PATCH /api/v1/labellers/{id}` (disable),
+//!   `POST /api/v1/labellers/{id}/token` (rotate) (admin).
 //! - [`runs`]: `POST /api/v1/runs`, `GET /api/v1/runs`, `PATCH /api/v1/runs/{run_id}` (admin).
 //! - [`queries`]: posting query pairs (admin); `next` and `answer` (labeller).
 //! - [`preferences`]: the answered pairs with μ, by cursor (admin).

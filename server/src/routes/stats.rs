@@ -79,7 +79,7 @@ fn summarise(rows: &[LabelRow]) -> Vec<LabellerStats> {
         .collect()
 }
 
-fn median(xs: &mut [i64]) -> Option<f64> {
+pub(crate) fn median(xs: &mut [i64]) -> Option<f64> {
     if xs.is_empty() {
         return None;
     }

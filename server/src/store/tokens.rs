@@ -7,24 +7,26 @@ use crate::clock::UnixMillis;
 use crate::domain::LabellerName;
 use crate::token::TokenHash;
 
-/// Every labeller as (id, stored token hash).
+/// Every enabled labeller as (id, stored token hash).
 pub async fn labellers(reader: &SqlitePool) -> Result<Vec<(i64, Vec<u8>)>> {
-    Ok(sqlx::query_as("SELECT id, token_hash FROM labellers")
-        .fetch_all(reader)
-        .await?)
+    Ok(
+        sqlx::query_as("SELECT id, token_hash FROM labellers WHERE disabled_at IS NULL")
+            .fetch_all(reader)
+            .await?,
+    )
 }
 
-/// The labeller stored with token hash `hash`, as (id, stored token hash).
+/// The enabled labeller stored with token hash `hash`, as (id, stored token hash).
 pub async fn labeller_by_hash(
     reader: &SqlitePool,
     hash: &TokenHash,
 ) -> Result<Option<(i64, Vec<u8>)>> {
-    Ok(
-        sqlx::query_as("SELECT id, token_hash FROM labellers WHERE token_hash = ?1")
-            .bind(hash.as_bytes())
-            .fetch_optional(reader)
-            .await?,
+    Ok(sqlx::query_as(
+        "SELECT id, token_hash FROM labellers WHERE token_hash = ?1 AND disabled_at IS NULL",
     )
+    .bind(hash.as_bytes())
+    .fetch_optional(reader)
+    .await?)
 }
 
 /// Store a new labeller; its id.
@@ -41,6 +43,63 @@ pub async fn insert_labeller(
     .bind(UnixMillis::now().0)
     .fetch_one(writer)
     .await?)
+}
+
+/// A labeller as the admin's list shows it, before its figures.
+#[derive(sqlx::FromRow)]
+pub struct LabellerRow {
+    pub id: i64,
+    pub name: String,
+    pub created_at: i64,
+    pub disabled_at: Option<i64>,
+}
+
+/// Every labeller, by id.
+pub async fn all_labellers(reader: &SqlitePool) -> Result<Vec<LabellerRow>> {
+    Ok(
+        sqlx::query_as("SELECT id, name, created_at, disabled_at FROM labellers ORDER BY id")
+            .fetch_all(reader)
+            .await?,
+    )
+}
+
+/// Milliseconds from lease to answer of every label, as (labeller id, ms).
+pub async fn answer_times(reader: &SqlitePool) -> Result<Vec<(i64, i64)>> {
+    Ok(
+        sqlx::query_as("SELECT labeller_id, answered_at - leased_at FROM labels")
+            .fetch_all(reader)
+            .await?,
+    )
+}
+
+/// Disable (at `now`) or enable labeller `id`; `false` if there is no such labeller.
+pub async fn set_disabled(
+    writer: &SqlitePool,
+    id: i64,
+    disabled: bool,
+    now: UnixMillis,
+) -> Result<bool> {
+    let done = sqlx::query(
+        "UPDATE labellers SET disabled_at = CASE WHEN ?2 THEN COALESCE(disabled_at, ?3) END
+         WHERE id = ?1",
+    )
+    .bind(id)
+    .bind(disabled)
+    .bind(now.0)
+    .execute(writer)
+    .await?;
+    Ok(done.rows_affected() == 1)
+}
+
+/// Give labeller `id` the token hash `hash` (the old token stops working); `false` if there is
+/// no such labeller.
+pub async fn set_labeller_hash(writer: &SqlitePool, id: i64, hash: &TokenHash) -> Result<bool> {
+    let done = sqlx::query("UPDATE labellers SET token_hash = ?2 WHERE id = ?1")
+        .bind(id)
+        .bind(hash.as_bytes())
+        .execute(writer)
+        .await?;
+    Ok(done.rows_affected() == 1)
 }
 
 /// The stored admin token hash, if one was stored.

@@ -9,6 +9,7 @@ mod concurrency;
 mod durability;
 mod helpers;
 mod label_page;
+mod labellers;
 mod leases;
 mod meta;
 mod metrics;
