@@ -281,6 +281,7 @@ fn published_rewards_are_normalised_on_the_labelled_data() {
         adaptive_l2: false,
         random_rate: 0.0,
         normalize_inputs: true,
+        estimate_random_rate: false,
     };
     let mut learner = RewardLearner::new(model, cfg, 1);
     let seg = |rng: &mut ChaCha8Rng| -> Vec<f32> {

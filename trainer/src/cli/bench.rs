@@ -264,6 +264,7 @@ pub fn run_rlhf(run_steps: usize) -> Result<()> {
             adaptive_l2: false,
             random_rate: 0.0,
             normalize_inputs: true,
+            estimate_random_rate: false,
         };
         let mut learner = RewardLearner::new(model, cfg, 0);
         let seg = |rng: &mut ChaCha8Rng| -> Vec<f32> {

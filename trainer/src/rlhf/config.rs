@@ -171,6 +171,12 @@ pub struct RlhfConfig {
     /// little. On by default; `=false` to turn off.
     #[arg(long, default_value_t = true, num_args = 0..=1, require_equals = true, default_missing_value = "true", action = clap::ArgAction::Set)]
     pub assume_random_labeller: bool,
+    /// Estimate the labeller's random-answer rate from the held-out labels (with
+    /// --adaptive-l2) and use it in the loss whenever it is above the assumed 10%. Off: on
+    /// the report seeds it did not help with 10% or 20% wrong answers (docs/RLHF.md).
+    #[arg(long)]
+    #[serde(default)]
+    pub estimate_random_rate: bool,
     /// Asynchronous refit: the policy waits for the reward-model thread whenever more than this
     /// many asked updates are undone, so r̂ is never more than that many updates stale however
     /// busy the machine is (the first lag-many updates overlap PPO's next batches).
@@ -220,6 +226,7 @@ impl Default for RlhfConfig {
             reward_l2: 0.0,
             reward_input_norm: false,
             assume_random_labeller: true,
+            estimate_random_rate: false,
             reward_max_lag: default_max_lag(),
             seed_defaults: false,
             sync_reward: false,

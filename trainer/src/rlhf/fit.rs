@@ -36,6 +36,8 @@ pub struct FitConfig {
     pub random_rate: f64,
     /// Normalise the inputs by running statistics of the labelled steps.
     pub normalize_inputs: bool,
+    /// Raise `random_rate` to the rate the held-out labels say (never below the assumed one).
+    pub estimate_random_rate: bool,
 }
 
 impl FitConfig {
@@ -48,6 +50,7 @@ impl FitConfig {
             adaptive_l2: cfg.adaptive_l2,
             random_rate: cfg.random_rate(),
             normalize_inputs: cfg.reward_input_norm,
+            estimate_random_rate: cfg.estimate_random_rate,
         }
     }
 }
@@ -61,6 +64,10 @@ const L2_START: f32 = 1e-3;
 /// Validation pairs scored per update under --adaptive-l2, and the recent-pairs window otherwise.
 const VAL_SAMPLE: usize = 64;
 const RECENT_WINDOW: usize = 128;
+/// The estimated random-answer rate: a grid over [0, RATE_MAX] and its smoothing.
+const RATE_GRID: usize = 60;
+const RATE_MAX: f64 = 0.6;
+const RATE_EMA: f64 = 0.05;
 /// Momentum of the loss averages that drive the L2 adaptation.
 const LOSS_EMA: f64 = 0.1;
 
@@ -82,6 +89,11 @@ pub struct FitStats {
     pub val_accuracy: f64,
     /// The current L2 penalty.
     pub l2: f32,
+    /// The random-answer rate the loss assumes now.
+    pub random_rate: f64,
+    /// The random-answer rate that makes the held-out labels most likely under the ensemble
+    /// (smoothed; it counts the model's own errors too, so it reads high while r̂ is poor).
+    pub random_rate_estimate: f64,
     /// Seconds spent in updates so far.
     pub train_seconds: f64,
 }
@@ -103,6 +115,10 @@ pub struct RewardLearner {
     recent: VecDeque<(f64, usize, usize)>,
     train_ema: Option<f64>,
     val_ema: Option<f64>,
+    /// The smoothed maximum-likelihood random-answer rate of the held-out labels.
+    rate_ema: Option<f64>,
+    /// The rate assumed at the start (the floor of the estimate).
+    assumed_rate: f64,
     rng: ChaCha8Rng,
     pub stats: FitStats,
     time: Duration,
@@ -140,9 +156,12 @@ impl RewardLearner {
             recent: VecDeque::new(),
             train_ema: None,
             val_ema: None,
+            rate_ema: None,
+            assumed_rate: cfg.random_rate,
             rng: ChaCha8Rng::seed_from_u64(seed),
             stats: FitStats {
                 l2,
+                random_rate: cfg.random_rate,
                 ..Default::default()
             },
             time: Duration::ZERO,
@@ -298,11 +317,18 @@ impl RewardLearner {
             .collect();
         let k = self.model.members.len();
         let (mut loss, mut dec, mut cor) = (0.0, 0, 0);
+        // P̂(left preferred) of each held-out pair under the ensemble (for the rate estimate).
+        let mut p_hat = vec![0.0f64; sample.len()];
         for m in 0..k {
-            let l = self.model.member_loss(m, &sample, self.cfg.random_rate);
+            let (l, sums) = self
+                .model
+                .member_loss_and_sums(m, &sample, self.cfg.random_rate);
             loss += l.loss / k as f64;
             dec += l.decided;
             cor += l.correct;
+            for (i, p) in p_hat.iter_mut().enumerate() {
+                *p += 1.0 / (1.0 + (sums[2 * i + 1] - sums[2 * i]).exp()) / k as f64;
+            }
         }
         self.stats.val_loss = loss;
         self.stats.val_accuracy = if dec > 0 {
@@ -318,6 +344,31 @@ impl RewardLearner {
             self.stats.l2 = (self.stats.l2 * L2_STEP).min(1.0);
         } else if ratio < L2_BAND.0 {
             self.stats.l2 = (self.stats.l2 / L2_STEP).max(1e-6);
+        }
+        if sample.len() >= 16 {
+            // The rate ρ that makes ρ/2 + (1 − ρ)·P̂ most likely for the labels given: always
+            // reported, used in the loss only with --estimate-random-rate.
+            let log_lik = |rho: f64| -> f64 {
+                sample
+                    .iter()
+                    .zip(&p_hat)
+                    .map(|(pair, &q)| {
+                        let p = (0.5 * rho + (1.0 - rho) * q).clamp(1e-9, 1.0 - 1e-9);
+                        pair.mu[0] * p.ln() + pair.mu[1] * (1.0 - p).ln()
+                    })
+                    .sum()
+            };
+            let best = (0..=RATE_GRID)
+                .map(|j| j as f64 * RATE_MAX / RATE_GRID as f64)
+                .max_by(|a, b| log_lik(*a).total_cmp(&log_lik(*b)))
+                .unwrap_or(0.0);
+            let rate = self.rate_ema.map_or(best, |o| o + RATE_EMA * (best - o));
+            self.rate_ema = Some(rate);
+            self.stats.random_rate_estimate = rate;
+            if self.cfg.estimate_random_rate {
+                self.cfg.random_rate = rate.max(self.assumed_rate);
+                self.stats.random_rate = self.cfg.random_rate;
+            }
         }
     }
 }
@@ -406,6 +457,7 @@ mod tests {
             adaptive_l2: true,
             random_rate: 0.1,
             normalize_inputs: false,
+            estimate_random_rate: false,
         };
         let model = RewardModel::new(3, 1, 16, 3, &mut rng);
         let pairs: Vec<Pair> = (0..60)
@@ -430,5 +482,91 @@ mod tests {
         (s.train_seconds, p.train_seconds) = (0.0, 0.0);
         assert_eq!(s, p);
         assert!(s.updates == 5 && s.l2 != L2_START, "the updates ran: {s:?}");
+    }
+
+    /// Pairs whose preferred segment has the larger sum of its first feature, each answer flipped
+    /// with probability `flip`; the learner fitted to them, and the random-answer rate it settles on.
+    fn estimated_rate(flip: f64, estimate: bool) -> f64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let cfg = FitConfig {
+            lr: 3e-3,
+            batch_size: 32,
+            minibatches: 2,
+            l2: 0.0,
+            adaptive_l2: true,
+            random_rate: 0.1,
+            normalize_inputs: false,
+            estimate_random_rate: estimate,
+        };
+        let model = RewardModel::new(2, 1, 16, 2, &mut rng);
+        let mut learner = RewardLearner::new(model, cfg, 5);
+        let pairs: Vec<Pair> = (0..400)
+            .map(|_| {
+                let left: Vec<f32> = (0..8 * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let right: Vec<f32> = (0..8 * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let sum = |s: &[f32]| s.chunks(3).map(|r| r[0]).sum::<f32>();
+                let left_better = (sum(&left) > sum(&right)) != rng.random_bool(flip);
+                let mu = if left_better { [1.0, 0.0] } else { [0.0, 1.0] };
+                Pair { left, right, mu }
+            })
+            .collect();
+        learner.add(pairs);
+        for _ in 0..300 {
+            learner.update();
+        }
+        learner.stats.random_rate
+    }
+
+    #[test]
+    fn the_estimated_random_rate_follows_the_labellers_mistakes() {
+        // A 20% flip rate is a random-answer rate of 40% (a random answer is right half the time).
+        let noisy = estimated_rate(0.2, true);
+        assert!(
+            (0.3..=0.5).contains(&noisy),
+            "estimated {noisy} for a true 0.4"
+        );
+        // Exact answers: the estimate stays at its floor, the assumed 10%.
+        assert_eq!(estimated_rate(0.0, true), 0.1);
+        // Off: the assumed rate throughout.
+        assert_eq!(estimated_rate(0.2, false), 0.1);
+    }
+
+    #[test]
+    fn the_estimate_is_reported_when_it_is_not_used() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let cfg = FitConfig {
+            lr: 3e-3,
+            batch_size: 16,
+            minibatches: 1,
+            l2: 0.0,
+            adaptive_l2: true,
+            random_rate: 0.1,
+            normalize_inputs: false,
+            estimate_random_rate: false,
+        };
+        let mut learner = RewardLearner::new(RewardModel::new(2, 1, 8, 1, &mut rng), cfg, 1);
+        // Labels that are coin flips: nothing explains them, so the estimate is high.
+        learner.add(
+            (0..200)
+                .map(|_| Pair {
+                    left: (0..4 * 3).map(|_| rng.random_range(-1.0..1.0)).collect(),
+                    right: (0..4 * 3).map(|_| rng.random_range(-1.0..1.0)).collect(),
+                    mu: if rng.random_bool(0.5) {
+                        [1.0, 0.0]
+                    } else {
+                        [0.0, 1.0]
+                    },
+                })
+                .collect(),
+        );
+        for _ in 0..100 {
+            learner.update();
+        }
+        assert!(
+            learner.stats.random_rate_estimate > 0.4,
+            "{:?}",
+            learner.stats
+        );
+        assert_eq!(learner.stats.random_rate, 0.1);
     }
 }

@@ -85,6 +85,11 @@ impl IterationMetrics {
             ("reward/val_loss".into(), self.fit.val_loss),
             ("reward/val_accuracy".into(), self.fit.val_accuracy),
             ("reward/l2".into(), self.fit.l2 as f64),
+            ("reward/random_rate".into(), self.fit.random_rate),
+            (
+                "reward/random_rate_estimate".into(),
+                self.fit.random_rate_estimate,
+            ),
             ("reward/updates".into(), self.fit.updates as f64),
             ("reward/model_version".into(), self.model_version as f64),
             ("queries/asked".into(), self.queries.asked as f64),

@@ -255,6 +255,17 @@ impl RewardModel {
 
     /// Loss of `pairs` under member `k` (no gradient), as in training.
     pub fn member_loss(&self, k: usize, pairs: &[&Pair], random_rate: f64) -> BatchLoss {
+        self.member_loss_and_sums(k, pairs, random_rate).0
+    }
+
+    /// [`RewardModel::member_loss`] and the raw sums it came from: `[Ŝ(left), Ŝ(right)]` of
+    /// each pair in turn.
+    pub fn member_loss_and_sums(
+        &self,
+        k: usize,
+        pairs: &[&Pair],
+        random_rate: f64,
+    ) -> (BatchLoss, Vec<f64>) {
         let segs: Vec<&[f32]> = pairs
             .iter()
             .flat_map(|p| [p.left.as_slice(), p.right.as_slice()])
@@ -265,7 +276,7 @@ impl RewardModel {
             score(&mut out, p, sums[2 * i], sums[2 * i + 1], random_rate);
         }
         out.loss /= pairs.len().max(1) as f64;
-        out
+        (out, sums)
     }
 
     /// Saves every member's weights and statistics as safetensors.
