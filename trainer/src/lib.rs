@@ -5,14 +5,15 @@
 //! PPO in the shape of CleanRL's `ppo_continuous_action`.
 //!
 //! - [`env`]: the environment interface (Gymnasium's reset/step semantics), the ports of
-//!   Pendulum-v1 and MountainCarContinuous-v0, `make` by id, and the vectorised runner.
+//!   Pendulum-v1, MountainCarContinuous-v0 and (feature `mujoco`) the MuJoCo v5 tasks, the
+//!   registry (`make` by id, each task's true reward from a clip), and the vectorised runner.
 //! - [`nn`]: dense layers, tanh MLPs, the Gaussian policy head, Adam, running normalisation,
 //!   safetensors checkpoints.
 //! - [`ppo`]: the PPO config, agent, rollout and update, evaluation and checkpoints.
 //! - [`rlhf`]: learning the reward from preferences: segments, the reward model, query
 //!   schedules, the asynchronous refit, and the loop around PPO.
-//! - [`labels`]: who answers the queries: the `PreferenceSource` seam, synthetic teachers and
-//!   each task's true reward, the labelling server's HTTP client and the source over it, and
+//! - [`labels`]: who answers the queries: the `PreferenceSource` seam, synthetic teachers, the
+//!   labelling server's HTTP client and the source over it, and
 //!   the `label-bot`.
 //! - [`cli`]: the `trainer` binary's subcommands (`train`, `eval`, `replay`, `plot`, `bench`).
 //!

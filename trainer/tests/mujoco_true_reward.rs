@@ -1,4 +1,4 @@
-//! The true reward of a MuJoCo clip, computed from the clip alone (`labels::true_reward`), equals
+//! The true reward of a MuJoCo clip, computed from the clip alone (`env::true_reward`), equals
 //! the env's reward on every step, terminal steps included: over the replayed Gymnasium
 //! fixtures (`fixtures/mujoco_*.json`, from their recorded start states) and over random
 //! episodes from seeded resets (uniform actions within the bounds and within twice the
@@ -12,8 +12,8 @@
 
 use rand::{RngExt, SeedableRng};
 use serde::Deserialize;
+use trainer::env::true_reward::{ClipStep, MujocoTask, clip_rewards, transition_reward};
 use trainer::env::{Env, make};
-use trainer::labels::true_reward::{ClipStep, MujocoTask, clip_rewards, transition_reward};
 
 #[derive(Deserialize)]
 struct Fixture {

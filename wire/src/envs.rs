@@ -1,11 +1,11 @@
 //! The environments, registered once: every Gymnasium id a clip may name, with what the
 //! labelling page needs to show it (the instruction above the clips, the renderer script that
 //! draws them) and whether it is a MuJoCo task (which the trainer builds only with its `mujoco`
-//! feature). The server accepts a clip's env from this table ([`crate::KNOWN_ENVS`]), its
-//! labelling page reads the instructions and the renderers' script tags from it, and the
-//! trainer's `env::make` (`MUJOCO_IDS`, `KNOWN_IDS`) and teachers check their ids against it.
-//! The environment's own facts — its spaces, time limit and reward — are in its port in
-//! `trainer/src/env/` and in `trainer/src/labels/true_reward.rs`.
+//! feature). The server accepts a clip's env from this table ([`crate::KNOWN_ENVS`]) and its
+//! labelling page reads the instructions and the renderers' script tags from it. This is the
+//! half of the registry that the server needs; the trainer's half, keyed by the same ids in the
+//! same order (a test there fails when they differ), is `REGISTRY` in `trainer/src/env/mod.rs`:
+//! how to build each environment (its spaces and time limit) and its reward from a clip.
 
 /// One registered environment.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

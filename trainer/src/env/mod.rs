@@ -13,7 +13,15 @@
 //! - [`vec_env`]: N copies stepped together with auto-reset.
 //! - `mujoco` (feature `mujoco`): Gymnasium's MuJoCo v5 tasks on MuJoCo 3.17.0 (docs/MUJOCO.md).
 //! - [`mujoco_reward`]: their reward terms and health checks, which need no MuJoCo library (the
-//!   env ports and [`crate::labels::true_reward`] share them).
+//!   env ports and [`true_reward`] share them).
+//! - [`true_reward`]: each task's reward of a transition from what a clip holds (what the
+//!   teachers judge by).
+//!
+//! [`REGISTRY`] is the trainer's half of the one registry of environments
+//! ([`wire::envs::ENVS`] holds what the server and the labelling page need): for each id, in the
+//! same order, how to build it (its spaces and time limit are its [`EnvSpec`]) and its reward
+//! from a clip. [`make`] and [`true_reward::transition_reward`] read it; a test fails when an
+//! id is in one table and not the other, or its builder or reward disagrees with it.
 //!
 //! "Exact" includes the arithmetic types: under numpy 2 a float32 array times a Python float
 //! stays float32, and both ports reproduce which intermediate values are float32 (see each file).
@@ -23,7 +31,10 @@ pub mod mountain_car;
 pub mod mujoco;
 pub mod mujoco_reward;
 pub mod pendulum;
+pub mod true_reward;
 pub mod vec_env;
+
+use true_reward::{ClipStep, MujocoTask, NoRewardFunction};
 
 pub use vec_env::{EpisodeInfo, VecEnv, VecStep};
 
@@ -189,18 +200,82 @@ pub const KNOWN_IDS: &[&str] = wire::KNOWN_ENVS;
 /// feature (a build without it says how to get them).
 pub const MUJOCO_IDS: &[&str] = &wire::envs::ids::<{ wire::envs::count(Some(true)) }>(Some(true));
 
+/// What the trainer knows of one registered environment (keyed by the id of its
+/// [`wire::envs::ENVS`] entry).
+pub struct Registered {
+    /// Gymnasium id, as in [`wire::envs::ENVS`].
+    pub id: &'static str,
+    /// Builds it without its time limit ([`make`] adds its spec's); `None` for a MuJoCo task
+    /// in a build without the `mujoco` feature.
+    pub build: Option<fn() -> Box<dyn Env>>,
+    /// Its reward of one step of a clip, from the clip alone ([`true_reward`]).
+    pub reward: fn(&ClipStep) -> Result<f64, NoRewardFunction>,
+}
+
+/// The builder of a MuJoCo task's row: its type's `new` (module `mujoco::$module`), with the
+/// `mujoco` feature.
+#[cfg(feature = "mujoco")]
+macro_rules! mujoco_build {
+    ($module:ident :: $env:ident) => {
+        Some((|| Box::new(mujoco::$module::$env::new()) as Box<dyn Env>) as fn() -> Box<dyn Env>)
+    };
+}
+/// Without the `mujoco` feature a MuJoCo task cannot be built ([`EnvError::NeedsMujoco`]).
+#[cfg(not(feature = "mujoco"))]
+macro_rules! mujoco_build {
+    ($module:ident :: $env:ident) => {
+        None
+    };
+}
+
+/// A MuJoCo task's row: built by `mujoco::$module::$env`, scored by [`true_reward::mujoco_step`].
+macro_rules! mujoco_task {
+    ($task:ident, $module:ident :: $env:ident) => {
+        Registered {
+            id: MujocoTask::$task.id(),
+            build: mujoco_build!($module::$env),
+            reward: |step| true_reward::mujoco_step(MujocoTask::$task, step),
+        }
+    };
+}
+
+/// Every environment the trainer knows, in the order of [`wire::envs::ENVS`] (tested).
+pub const REGISTRY: &[Registered] = &[
+    Registered {
+        id: pendulum::ID,
+        build: Some(|| Box::new(pendulum::Pendulum::new())),
+        reward: true_reward::pendulum_step,
+    },
+    Registered {
+        id: mountain_car::ID,
+        build: Some(|| Box::new(mountain_car::MountainCarContinuous::new())),
+        reward: true_reward::mountain_car_step,
+    },
+    mujoco_task!(InvertedPendulum, inverted_pendulum::InvertedPendulum),
+    mujoco_task!(
+        InvertedDoublePendulum,
+        inverted_double_pendulum::InvertedDoublePendulum
+    ),
+    mujoco_task!(Reacher, reacher::Reacher),
+    mujoco_task!(Swimmer, swimmer::Swimmer),
+    mujoco_task!(HalfCheetah, half_cheetah::HalfCheetah),
+    mujoco_task!(Hopper, hopper::Hopper),
+    mujoco_task!(Walker2d, walker2d::Walker2d),
+    mujoco_task!(Ant, ant::Ant),
+];
+
+/// The registered environment `id`, if any.
+pub fn registered(id: &str) -> Option<&'static Registered> {
+    REGISTRY.iter().find(|r| r.id == id)
+}
+
 /// Makes an environment by its Gymnasium id, with its registered time limit, as `gym.make`.
 pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
-    let raw: Box<dyn Env> = match id {
-        pendulum::ID => Box::new(pendulum::Pendulum::new()),
-        mountain_car::ID => Box::new(mountain_car::MountainCarContinuous::new()),
-        #[cfg(feature = "mujoco")]
-        other if mujoco::IDS.contains(&other) => mujoco::make_raw(other).expect("a MuJoCo id"),
-        other if !cfg!(feature = "mujoco") && MUJOCO_IDS.contains(&other) => {
-            return Err(EnvError::NeedsMujoco(id.to_string()));
-        }
-        _ => return Err(EnvError::UnknownId(id.to_string())),
-    };
+    let registered = registered(id).ok_or_else(|| EnvError::UnknownId(id.to_string()))?;
+    let build = registered
+        .build
+        .ok_or_else(|| EnvError::NeedsMujoco(id.to_string()))?;
+    let raw = build();
     Ok(match raw.spec().max_episode_steps {
         Some(max) => Box::new(TimeLimit::new(raw, max)),
         None => raw,
@@ -215,6 +290,27 @@ pub fn spec(id: &str) -> Result<EnvSpec, EnvError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_registry_has_the_wires_ids_each_built_and_scored() {
+        // An environment added to one table and not the other fails here.
+        let ids: Vec<&str> = REGISTRY.iter().map(|r| r.id).collect();
+        let wire_ids: Vec<&str> = wire::envs::ENVS.iter().map(|e| e.id).collect();
+        assert_eq!(ids, wire_ids);
+        for (r, e) in REGISTRY.iter().zip(wire::envs::ENVS) {
+            assert_eq!(
+                r.build.is_some(),
+                !e.mujoco || cfg!(feature = "mujoco"),
+                "{}",
+                r.id
+            );
+            if let Some(build) = r.build {
+                assert_eq!(build().spec().id, r.id);
+            }
+            assert_eq!(registered(r.id).map(|x| x.id), Some(r.id));
+        }
+        assert!(registered("CartPole-v1").is_none());
+    }
 
     #[test]
     fn make_knows_the_ids_and_names_the_unknown() {

@@ -3,7 +3,7 @@
 //! arithmetic types and summation order. One definition serves both users:
 //!
 //! - the env ports in `env::mujoco` (feature `mujoco`) feed them from the simulator;
-//! - [`crate::labels::true_reward`] feeds them from a clip's render rows, so the label-bot scores
+//! - [`crate::env::true_reward`] feeds them from a clip's render rows, so the label-bot scores
 //!   MuJoCo clips without the MuJoCo library, and its result equals the env's to the last bit
 //!   (`tests/mujoco_true_reward.rs`).
 //!

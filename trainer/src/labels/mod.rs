@@ -4,9 +4,8 @@
 //!
 //! - [`source`]: the seam: [`Query`], [`Answered`], [`PreferenceSource`], and
 //!   [`TeacherSource`] (a teacher answering in-process, for fast experiments).
-//! - [`teacher`]: synthetic labellers (oracle, B-Pref's stochastic/myopic/skip/equal/mistake).
-//! - [`true_reward`]: each task's reward of a transition, from what a clip holds (what the
-//!   teachers judge by).
+//! - [`teacher`]: synthetic labellers (oracle, B-Pref's stochastic/myopic/skip/equal/mistake),
+//!   judging by each task's reward from what a clip holds ([`crate::env::true_reward`]).
 //! - [`client`]: the labelling server's HTTP API (admin and labeller calls), its failures
 //!   sorted into what to do about them.
 //! - [`retry`]: the one backoff policy towards the server.
@@ -19,7 +18,7 @@
 //!
 //! Dependencies point one way: `bot` → `client`, `retry`, `teacher`; `server_source` →
 //! `server_worker` → `client`, `retry`, `server_run`, `source`; `source` → `teacher` →
-//! `true_reward`.
+//! `env::true_reward`.
 
 pub mod bot;
 pub mod client;
@@ -29,7 +28,6 @@ pub mod server_source;
 pub mod server_worker;
 pub mod source;
 pub mod teacher;
-pub mod true_reward;
 
 pub use source::{Answered, PreferenceSource, Query, TeacherSource};
 pub use teacher::{Teacher, TeacherKind};

@@ -6,7 +6,7 @@
 //! (post the queries, poll `preferences` with a cursor).
 
 use super::teacher::Teacher;
-use super::true_reward::NoRewardFunction;
+use crate::env::true_reward::NoRewardFunction;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use wire::{Choice, Clip, Counts};

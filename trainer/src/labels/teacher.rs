@@ -2,7 +2,7 @@
 //! Lee et al. 2021, for the imperfect ones).
 //!
 //! A teacher sees two [`wire::Clip`]s, the same thing a person sees, and scores each from its
-//! observations and actions with the env's own reward function ([`super::true_reward`]) —
+//! observations and actions with the env's own reward function ([`crate::env::true_reward`]) —
 //! never from a hidden field — so the same code can later judge clips fetched from the
 //! labelling server. Each model, with R the segment's true return:
 //!
@@ -15,7 +15,7 @@
 //! | `equal`      | `equal` when \|R¹−R²\| < the threshold, else the oracle                  |
 //! | `mistake`    | the oracle's answer, left↔right flipped with probability ε              |
 
-use super::true_reward::{NoRewardFunction, clip_rewards};
+use crate::env::true_reward::{NoRewardFunction, clip_rewards};
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 use wire::{Choice, Clip};

@@ -15,7 +15,7 @@
 //! a fixed-horizon segment in which the teacher sees the fall and that nothing is earned after
 //! it (Christiano et al. 2017 ran fixed-horizon tasks; `imitation`'s "Variable horizon
 //! environments considered harmful"). Teachers score a padded step 0 from the clip alone
-//! ([`crate::labels::true_reward::transition_reward`]: a step taken from a terminal state earns
+//! ([`crate::env::true_reward::transition_reward`]: a step taken from a terminal state earns
 //! nothing). On Hopper-v5 padding did not help the policy (docs/MUJOCO.md): a 25-step segment
 //! cannot show what a fall costs (the rest of the episode), and a fall after a lunge forward
 //! often wins its comparison.

@@ -30,35 +30,13 @@ use crate::env::{Env, EnvError, EnvSpec};
 use model::Sim;
 
 /// The MuJoCo task ids, in the order of the paper's table: the registry's
-/// ([`crate::env::MUJOCO_IDS`], from `wire::envs::ENVS`); [`make_mujoco`] builds each.
+/// ([`crate::env::MUJOCO_IDS`], from `wire::envs::ENVS`); [`crate::env::REGISTRY`] builds each.
 pub const IDS: &[&str] = crate::env::MUJOCO_IDS;
 
 /// What the MuJoCo tasks have beyond [`Env`] (whose `render_state` they all implement: layout
 /// in each task's docs and in docs/MUJOCO.md).
 pub trait MujocoEnv: Env {
     fn sim(&self) -> &Sim;
-}
-
-/// A task by id behind [`MujocoEnv`] (for its [`Sim`]), no time limit.
-pub fn make_mujoco(id: &str) -> Option<Box<dyn MujocoEnv>> {
-    Some(match id {
-        inverted_pendulum::ID => Box::new(inverted_pendulum::InvertedPendulum::new()),
-        inverted_double_pendulum::ID => {
-            Box::new(inverted_double_pendulum::InvertedDoublePendulum::new())
-        }
-        reacher::ID => Box::new(reacher::Reacher::new()),
-        swimmer::ID => Box::new(swimmer::Swimmer::new()),
-        half_cheetah::ID => Box::new(half_cheetah::HalfCheetah::new()),
-        hopper::ID => Box::new(hopper::Hopper::new()),
-        walker2d::ID => Box::new(walker2d::Walker2d::new()),
-        ant::ID => Box::new(ant::Ant::new()),
-        _ => return None,
-    })
-}
-
-/// A task by id, without the time limit (`env::make` adds it).
-pub fn make_raw(id: &str) -> Option<Box<dyn Env>> {
-    make_mujoco(id).map(|env| env as Box<dyn Env>)
 }
 
 pub(crate) fn to_f32(x: &[f64]) -> Vec<f32> {
@@ -175,6 +153,23 @@ pub(crate) fn clip(x: f64, lo: f64, hi: f64) -> f64 {
 mod tests {
     use super::*;
     use crate::env::make;
+
+    /// A task by id behind [`MujocoEnv`] (for its [`Sim`]), no time limit.
+    fn make_mujoco(id: &str) -> Option<Box<dyn MujocoEnv>> {
+        Some(match id {
+            inverted_pendulum::ID => Box::new(inverted_pendulum::InvertedPendulum::new()),
+            inverted_double_pendulum::ID => {
+                Box::new(inverted_double_pendulum::InvertedDoublePendulum::new())
+            }
+            reacher::ID => Box::new(reacher::Reacher::new()),
+            swimmer::ID => Box::new(swimmer::Swimmer::new()),
+            half_cheetah::ID => Box::new(half_cheetah::HalfCheetah::new()),
+            hopper::ID => Box::new(hopper::Hopper::new()),
+            walker2d::ID => Box::new(walker2d::Walker2d::new()),
+            ant::ID => Box::new(ant::Ant::new()),
+            _ => return None,
+        })
+    }
 
     #[test]
     fn specs_match_gymnasium_v5() {
@@ -307,8 +302,8 @@ mod tests {
         let mut ant = ant::Ant::new();
         ant.reset(Some(0));
         assert_eq!(ant.render_state().unwrap().len(), 2 + 13 * 7 + 14 * 6);
-        // The reward reads the head of each task's row (labels::true_reward).
-        for t in crate::labels::true_reward::MujocoTask::ALL {
+        // The reward reads the head of each task's row (env::true_reward).
+        for t in crate::env::true_reward::MujocoTask::ALL {
             let mut env = make_mujoco(t.id()).unwrap();
             env.reset(Some(0));
             assert!(
@@ -320,7 +315,7 @@ mod tests {
 
     #[test]
     fn the_reward_terms_dt_is_the_models() {
-        // labels::true_reward computes x velocities with env::mujoco_reward's timestep and frame
+        // env::true_reward computes x velocities with env::mujoco_reward's timestep and frame
         // skip; the envs with the loaded model's.
         use crate::env::mujoco_reward as r;
         let want = [

@@ -1,7 +1,10 @@
 //! The task's true reward of one transition, computed from what a clip holds: the observation
 //! before the step, the action, the observation after it, and the env's render rows at both
-//! (a teacher judges a clip only from its contents, as a person in the browser does). The tests step the real
-//! environments and compare, step by step, terminal steps included.
+//! (a teacher judges a clip only from its contents, as a person in the browser does). Each
+//! registered environment's row in [`super::REGISTRY`] names its function here
+//! ([`pendulum_step`], [`mountain_car_step`], [`mujoco_step`]); [`transition_reward`] and
+//! [`clip_rewards`] look it up by id. The tests step the real environments and compare, step
+//! by step, terminal steps included.
 //!
 //! - `Pendulum-v1`: the reward depends on the state before the step; θ = atan2(sin θ, cos θ)
 //!   and θ̇ are read back from the float32 observation `[cos θ, sin θ, θ̇]`, so the result
@@ -19,7 +22,7 @@
 //! **The absorbing state.** A step taken *from* a terminal state (the env's own termination
 //! condition, read from the same numbers) earns 0, whatever its terms would say: after a
 //! termination the episode is over, and a clip that continues past it is the collector's
-//! padding ([`super::segment::TerminatedSegments::Pad`]). Real steps never start at a terminal
+//! padding (`rlhf::segment`'s `TerminatedSegments::Pad`). Real steps never start at a terminal
 //! state (the env resets), so this changes no real step's reward; it keeps e.g.
 //! MountainCar's goal bonus or InvertedDoublePendulum's distance penalty from being counted
 //! again on every padded step.
@@ -58,45 +61,49 @@ pub struct ClipStep<'a> {
     pub next_render: Option<&'a [f64]>,
 }
 
-/// The true reward of one step of a clip of `env`.
+/// The true reward of one step of a clip of `env`: its registered reward function.
 pub fn transition_reward(env: &str, step: &ClipStep) -> Result<f64, NoRewardFunction> {
-    match env {
-        pendulum::ID => {
-            let obs = step.obs;
-            let th = obs[1].atan2(obs[0]);
-            Ok(pendulum::reward(th, obs[2], step.action[0] as f32))
-        }
-        mountain_car::ID => {
-            if mountain_car_at_goal(step.obs) {
+    let registered =
+        super::registered(env).ok_or_else(|| NoRewardFunction::UnknownEnv(env.to_string()))?;
+    (registered.reward)(step)
+}
+
+/// `Pendulum-v1`'s reward of a clip's step, from the observation before it.
+pub fn pendulum_step(step: &ClipStep) -> Result<f64, NoRewardFunction> {
+    let obs = step.obs;
+    let th = obs[1].atan2(obs[0]);
+    Ok(pendulum::reward(th, obs[2], step.action[0] as f32))
+}
+
+/// `MountainCarContinuous-v0`'s reward of a clip's step (0 from the absorbing goal).
+pub fn mountain_car_step(step: &ClipStep) -> Result<f64, NoRewardFunction> {
+    if mountain_car_at_goal(step.obs) {
+        return Ok(0.0); // the absorbing state
+    }
+    let next = step.next_obs;
+    Ok(mountain_car::reward(
+        step.action[0] as f32,
+        mountain_car_at_goal(next),
+    ))
+}
+
+/// A MuJoCo task's reward of a clip's step, from the render rows before and after it (0 from
+/// a terminal state); refused when the clip has no long enough render rows.
+pub fn mujoco_step(task: MujocoTask, step: &ClipStep) -> Result<f64, NoRewardFunction> {
+    let need = task.render_head();
+    let long_enough = |r: Option<&[f64]>| r.is_some_and(|r| r.len() >= need);
+    match (step.render, step.next_render) {
+        (Some(before), Some(after)) if long_enough(Some(before)) && long_enough(Some(after)) => {
+            if task.terminates(step.obs, before) {
                 return Ok(0.0); // the absorbing state
             }
-            let next = step.next_obs;
-            Ok(mountain_car::reward(
-                step.action[0] as f32,
-                mountain_car_at_goal(next),
-            ))
+            Ok(mujoco_reward(task, step, before, after))
         }
-        _ => {
-            let task = MujocoTask::from_id(env)
-                .ok_or_else(|| NoRewardFunction::UnknownEnv(env.to_string()))?;
-            let need = task.render_head();
-            let long_enough = |r: Option<&[f64]>| r.is_some_and(|r| r.len() >= need);
-            match (step.render, step.next_render) {
-                (Some(before), Some(after))
-                    if long_enough(Some(before)) && long_enough(Some(after)) =>
-                {
-                    if task.terminates(step.obs, before) {
-                        return Ok(0.0); // the absorbing state
-                    }
-                    Ok(mujoco_reward(task, step, before, after))
-                }
-                _ => Err(NoRewardFunction::Render {
-                    env: env.to_string(),
-                    need,
-                    got: step.render.map(<[f64]>::len),
-                }),
-            }
-        }
+        _ => Err(NoRewardFunction::Render {
+            env: task.id().to_string(),
+            need,
+            got: step.render.map(<[f64]>::len),
+        }),
     }
 }
 
@@ -157,7 +164,7 @@ impl MujocoTask {
         Self::Ant,
     ];
 
-    pub fn id(self) -> &'static str {
+    pub const fn id(self) -> &'static str {
         match self {
             Self::InvertedPendulum => "InvertedPendulum-v5",
             Self::InvertedDoublePendulum => "InvertedDoublePendulum-v5",
@@ -313,6 +320,53 @@ mod tests {
             };
         }
         goals
+    }
+
+    #[test]
+    fn every_buildable_registered_env_scores_its_own_steps() {
+        // A registry row whose reward function is not its env's fails here: random actions
+        // beyond the bounds, each step scored from what a clip would hold.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for r in super::super::REGISTRY.iter().filter(|r| r.build.is_some()) {
+            let mut env = make(r.id).unwrap();
+            let spec = env.spec().clone();
+            // As a clip holds them: the f32 observations widened.
+            let widen = |o: &[f32]| o.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+            let mut obs = widen(&env.reset(Some(2)));
+            let mut render = env.render_state();
+            for _ in 0..300 {
+                let a: Vec<f64> = (0..spec.act_dim)
+                    .map(|i| {
+                        let hi = f64::from(spec.action_high[i]) * 1.25;
+                        rng.random_range(-hi..hi) as f32 as f64
+                    })
+                    .collect();
+                let action: Vec<f32> = a.iter().map(|&x| x as f32).collect();
+                let s = env.step(&action);
+                let next = widen(&s.obs);
+                let next_render = env.render_state();
+                let step = ClipStep {
+                    obs: &obs,
+                    action: &a,
+                    next_obs: &next,
+                    render: render.as_deref(),
+                    next_render: next_render.as_deref(),
+                };
+                let ours = (r.reward)(&step).unwrap();
+                assert!(
+                    (ours - s.reward).abs() <= 1e-5 * (1.0 + s.reward.abs()),
+                    "{}: ours {ours} env {}",
+                    r.id,
+                    s.reward
+                );
+                if s.terminated || s.truncated {
+                    obs = widen(&env.reset(None));
+                    render = env.render_state();
+                } else {
+                    (obs, render) = (next, next_render);
+                }
+            }
+        }
     }
 
     #[test]
