@@ -23,6 +23,10 @@
 //! from a clip. [`make`] and [`true_reward::transition_reward`] read it; a test fails when an
 //! id is in one table and not the other, or its builder or reward disagrees with it.
 //!
+//! The ports and [`true_reward`] use this module's types ([`Env`], [`EnvSpec`], [`EnvError`])
+//! and its [`registered`] lookup, while [`REGISTRY`] names them: the only two-way imports here
+//! are between this module and its children, none among the children.
+//!
 //! "Exact" includes the arithmetic types: under numpy 2 a float32 array times a Python float
 //! stays float32, and both ports reproduce which intermediate values are float32 (see each file).
 

@@ -7,10 +7,17 @@
 //! `--seed-defaults` ([`RlhfConfig::seed`]) gives back the seed's configuration, which
 //! docs/REPLICATION.md's study runs.
 
-use super::schedule::ScheduleKind;
 use super::segment::TerminatedSegments;
 use crate::labels::teacher::Teacher;
 use serde::{Deserialize, Serialize};
+
+/// How the query rate evolves with env steps ([`super::schedule`]).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ScheduleKind {
+    Constant,
+    Decaying,
+}
 
 /// Which pairs of segments to ask about ([`super::select`]): a new rule is one variant here and
 /// one function there.

@@ -6,15 +6,7 @@
 //! - `initial_queries` more are asked about a random policy's segments before PPO starts;
 //! - nothing past `max_queries` in total (initial ones included).
 
-use serde::{Deserialize, Serialize};
-
-/// How the query rate evolves with env steps.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ScheduleKind {
-    Constant,
-    Decaying,
-}
+use super::config::{RlhfConfig, ScheduleKind};
 
 /// The paper's decay constant: the rate halves after this many env steps.
 pub const DECAY_STEPS: f64 = 2e6;
@@ -31,7 +23,7 @@ impl QuerySchedule {
     /// The schedule of a run of `total_steps` env steps: with `--query-until F` the online
     /// queries (the budget less the initial ones) are spread over the first F·total_steps,
     /// otherwise one per `--steps-per-query`.
-    pub fn from_config(cfg: &super::RlhfConfig, total_steps: usize) -> Self {
+    pub fn from_config(cfg: &RlhfConfig, total_steps: usize) -> Self {
         let online = cfg.max_queries.saturating_sub(cfg.initial()).max(1);
         let steps_per_query = if cfg.query_until > 0.0 {
             ((cfg.query_until * total_steps as f64) / online as f64)

@@ -1,5 +1,9 @@
 //! A study set: its TOML file, and the checks that turn it into runnable `trainer train`
 //! arguments (each parsed by `train`'s own clap parser, so a key is checked as its flag is).
+//!
+//! The one import back up the tree: `super::super::Cli`, the `trainer` command line, which in
+//! turn lists `study` among its subcommands. Kept on purpose: parsing each run with the real
+//! command line is what makes a set's run exactly a `trainer train …` invocation.
 
 use super::super::train::{RewardSource, TrainArgs};
 use anyhow::{Context, Result, anyhow, bail};
