@@ -138,6 +138,7 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
         max_body_bytes: 4 * 1024 * 1024,
         web_dir: None,
         request_timeout: Duration::from_secs(30),
+        check_every: 10,
         answers: server::config::AnswerRules::default(),
     };
     let app = server_runtime.spawn(Application::build(settings)).await??;
@@ -402,6 +403,8 @@ async fn set_up(
                 right: clip(args.steps, i as f64 + 0.5),
                 labels_required: None,
                 priority: None,
+                gold: None,
+                repeat_of: None,
             })
             .collect();
         client
@@ -439,6 +442,8 @@ async fn post_while_labelling(
                 right: clip(steps, i as f64 + 0.5),
                 labels_required: None,
                 priority: None,
+                gold: None,
+                repeat_of: None,
             })
             .collect();
         let t0 = Instant::now();

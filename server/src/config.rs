@@ -158,6 +158,10 @@ pub struct ServeArgs {
     /// it, at least one); more get 429 with Retry-After. 0: no cap.
     #[arg(long, env = "RLHF_MAX_ANSWERS_PER_MINUTE", default_value_t = 0)]
     pub max_answers_per_minute: u32,
+    /// After this many preference answers a labeller's next pair is a check (a gold pair or a
+    /// repeat of a pair it answered), if one is waiting for it. 0: never.
+    #[arg(long, env = "RLHF_CHECK_EVERY", default_value_t = 10)]
+    pub check_every: u32,
 }
 
 fn parse_undo_seconds(text: &str) -> Result<f64, String> {
@@ -180,6 +184,7 @@ impl ServeArgs {
             max_body_bytes: self.max_body_bytes,
             web_dir: self.web_dir.clone(),
             request_timeout: Duration::from_secs(30),
+            check_every: self.check_every,
             answers: AnswerRules {
                 watch_first: self.watch_first,
                 undo: Duration::from_secs_f64(self.undo_seconds),
@@ -201,6 +206,8 @@ pub struct Settings {
     /// `Some(dir)`: serve `dir/static/` at /static; `None`: the files built into the binary.
     pub web_dir: Option<PathBuf>,
     pub request_timeout: Duration,
+    /// A check query after this many preference answers of a labeller; 0: never.
+    pub check_every: u32,
     pub answers: AnswerRules,
 }
 

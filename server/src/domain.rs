@@ -6,7 +6,8 @@
 
 use std::fmt;
 
-use wire::{Clip, MAX_LABELS_REQUIRED, NewQuery};
+use sha2::{Digest, Sha256};
+use wire::{Choice, Clip, MAX_LABELS_REQUIRED, NewQuery};
 
 /// A field the client sent that we cannot accept; becomes a 422 naming the field.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -169,14 +170,41 @@ impl Priority {
     }
 }
 
+/// What a posted query is for.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum QueryKind {
+    /// A preference the trainer wants (the usual kind).
+    Preference,
+    /// A check: a gold pair with its known answer.
+    Gold(Choice),
+    /// A check: a deliberate repeat of the run's query with this `client_id`.
+    Repeat(ClientId),
+}
+
 /// A query ready to store: both clips checked and matching the run's env, kept as JSON text.
 #[derive(Debug, Clone, PartialEq)]
 pub struct QueryDraft {
     pub client_id: ClientId,
     pub labels_required: LabelsRequired,
     pub priority: Priority,
+    pub kind: QueryKind,
     pub left_json: String,
     pub right_json: String,
+}
+
+/// SHA-256 of a pair's two stored clips in a fixed order: equal for the same two clips in
+/// either order (how a duplicate pair is found).
+pub fn pair_key(left_json: &str, right_json: &str) -> [u8; 32] {
+    let (a, b) = if left_json <= right_json {
+        (left_json, right_json)
+    } else {
+        (right_json, left_json)
+    };
+    let mut hash = Sha256::new();
+    hash.update((a.len() as u64).to_le_bytes());
+    hash.update(a);
+    hash.update(b);
+    hash.finalize().into()
 }
 
 impl QueryDraft {
@@ -203,7 +231,19 @@ impl QueryDraft {
             serde_json::to_string(clip)
                 .map_err(|err| Invalid::field(path, format!("cannot be stored: {err}")))
         };
+        let kind = match (query.gold, &query.repeat_of) {
+            (None, None) => QueryKind::Preference,
+            (Some(gold), None) => QueryKind::Gold(gold),
+            (None, Some(of)) => QueryKind::Repeat(ClientId::parse(&format!("{at}.repeat_of"), of)?),
+            (Some(_), Some(_)) => {
+                return Err(Invalid::field(
+                    format!("{at}.repeat_of"),
+                    "a query is a gold pair or a repeat, not both",
+                ));
+            }
+        };
         Ok(QueryDraft {
+            kind,
             client_id: ClientId::parse(&format!("{at}.client_id"), &query.client_id)?,
             labels_required: LabelsRequired::parse(
                 &format!("{at}.labels_required"),
@@ -260,6 +300,8 @@ mod tests {
             right: clip("Pendulum-v1"),
             labels_required: None,
             priority: None,
+            gold: None,
+            repeat_of: None,
         }
     }
 
@@ -337,6 +379,27 @@ mod tests {
         q.left = clip("MountainCarContinuous-v0");
         let err = QueryDraft::parse(0, "Pendulum-v1", &q).expect_err("env");
         assert_eq!(err.field, "queries[0].left.env");
+    }
+
+    #[test]
+    fn gold_or_repeat_but_not_both() {
+        let mut q = query();
+        q.gold = Some(Choice::Right);
+        let draft = QueryDraft::parse(0, "Pendulum-v1", &q).expect("gold");
+        assert_eq!(draft.kind, QueryKind::Gold(Choice::Right));
+        q.repeat_of = Some("pair-0".into());
+        let err = QueryDraft::parse(2, "Pendulum-v1", &q).expect_err("both");
+        assert_eq!(err.field, "queries[2].repeat_of");
+        q.gold = None;
+        q.repeat_of = Some(String::new());
+        assert!(QueryDraft::parse(0, "Pendulum-v1", &q).is_err());
+    }
+
+    #[test]
+    fn a_pair_has_one_key_in_either_order() {
+        assert_eq!(pair_key("a", "bc"), pair_key("bc", "a"));
+        assert_ne!(pair_key("a", "bc"), pair_key("ab", "c"));
+        assert_ne!(pair_key("a", "b"), pair_key("a", "c"));
     }
 
     #[test]

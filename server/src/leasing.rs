@@ -29,6 +29,15 @@
 //! another way (say, cancelling a query) must go through the writer, or the book goes stale.
 //! The bookkeeping after a label (counts, completion number, releasing leases) is done by the
 //! triggers of `migrations/20261213000002_lease_and_label_triggers.sql` in the same statement.
+//!
+//! Checks and duplicates (`migrations/20261217000009_quality_checks.sql`):
+//! - A check query (a gold pair, or a deliberate repeat of a pair) never completes and is
+//!   never a preference; each labeller answers it at most once, a repeat only after answering
+//!   the query it repeats. After every `check_every` preference answers a labeller's next
+//!   lease is a check, if one is waiting for it; 0 mixes none in.
+//! - A duplicate (a preference query posted with the pair of an open one) is never leased:
+//!   when the query it duplicates completes, it completes too, with the same counts (left and
+//!   right following its clips), so the pair is shown once and every post of it is answered.
 
 use std::cmp::{Ordering, Reverse};
 use std::collections::{BTreeSet, BinaryHeap, HashMap};
@@ -40,8 +49,23 @@ use wire::{Choice, RunStatus};
 use crate::clock::UnixMillis;
 
 /// The queries posted since the last look ([`Book::refresh`]).
-pub(crate) const NEW_QUERIES_SQL: &str =
-    "SELECT id, priority, labels_required, run_id FROM queries WHERE id > ?1 ORDER BY id";
+pub(crate) const NEW_QUERIES_SQL: &str = "SELECT id, priority, labels_required, run_id,
+       gold IS NOT NULL, repeat_of, duplicate_of, swapped
+     FROM queries WHERE id > ?1 ORDER BY id";
+
+/// The labellers who answered a query (a repeat of it is offered to them).
+const ANSWERED_BY_SQL: &str = "SELECT labeller_id FROM labels WHERE query_id = ?1";
+
+/// A duplicate completes with the counts of the query it duplicates (just completed),
+/// left and right exchanged if its clips are ([`Book::answer`]).
+pub(crate) const SETTLE_DUPLICATE_SQL: &str =
+    "UPDATE queries SET (n_left, n_right, n_equal, n_incomparable, completed_seq, completed_at) =
+       (SELECT CASE WHEN ?3 THEN o.n_right ELSE o.n_left END,
+               CASE WHEN ?3 THEN o.n_left ELSE o.n_right END,
+               o.n_equal, o.n_incomparable,
+               (SELECT COALESCE(MAX(completed_seq), 0) + 1 FROM queries), o.completed_at
+        FROM queries o WHERE o.id = ?2)
+     WHERE id = ?1";
 
 /// Change a run's status ([`Book::set_run_status`]).
 pub(crate) const RUN_STATUS_SQL: &str = "UPDATE runs SET status = ?2 WHERE id = ?1";
@@ -124,10 +148,55 @@ struct HeldLease {
     expires_at: i64,
 }
 
+/// What an open query is for.
+#[derive(Debug)]
+enum Kind {
+    /// A preference; `duplicates` (id, swapped) complete with it.
+    Preference { duplicates: Vec<(i64, bool)> },
+    /// A check with a known answer.
+    Gold,
+    /// A check offered only to `eligible`: the labellers who answered the query it repeats.
+    Repeat { eligible: Vec<i64> },
+}
+
+impl Kind {
+    fn is_check(&self) -> bool {
+        !matches!(self, Kind::Preference { .. })
+    }
+}
+
+/// A row of `queries` as the book reads it.
+struct QueryRow {
+    id: i64,
+    priority: f64,
+    labels_required: i64,
+    run: i64,
+    gold: bool,
+    repeat_of: Option<i64>,
+    duplicate_of: Option<i64>,
+    swapped: bool,
+}
+
+impl QueryRow {
+    fn read(row: &rusqlite::Row<'_>) -> rusqlite::Result<QueryRow> {
+        Ok(QueryRow {
+            id: row.get(0)?,
+            priority: row.get(1)?,
+            labels_required: row.get(2)?,
+            run: row.get(3)?,
+            gold: row.get(4)?,
+            repeat_of: row.get(5)?,
+            duplicate_of: row.get(6)?,
+            swapped: row.get(7)?,
+        })
+    }
+}
+
 /// An open (not yet complete) query as the book sees it.
 #[derive(Debug)]
 struct OpenQuery {
     rank: Rank,
+    kind: Kind,
     run: i64,
     labels_required: i64,
     /// Labellers who answered it, in order; its label count is their number.
@@ -165,12 +234,24 @@ pub struct Book {
     last_id: i64,
     /// The runs that are not `active` (a run not here is).
     inactive: HashMap<i64, RunStatus>,
+    /// Open check queries of active runs, in lease order.
+    checks: BTreeSet<Rank>,
+    /// The open repeats of each query.
+    repeats_of: HashMap<i64, Vec<i64>>,
+    /// Preference answers of each labeller since its last check answer.
+    since_check: HashMap<i64, u64>,
+    /// A check after this many preference answers; 0: none.
+    check_every: u64,
 }
 
 impl Book {
-    /// Read the open queries with their labels and leases from the store.
-    pub fn load(conn: &Connection, now: UnixMillis) -> rusqlite::Result<Book> {
-        let mut book = Book::default();
+    /// Read the open queries with their labels and leases from the store; a check after
+    /// every `check_every` preference answers (0: none).
+    pub fn load(conn: &Connection, now: UnixMillis, check_every: u64) -> rusqlite::Result<Book> {
+        let mut book = Book {
+            check_every,
+            ..Book::default()
+        };
         let mut runs = conn.prepare("SELECT id, status FROM runs WHERE status != 'active'")?;
         let mut rows = runs.query([])?;
         while let Some(row) = rows.next()? {
@@ -185,13 +266,33 @@ impl Book {
             book.inactive.insert(row.get(0)?, status);
         }
         let mut open = conn.prepare(
-            "SELECT id, priority, labels_required, run_id FROM queries
-             WHERE completed_seq IS NULL",
+            "SELECT id, priority, labels_required, run_id,
+                    gold IS NOT NULL, repeat_of, duplicate_of, swapped
+             FROM queries WHERE completed_seq IS NULL ORDER BY id",
         )?;
-        let mut rows = open.query([])?;
-        while let Some(row) = rows.next()? {
-            book.insert(row.get(0)?, row.get(1)?, row.get(2)?, row.get(3)?);
+        let rows: Vec<QueryRow> = open
+            .query_map([], QueryRow::read)?
+            .collect::<rusqlite::Result<_>>()?;
+        for row in rows {
+            book.take_in(conn, row)?;
         }
+        // Preference answers since each labeller's last check answer.
+        let mut since = conn.prepare(
+            "SELECT l.labeller_id, COUNT(*) FROM labels l JOIN queries q ON q.id = l.query_id
+             WHERE q.gold IS NULL AND q.repeat_of IS NULL
+               AND l.answered_at > COALESCE((
+                 SELECT MAX(c.answered_at) FROM labels c JOIN queries k ON k.id = c.query_id
+                 WHERE c.labeller_id = l.labeller_id
+                   AND (k.gold IS NOT NULL OR k.repeat_of IS NOT NULL)), -1)
+             GROUP BY l.labeller_id",
+        )?;
+        let mut rows = since.query([])?;
+        while let Some(row) = rows.next()? {
+            let since: i64 = row.get(1)?;
+            book.since_check
+                .insert(row.get(0)?, u64::try_from(since).unwrap_or(0));
+        }
+        drop(rows);
         book.last_id = conn.query_row("SELECT COALESCE(MAX(id), 0) FROM queries", [], |row| {
             row.get(0)
         })?;
@@ -233,37 +334,78 @@ impl Book {
     /// and a new query has no labels or leases yet: only the writer adds those.
     pub fn refresh(&mut self, conn: &Connection, now: UnixMillis) -> rusqlite::Result<()> {
         let mut new = conn.prepare_cached(NEW_QUERIES_SQL)?;
-        let mut rows = new.query([self.last_id])?;
-        while let Some(row) = rows.next()? {
-            let id = row.get(0)?;
-            self.insert(id, row.get(1)?, row.get(2)?, row.get(3)?);
-            self.last_id = id;
+        let rows: Vec<QueryRow> = new
+            .query_map([self.last_id], QueryRow::read)?
+            .collect::<rusqlite::Result<_>>()?;
+        drop(new);
+        for row in rows {
+            self.last_id = row.id;
+            self.take_in(conn, row)?;
         }
-        drop(rows);
         self.unpark(now.0);
         Ok(())
     }
 
-    fn insert(&mut self, id: i64, priority: f64, labels_required: i64, run: i64) {
+    /// Take in an open query read from the store (with no leases yet).
+    fn take_in(&mut self, conn: &Connection, row: QueryRow) -> rusqlite::Result<()> {
+        if let Some(original) = row.duplicate_of {
+            match self.open.get_mut(&original) {
+                Some(OpenQuery {
+                    kind: Kind::Preference { duplicates },
+                    ..
+                }) => duplicates.push((row.id, row.swapped)),
+                // Posting makes a duplicate only of an open query, and the writer's batches
+                // and posts take turns, so this is not expected; settle it all the same.
+                _ => {
+                    conn.prepare_cached(SETTLE_DUPLICATE_SQL)?.execute(params![
+                        row.id,
+                        original,
+                        row.swapped
+                    ])?;
+                }
+            }
+            return Ok(());
+        }
+        let kind = if row.gold {
+            Kind::Gold
+        } else if let Some(original) = row.repeat_of {
+            let eligible = conn
+                .prepare_cached(ANSWERED_BY_SQL)?
+                .query_map([original], |r| r.get(0))?
+                .collect::<rusqlite::Result<Vec<i64>>>()?;
+            self.repeats_of.entry(original).or_default().push(row.id);
+            Kind::Repeat { eligible }
+        } else {
+            Kind::Preference {
+                duplicates: Vec::new(),
+            }
+        };
         let rank = Rank {
             // −0.0 and 0.0 are one priority to SQLite; `total_cmp` would split them.
-            priority: priority + 0.0,
-            id,
+            priority: row.priority + 0.0,
+            id: row.id,
         };
+        let check = kind.is_check();
         self.open.insert(
-            id,
+            row.id,
             OpenQuery {
                 rank,
-                run,
-                labels_required,
+                kind,
+                run: row.run,
+                labels_required: row.labels_required,
                 answered_by: Vec::new(),
                 leases: Vec::new(),
                 parked_until: None,
             },
         );
-        if !self.inactive.contains_key(&run) {
-            self.free.insert(rank);
+        if !self.inactive.contains_key(&row.run) {
+            if check {
+                self.checks.insert(rank);
+            } else {
+                self.free.insert(rank);
+            }
         }
+        Ok(())
     }
 
     /// Set run `run`'s status in the store and the book; `false` if there is no such run.
@@ -314,6 +456,7 @@ impl Book {
         self.unpark(now.0);
         let Some(query_id) = self
             .held_live(labeller, now.0)
+            .or_else(|| self.due_check(labeller))
             .or_else(|| self.first_free(labeller, now.0))
         else {
             return Ok(None);
@@ -373,7 +516,8 @@ impl Book {
         let Some(lease) = query.lease_of(labeller).copied() else {
             return Ok(AnswerOutcome::NotLeased);
         };
-        let completes = query.answered_by.len() as i64 + 1 >= query.labels_required;
+        let check = query.kind.is_check();
+        let completes = !check && query.answered_by.len() as i64 + 1 >= query.labels_required;
         // The trigger `label_counted` counts it, numbers the completion of the last label
         // and deletes the lease rows it releases.
         conn.prepare_cached(LABEL_SQL)?.execute(params![
@@ -385,7 +529,31 @@ impl Book {
             completes
         ])?;
 
+        if check {
+            self.since_check.insert(labeller, 0);
+        } else {
+            *self.since_check.entry(labeller).or_default() += 1;
+            for repeat in self.repeats_of.get(&query_id).into_iter().flatten() {
+                if let Some(OpenQuery {
+                    kind: Kind::Repeat { eligible },
+                    ..
+                }) = self.open.get_mut(repeat)
+                {
+                    eligible.push(labeller);
+                }
+            }
+        }
         if completes {
+            if let Some(OpenQuery {
+                kind: Kind::Preference { duplicates },
+                ..
+            }) = self.open.get(&query_id)
+            {
+                let mut settle = conn.prepare_cached(SETTLE_DUPLICATE_SQL)?;
+                for &(duplicate, swapped) in duplicates {
+                    settle.execute(params![duplicate, query_id, swapped])?;
+                }
+            }
             self.close(query_id);
         } else {
             let query = self.open.get_mut(&query_id).expect("looked up above");
@@ -414,6 +582,27 @@ impl Book {
             .map(|(_, id)| id)
     }
 
+    /// The first check waiting for `labeller`, if it is due one: it has given `check_every`
+    /// preference answers since its last check.
+    fn due_check(&self, labeller: i64) -> Option<i64> {
+        let since = self.since_check.get(&labeller).copied().unwrap_or(0);
+        if self.check_every == 0 || since < self.check_every {
+            return None;
+        }
+        self.checks
+            .iter()
+            .map(|rank| &self.open[&rank.id])
+            .find(|q| {
+                !q.answered_by.contains(&labeller)
+                    && match &q.kind {
+                        Kind::Gold => true,
+                        Kind::Repeat { eligible } => eligible.contains(&labeller),
+                        Kind::Preference { .. } => false,
+                    }
+            })
+            .map(|q| q.rank.id)
+    }
+
     /// The first query in lease order with a free slot that `labeller` has not answered.
     fn first_free(&self, labeller: i64, now: i64) -> Option<i64> {
         self.free
@@ -432,6 +621,12 @@ impl Book {
         if self.inactive.contains_key(&query.run) {
             query.parked_until = None;
             self.free.remove(&query.rank);
+            self.checks.remove(&query.rank);
+            return;
+        }
+        if query.kind.is_check() {
+            // Every labeller answers a check once: it has no slots to run out of.
+            self.checks.insert(query.rank);
             return;
         }
         if query.free_slots(now) > 0 {
@@ -590,7 +785,7 @@ pub(crate) mod tests {
     #[test]
     fn highest_priority_first_then_oldest() {
         let conn = store(3, &[(1, 0.0), (1, 2.0), (1, 0.0), (1, 2.0)]);
-        let mut book = Book::load(&conn, UnixMillis(0)).expect("load");
+        let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
         assert_eq!(lease(&mut book, &conn, 1, 0), Some(2));
         assert_eq!(lease(&mut book, &conn, 2, 0), Some(4));
         assert_eq!(lease(&mut book, &conn, 3, 0), Some(1));
@@ -601,7 +796,7 @@ pub(crate) mod tests {
     #[test]
     fn k_slots_then_expiry_frees_one() {
         let conn = store(4, &[(2, 0.0)]);
-        let mut book = Book::load(&conn, UnixMillis(0)).expect("load");
+        let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
         assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
         assert_eq!(lease(&mut book, &conn, 2, 10), Some(1));
         assert_eq!(lease(&mut book, &conn, 3, 20), None);
@@ -627,7 +822,7 @@ pub(crate) mod tests {
     #[test]
     fn answers_are_checked_against_leases_and_labels() {
         let conn = store(2, &[(2, 0.0)]);
-        let mut book = Book::load(&conn, UnixMillis(0)).expect("load");
+        let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
         assert_eq!(answer(&mut book, &conn, 1, 1), AnswerOutcome::NotLeased);
         assert_eq!(answer(&mut book, &conn, 1, 9), AnswerOutcome::UnknownQuery);
         assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
@@ -653,12 +848,12 @@ pub(crate) mod tests {
     #[test]
     fn a_reloaded_book_matches_the_one_that_wrote_the_store() {
         let conn = store(3, &[(2, 0.0), (1, 0.0), (3, 1.0)]);
-        let mut book = Book::load(&conn, UnixMillis(0)).expect("load");
+        let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
         assert_eq!(lease(&mut book, &conn, 1, 0), Some(3));
         answer(&mut book, &conn, 1, 3);
         assert_eq!(lease(&mut book, &conn, 2, 0), Some(3));
         assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
-        let mut reloaded = Book::load(&conn, UnixMillis(1)).expect("reload");
+        let mut reloaded = Book::load(&conn, UnixMillis(1), 0).expect("reload");
         for book in [&mut book, &mut reloaded] {
             assert_eq!(lease(book, &conn, 1, 1), Some(1), "held lease handed back");
             assert_eq!(lease(book, &conn, 3, 1), Some(3), "the third slot of 3");
@@ -668,7 +863,7 @@ pub(crate) mod tests {
     #[test]
     fn only_an_active_runs_queries_are_leased() {
         let conn = store(2, &[(1, 0.0), (1, 0.0)]);
-        let mut book = Book::load(&conn, UnixMillis(0)).expect("load");
+        let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
         assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
         let set = |book: &mut Book, status| {
             book.set_run_status(&conn, 1, status, UnixMillis(1))
@@ -687,7 +882,7 @@ pub(crate) mod tests {
             "a held lease is not handed back"
         );
         // A reloaded book reads the status from the store.
-        let mut reloaded = Book::load(&conn, UnixMillis(1)).expect("reload");
+        let mut reloaded = Book::load(&conn, UnixMillis(1), 0).expect("reload");
         assert_eq!(lease(&mut reloaded, &conn, 2, 1), None);
         assert_eq!(
             answer(&mut book, &conn, 1, 1),
@@ -701,10 +896,139 @@ pub(crate) mod tests {
         assert_eq!(lease(&mut book, &conn, 1, 2), None);
     }
 
+    /// Add a query of run 1 with `columns` (SQL) set to `values` beside the usual ones.
+    fn add_kind(conn: &Connection, columns: &str, values: &str) -> i64 {
+        conn.execute(
+            &format!(
+                "INSERT INTO queries (run_id, client_id, labels_required, priority, created_at,
+                                      {columns})
+                 VALUES (1, hex(randomblob(8)), 1, 0, 0, {values})"
+            ),
+            [],
+        )
+        .expect("query");
+        let id = conn.last_insert_rowid();
+        conn.execute(
+            "INSERT INTO query_clips (query_id, left_clip, right_clip) VALUES (?1, '{}', '{}')",
+            [id],
+        )
+        .expect("clips");
+        id
+    }
+
+    #[test]
+    fn a_check_comes_after_every_n_preference_answers_once_per_labeller() {
+        let conn = store(2, &[(1, 0.0); 6]);
+        let gold = add_kind(&conn, "gold", "'left'");
+        let mut book = Book::load(&conn, UnixMillis(0), 2).expect("load");
+        // Answered one millisecond apart, as a reloaded book orders them by time.
+        let mut t = 0;
+        let mut answer_next = |book: &mut Book, labeller| {
+            t += 1;
+            let id = lease(book, &conn, labeller, t)?;
+            let outcome = book
+                .answer(&conn, labeller, id, Choice::Left, UnixMillis(t))
+                .expect("answer");
+            assert_eq!(
+                outcome,
+                AnswerOutcome::Stored {
+                    complete: id != gold
+                }
+            );
+            Some(id)
+        };
+        let served: Vec<_> = (0..5).map(|_| answer_next(&mut book, 1)).collect();
+        assert_eq!(
+            served,
+            [Some(1), Some(2), Some(gold), Some(3), Some(4)],
+            "the gold pair after two answers, once"
+        );
+        // A gold pair never completes: labeller 2 gets it too, after its own two answers.
+        let served: Vec<_> = (0..3).map(|_| answer_next(&mut book, 2)).collect();
+        assert_eq!(served, [Some(5), Some(6), Some(gold)]);
+        // Reloaded: labeller 1 has answered two preferences since its check, labeller 2 none.
+        let mut reloaded = Book::load(&conn, UnixMillis(100), 2).expect("reload");
+        let gold2 = add_kind(&conn, "gold", "'right'");
+        reloaded.refresh(&conn, UnixMillis(100)).expect("refresh");
+        assert_eq!(lease(&mut reloaded, &conn, 1, 100), Some(gold2));
+        assert_eq!(
+            lease(&mut reloaded, &conn, 2, 100),
+            None,
+            "not due: nothing waiting"
+        );
+        // With check_every 0 no check is ever leased (labeller 1's lease on gold2 expired).
+        let later = 100 + 61_000;
+        let mut none = Book::load(&conn, UnixMillis(later), 0).expect("load");
+        assert_eq!(lease(&mut none, &conn, 1, later), None);
+        assert_eq!(lease(&mut reloaded, &conn, 1, later), Some(gold2));
+    }
+
+    #[test]
+    fn a_repeat_goes_only_to_those_who_answered_its_query() {
+        let conn = store(2, &[(2, 0.0), (1, 0.0), (1, 0.0)]);
+        let repeat = add_kind(&conn, "repeat_of, swapped", "1, 1");
+        let mut book = Book::load(&conn, UnixMillis(0), 1).expect("load");
+        assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
+        answer(&mut book, &conn, 1, 1);
+        assert_eq!(lease(&mut book, &conn, 1, 0), Some(repeat));
+        answer(&mut book, &conn, 1, repeat);
+        // Labeller 2 has not answered query 1 yet: no repeat for it after query 1's slot…
+        assert_eq!(lease(&mut book, &conn, 2, 0), Some(1));
+        answer(&mut book, &conn, 2, 1);
+        // …but once it has, the repeat is its check.
+        assert_eq!(lease(&mut book, &conn, 2, 0), Some(repeat));
+        assert_eq!(
+            answer(&mut book, &conn, 2, repeat),
+            AnswerOutcome::Stored { complete: false }
+        );
+        let (done,): (Option<i64>,) = conn
+            .query_row(
+                "SELECT completed_seq FROM queries WHERE id = ?1",
+                [repeat],
+                |r| Ok((r.get(0)?,)),
+            )
+            .expect("row");
+        assert_eq!(done, None, "a check is never a preference");
+    }
+
+    #[test]
+    fn a_duplicate_is_never_leased_and_completes_with_its_query() {
+        let conn = store(1, &[(1, 0.0)]);
+        let dup = add_kind(&conn, "duplicate_of, swapped", "1, 1");
+        let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
+        let later = add_kind(&conn, "duplicate_of", "1");
+        book.refresh(&conn, UnixMillis(0)).expect("refresh");
+        assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
+        assert_eq!(
+            answer(&mut book, &conn, 1, 1),
+            AnswerOutcome::Stored { complete: true }
+        );
+        assert_eq!(
+            lease(&mut book, &conn, 1, 0),
+            None,
+            "the duplicates are not served"
+        );
+        let counts = |id: i64| -> (i64, i64, Option<i64>) {
+            conn.query_row(
+                "SELECT n_left, n_right, completed_seq FROM queries WHERE id = ?1",
+                [id],
+                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)),
+            )
+            .expect("row")
+        };
+        assert_eq!(counts(1), (1, 0, Some(1)));
+        assert_eq!(
+            counts(dup),
+            (0, 1, Some(2)),
+            "swapped: left there is right here"
+        );
+        assert_eq!(counts(later), (1, 0, Some(3)));
+    }
+
     #[test]
     fn new_queries_are_seen_at_the_next_refresh() {
         let conn = store(1, &[]);
-        let mut book = Book::load(&conn, UnixMillis(0)).expect("load");
+        let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
         assert_eq!(lease(&mut book, &conn, 1, 0), None);
         add(&conn, &[(1, -0.0), (1, 0.0)]);
         book.refresh(&conn, UnixMillis(0)).expect("refresh");

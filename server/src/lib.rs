@@ -19,6 +19,7 @@
 //! - [`checkpoint`]: the WAL checkpointer beside the writer.
 //! - [`auth`]: the [`auth::Admin`] and [`auth::Labeller`] extractors; [`token`]: tokens.
 //! - [`ratecap`]: the per-labeller answer cap (429 with `Retry-After`).
+//! - [`quality`]: labellers' gold accuracy, self-consistency, agreement; a run's α.
 //! - [`domain`]: request fields parsed into types at the boundary.
 //! - [`extract`]: JSON, path and query extractors that reject in our error shape.
 //! - [`error`]: [`error::ApiError`], the one error type, and its responses.
@@ -39,6 +40,7 @@ pub mod error;
 pub mod extract;
 pub mod leasing;
 pub mod openapi;
+pub mod quality;
 pub mod ratecap;
 pub mod routes;
 pub mod startup;

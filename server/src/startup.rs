@@ -70,7 +70,7 @@ impl Application {
         let db = Db::connect(&settings.database).await?;
         let (admin, generated_admin_token) =
             auth::admin_token(&db, settings.admin_token.as_deref()).await?;
-        let (writer, writer_task) = Writer::spawn(&db).await?;
+        let (writer, writer_task) = Writer::spawn(&db, u64::from(settings.check_every)).await?;
         let state = AppState::new(Shared {
             db: db.clone(),
             writer: writer.clone(),

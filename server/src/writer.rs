@@ -119,13 +119,15 @@ enum Done {
 }
 
 impl Writer {
-    /// Open the writer's connection to `db`'s file, read the book and start the thread. The
-    /// thread ends when every `Writer` handle has been dropped and the queue is empty.
-    pub async fn spawn(db: &Db) -> anyhow::Result<(Writer, JoinHandle<()>)> {
+    /// Open the writer's connection to `db`'s file, read the book (a check query after every
+    /// `check_every` preference answers, see [`Book`]) and start the thread. The thread ends
+    /// when every `Writer` handle has been dropped and the queue is empty.
+    pub async fn spawn(db: &Db, check_every: u64) -> anyhow::Result<(Writer, JoinHandle<()>)> {
         let db = db.clone();
         let (conn, book) = tokio::task::spawn_blocking(move || -> anyhow::Result<_> {
             let conn = db.open_batch_writer()?;
-            let book = Book::load(&conn, UnixMillis::now()).context("reading the lease book")?;
+            let book = Book::load(&conn, UnixMillis::now(), check_every)
+                .context("reading the lease book")?;
             Ok((conn, book))
         })
         .await
@@ -136,7 +138,7 @@ impl Writer {
         std::thread::Builder::new()
             .name("rlhf-writer".to_owned())
             .spawn(move || {
-                run(conn, book, queue);
+                run(conn, book, queue, check_every);
                 let _ = finished.send(());
             })
             .context("starting the writer thread")?;
@@ -222,7 +224,7 @@ impl Writer {
 }
 
 /// The writer thread: take what has queued up (at least one job), run it as one batch.
-fn run(mut conn: Connection, mut book: Book, mut queue: mpsc::Receiver<Job>) {
+fn run(mut conn: Connection, mut book: Book, mut queue: mpsc::Receiver<Job>, check_every: u64) {
     let mut batch = Vec::with_capacity(MAX_BATCH);
     let mut stale = false;
     while let Some(job) = queue.blocking_recv() {
@@ -234,7 +236,7 @@ fn run(mut conn: Connection, mut book: Book, mut queue: mpsc::Receiver<Job>) {
             }
         }
         if stale {
-            match Book::load(&conn, UnixMillis::now()) {
+            match Book::load(&conn, UnixMillis::now(), check_every) {
                 Ok(fresh) => {
                     book = fresh;
                     stale = false;
@@ -394,7 +396,7 @@ mod tests {
     fn the_hot_statements_are_prepared_once() {
         let queries = vec![(1, 0.0); 40];
         let mut conn = store(2, &queries);
-        let mut book = Book::load(&conn, UnixMillis(0)).expect("load");
+        let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
         for step in 0..40 {
             let tx = conn.transaction().expect("transaction");
             book.refresh(&tx, UnixMillis(step)).expect("refresh");

@@ -38,9 +38,26 @@ pub struct Labeller {
     pub created_at: String,
     /// Disabled labellers' tokens no longer work; their answers stay.
     pub disabled: bool,
+    /// Its answers are left out of μ (`exclude_answers`).
+    #[serde(default)]
+    pub answers_excluded: bool,
     pub answers: u64,
     /// Median seconds from lease to answer.
     pub median_answer_seconds: Option<f64>,
+    /// Answers to gold pairs (known answer) and the share of them that were right.
+    #[serde(default)]
+    pub gold_answers: u64,
+    pub gold_accuracy: Option<f64>,
+    /// Answers to deliberate repeats of a pair it answered before, and the share of them that
+    /// matched its first answer (left and right following the clips).
+    #[serde(default)]
+    pub repeat_answers: u64,
+    pub self_consistency: Option<f64>,
+    /// Pairs (its label, another labeller's label) on the same preference query, and the share
+    /// of them that chose the same.
+    #[serde(default)]
+    pub agreement_pairs: u64,
+    pub agreement: Option<f64>,
 }
 
 /// `GET /api/v1/labellers` (admin).
@@ -56,7 +73,12 @@ pub struct LabellerList {
 #[serde(deny_unknown_fields)]
 pub struct LabellerUpdate {
     /// `true`: its token stops working at once; `false`: it works again.
-    pub disabled: bool,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub disabled: Option<bool>,
+    /// `true`: its answers are left out of μ in the preferences read from now on (and of the
+    /// run's agreement); `false`: they count again.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub exclude_answers: Option<bool>,
 }
 
 /// `POST /api/v1/runs` (admin).
@@ -173,6 +195,15 @@ pub struct NewQuery {
     /// Higher goes first; default 0. Ties go oldest first.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub priority: Option<f64>,
+    /// A gold pair: its known answer. Never a preference; each labeller answers it at most
+    /// once, mixed in between preference queries (the server's `--check-every`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gold: Option<Choice>,
+    /// A deliberate repeat of the run's query with this `client_id` (posted before, with the
+    /// same two clips in either order). Never a preference; offered, mixed in as gold pairs
+    /// are, to each labeller who answered that query.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub repeat_of: Option<String>,
 }
 
 /// `POST /api/v1/runs/{run_id}/queries` (admin).
@@ -249,6 +280,9 @@ pub struct RunStats {
     pub counts: QueryCounts,
     /// Every labeller who answered at least one of this run's queries.
     pub labellers: Vec<LabellerStats>,
+    /// Between labellers, over the run's queries with two or more labels.
+    #[serde(default)]
+    pub agreement: Agreement,
 }
 
 /// One labeller's work on one run.
@@ -265,6 +299,20 @@ pub struct LabellerStats {
     pub agreement: Option<f64>,
     /// How many queries `agreement` was computed over.
     pub agreement_queries: u64,
+}
+
+/// How much a run's labellers agree beyond chance: Krippendorff's α (nominal, the four
+/// choices as categories) over its preference queries with at least two labels, leaving out
+/// the labels of labellers whose answers are excluded. 1 is perfect agreement, 0 what chance
+/// gives; `None` with fewer than two such labels or when every label is the same choice.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Agreement {
+    pub alpha: Option<f64>,
+    /// The queries α was computed over.
+    pub queries: u64,
+    /// The labels α was computed over.
+    pub labels: u64,
 }
 
 /// The most values one [`MetricPoint`] may carry.

@@ -21,8 +21,8 @@ pub mod envs;
 pub mod preference;
 
 pub use api::{
-    Answer, AnswerReceipt, CreatedLabeller, ErrorBody, ErrorDetail, Labeller, LabellerList,
-    LabellerStats, LabellerUpdate, MAX_LABELS_REQUIRED, MAX_METRIC_NAME_CHARS,
+    Agreement, Answer, AnswerReceipt, CreatedLabeller, ErrorBody, ErrorDetail, Labeller,
+    LabellerList, LabellerStats, LabellerUpdate, MAX_LABELS_REQUIRED, MAX_METRIC_NAME_CHARS,
     MAX_METRIC_POINTS_PER_POST, MAX_METRICS_PER_POINT, MAX_SERIES_POINTS, MetricPoint,
     MetricSeries, MetricsReceipt, NewLabeller, NewMetrics, NewQueries, NewQuery, NewRun, NextQuery,
     Preference, PreferencesPage, QueryCounts, QueryIds, Run, RunList, RunStats, RunStatus,

@@ -1,6 +1,8 @@
 //! Labellers (admin): `POST /api/v1/labellers` creates one and hands out its token once;
-//! `GET /api/v1/labellers` lists them with their answers and median answer time;
-//! `PATCH /api/v1/labellers/{id}` disables (or enables) one — its token stops working at once;
+//! `GET /api/v1/labellers` lists them with their answers, median answer time, gold accuracy,
+//! self-consistency on repeats and agreement with the others ([`crate::quality`]);
+//! `PATCH /api/v1/labellers/{id}` disables (or enables) one — its token stops working at once —
+//! or excludes its answers from μ;
 //! `POST /api/v1/labellers/{id}/token` rotates its token (the old one stops working).
 
 use std::collections::HashMap;
@@ -14,9 +16,10 @@ use wire::{CreatedLabeller, ErrorBody, Labeller, LabellerList, LabellerUpdate, N
 use crate::auth::Admin;
 use crate::clock::UnixMillis;
 use crate::db::Db;
-use crate::domain::LabellerName;
+use crate::domain::{Invalid, LabellerName};
 use crate::error::ApiError;
 use crate::extract::{ApiJson, ApiPath};
+use crate::quality;
 use crate::state::AppState;
 use crate::store;
 use crate::token::Token;
@@ -81,24 +84,34 @@ async fn list(
     for (id, ms) in store::tokens::answer_times(&state.db.reader).await? {
         times.entry(id).or_default().push(ms);
     }
+    let figures = quality::figures(&store::queries::quality_rows(&state.db.reader).await?);
     let labellers = rows
         .into_iter()
         .map(|row| {
             let mut ms = times.remove(&row.id).unwrap_or_default();
+            let f = figures.get(&row.id).copied().unwrap_or_default();
             Labeller {
                 id: row.id,
                 name: row.name,
                 created_at: UnixMillis(row.created_at).rfc3339(),
                 disabled: row.disabled_at.is_some(),
+                answers_excluded: row.answers_excluded,
                 answers: ms.len() as u64,
                 median_answer_seconds: super::stats::median(&mut ms).map(|m| m / 1000.0),
+                gold_answers: f.gold.0,
+                gold_accuracy: quality::share(f.gold),
+                repeat_answers: f.repeats.0,
+                self_consistency: quality::share(f.repeats),
+                agreement_pairs: f.pairs.0,
+                agreement: quality::share(f.pairs),
             }
         })
         .collect();
     Ok(Json(LabellerList { labellers }))
 }
 
-/// Disable a labeller (its token stops working at once; its answers stay) or enable it again.
+/// Disable a labeller (its token stops working at once; its answers stay) or enable it again;
+/// exclude its answers from μ or count them again. At least one of the two.
 #[utoipa::path(patch, path = "/api/v1/labellers/{id}", tag = "admin",
     params(("id" = i64, Path, description = "the labeller")),
     request_body = LabellerUpdate,
@@ -109,14 +122,33 @@ async fn list(
         (status = 422, body = ErrorBody),
     ),
     security(("admin_token" = [])))]
-#[tracing::instrument(skip(_admin, state, body), fields(disabled = body.disabled))]
+#[tracing::instrument(skip(_admin, state, body),
+    fields(disabled = body.disabled, exclude_answers = body.exclude_answers))]
 async fn update(
     _admin: Admin,
     State(state): State<AppState>,
     ApiPath(id): ApiPath<i64>,
     ApiJson(body): ApiJson<LabellerUpdate>,
 ) -> Result<Json<Labeller>, ApiError> {
-    if !store::tokens::set_disabled(&state.db.writer, id, body.disabled, UnixMillis::now()).await? {
+    if body.disabled.is_none() && body.exclude_answers.is_none() {
+        // An empty update is a body of the wrong shape, as a missing field would be.
+        return Err(Invalid {
+            code: "invalid_body",
+            field: "body".into(),
+            reason: "give `disabled`, `exclude_answers` or both".into(),
+        }
+        .into());
+    }
+    let now = UnixMillis::now();
+    if !store::tokens::update_labeller(
+        &state.db.writer,
+        id,
+        body.disabled,
+        body.exclude_answers,
+        now,
+    )
+    .await?
+    {
         return Err(ApiError::NotFound("labeller"));
     }
     // After the store: a request that misses the cache from now on reads the new state.
@@ -124,6 +156,7 @@ async fn update(
     tracing::info!(
         labeller_id = id,
         disabled = body.disabled,
+        exclude_answers = body.exclude_answers,
         "labeller updated"
     );
     let Json(list) = list(_admin, State(state)).await?;

@@ -15,12 +15,13 @@ use wire::{Answer, AnswerReceipt, ErrorBody, NewQueries, NextQuery, QueryIds, Ru
 
 use crate::auth::{Admin, Labeller};
 use crate::clock::UnixMillis;
-use crate::domain::{Invalid, QueryDraft};
+use crate::domain::{ClientId, Invalid, QueryDraft, QueryKind};
 use crate::error::ApiError;
 use crate::extract::{ApiJson, ApiPath};
 use crate::leasing::AnswerOutcome;
 use crate::state::AppState;
 use crate::store;
+use crate::store::queries::Stored;
 use crate::writer::LeasedQuery;
 
 pub fn router() -> Router<AppState> {
@@ -72,9 +73,19 @@ async fn create(
         .map(|(i, q)| QueryDraft::parse(i, &env, q))
         .collect::<Result<Vec<_>, _>>()?;
 
+    let mut posts = Vec::with_capacity(drafts.len());
+    for (i, draft) in drafts.into_iter().enumerate() {
+        let kind = match &draft.kind {
+            QueryKind::Preference => Stored::Preference,
+            QueryKind::Gold(choice) => Stored::Gold(*choice),
+            QueryKind::Repeat(of) => repeat(&state, run_id, i, of, &draft).await?,
+        };
+        posts.push((draft, kind));
+    }
+
     let now = UnixMillis::now();
     let store::queries::Posted { ids, created } =
-        store::queries::insert(&state.db.writer, run_id, &drafts, now).await?;
+        store::queries::insert(&state.db.writer, run_id, &posts, now).await?;
     if created > 0 {
         state.writer.new_queries_posted();
     }
@@ -85,6 +96,48 @@ async fn create(
         StatusCode::OK
     };
     Ok((status, Json(QueryIds { ids })))
+}
+
+/// `queries[i]`, a repeat of the run's query `of`: it must have been posted before, as a
+/// preference, with the same two clips (in either order).
+async fn repeat(
+    state: &AppState,
+    run_id: i64,
+    i: usize,
+    of: &ClientId,
+    draft: &QueryDraft,
+) -> Result<Stored, ApiError> {
+    let invalid = |reason: String| Invalid {
+        code: "invalid_field",
+        field: format!("queries[{i}].repeat_of"),
+        reason,
+    };
+    let Some((id, left, right)) =
+        store::queries::repeatable(&state.db.reader, run_id, of.as_str()).await?
+    else {
+        return Err(invalid(format!(
+            "the run has no preference query {:?} posted before this request",
+            of.as_str()
+        ))
+        .into());
+    };
+    if (draft.left_json == left) && (draft.right_json == right) {
+        Ok(Stored::Repeat {
+            of: id,
+            swapped: false,
+        })
+    } else if (draft.left_json == right) && (draft.right_json == left) {
+        Ok(Stored::Repeat {
+            of: id,
+            swapped: true,
+        })
+    } else {
+        Err(invalid(format!(
+            "a repeat must have the two clips of {:?} (in either order)",
+            of.as_str()
+        ))
+        .into())
+    }
 }
 
 /// The body of [`wire::NextQuery`] with the stored clips spliced in as they are.

@@ -1,5 +1,6 @@
 //! `GET /api/v1/runs/{run_id}/stats` (admin): how far a run's labelling is and how each
-//! labeller works — answers, median answer time, agreement with the majority.
+//! labeller works — answers, median answer time, agreement with the majority — and how much
+//! the labellers agree beyond chance (Krippendorff's α, [`crate::quality`]).
 
 use std::collections::BTreeMap;
 
@@ -11,6 +12,7 @@ use wire::{ErrorBody, LabellerStats, RunStats};
 use crate::auth::Admin;
 use crate::error::ApiError;
 use crate::extract::ApiPath;
+use crate::quality;
 use crate::state::AppState;
 use crate::store;
 use crate::store::queries::LabelRow;
@@ -39,10 +41,12 @@ async fn show(
         .pop()
         .ok_or(ApiError::NotFound("run"))?;
     let rows = store::queries::labels(&state.db.reader, run_id).await?;
+    let units = store::queries::agreement_units(&state.db.reader, run_id).await?;
     Ok(Json(RunStats {
         run_id,
         counts: run.counts,
         labellers: summarise(&rows),
+        agreement: quality::krippendorff_alpha(units),
     }))
 }
 

@@ -7,7 +7,44 @@ use wire::{Choice, Counts, Preference, PreferencesPage};
 
 use super::error::{Result, count};
 use crate::clock::UnixMillis;
-use crate::domain::QueryDraft;
+use crate::domain::{QueryDraft, pair_key};
+
+/// A draft's kind as stored, its repeat resolved to the query it repeats.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stored {
+    Preference,
+    Gold(Choice),
+    /// Repeats query `of`; `swapped` if its left clip is that query's right one.
+    Repeat {
+        of: i64,
+        swapped: bool,
+    },
+}
+
+/// The preference query of run `run_id` with `client_id`, as a repeat of it would name it: its
+/// id (the query it duplicates, if it is a duplicate) and its clips in that query's order.
+pub async fn repeatable(
+    reader: &SqlitePool,
+    run_id: i64,
+    client_id: &str,
+) -> Result<Option<(i64, String, String)>> {
+    let row: Option<(i64, bool, String, String)> = sqlx::query_as(
+        "SELECT COALESCE(q.duplicate_of, q.id), q.swapped, c.left_clip, c.right_clip
+         FROM queries q JOIN query_clips c ON c.query_id = q.id
+         WHERE q.run_id = ?1 AND q.client_id = ?2 AND q.gold IS NULL AND q.repeat_of IS NULL",
+    )
+    .bind(run_id)
+    .bind(client_id)
+    .fetch_optional(reader)
+    .await?;
+    Ok(row.map(|(id, swapped, left, right)| {
+        if swapped {
+            (id, right, left)
+        } else {
+            (id, left, right)
+        }
+    }))
+}
 
 /// What posting a batch of pairs did.
 #[derive(Debug)]
@@ -19,20 +56,50 @@ pub struct Posted {
 }
 
 /// Store the drafts of run `run_id` in one transaction; a `client_id` the run already has
-/// creates nothing and gives the stored query's id.
+/// creates nothing and gives the stored query's id. A preference draft whose pair (in either
+/// order) an open preference query of the run already has becomes its duplicate.
 pub async fn insert(
     writer: &SqlitePool,
     run_id: i64,
-    drafts: &[QueryDraft],
+    drafts: &[(QueryDraft, Stored)],
     now: UnixMillis,
 ) -> Result<Posted> {
     let mut created = 0usize;
     let mut ids = Vec::with_capacity(drafts.len());
     let mut tx = writer.begin_with("BEGIN IMMEDIATE").await?;
-    for draft in drafts {
+    for (draft, kind) in drafts {
+        let (gold, repeat_of, mut swapped, key) = match *kind {
+            Stored::Preference => (
+                None,
+                None,
+                false,
+                Some(pair_key(&draft.left_json, &draft.right_json).to_vec()),
+            ),
+            Stored::Gold(choice) => (Some(choice.as_str()), None, false, None),
+            Stored::Repeat { of, swapped } => (None, Some(of), swapped, None),
+        };
+        let mut duplicate_of = None;
+        if let Some(key) = &key {
+            let original: Option<(i64, String)> = sqlx::query_as(
+                "SELECT q.id, c.left_clip FROM queries q JOIN query_clips c ON c.query_id = q.id
+                 WHERE q.run_id = ?1 AND q.pair_key = ?2 AND q.duplicate_of IS NULL
+                   AND q.completed_seq IS NULL AND q.client_id != ?3
+                 ORDER BY q.id LIMIT 1",
+            )
+            .bind(run_id)
+            .bind(key)
+            .bind(draft.client_id.as_str())
+            .fetch_optional(&mut *tx)
+            .await?;
+            if let Some((id, left)) = original {
+                duplicate_of = Some(id);
+                swapped = left != draft.left_json;
+            }
+        }
         let inserted: Option<i64> = sqlx::query_scalar(
-            "INSERT INTO queries (run_id, client_id, labels_required, priority, created_at)
-             VALUES (?1, ?2, ?3, ?4, ?5)
+            "INSERT INTO queries (run_id, client_id, labels_required, priority, created_at,
+                                  gold, repeat_of, duplicate_of, swapped, pair_key)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)
              ON CONFLICT (run_id, client_id) DO NOTHING
              RETURNING id",
         )
@@ -41,6 +108,11 @@ pub async fn insert(
         .bind(i64::from(draft.labels_required.get()))
         .bind(draft.priority.get())
         .bind(now.0)
+        .bind(gold)
+        .bind(repeat_of)
+        .bind(duplicate_of)
+        .bind(swapped)
+        .bind(key)
         .fetch_optional(&mut *tx)
         .await?;
         let id = match inserted {
@@ -71,16 +143,32 @@ pub async fn insert(
 }
 
 /// Run `run_id`'s queries completed after cursor `after`, at most `limit`, in completion
-/// order, each with μ from its counts; the cursor to pass next.
+/// order, each with μ from its counts less the labels of labellers whose answers are excluded;
+/// the cursor to pass next.
 pub async fn preferences(
     reader: &SqlitePool,
     run_id: i64,
     after: i64,
     limit: u32,
 ) -> Result<PreferencesPage> {
-    let rows: Vec<(i64, String, i64, i64, i64, i64, i64)> = sqlx::query_as(
-        "SELECT id, client_id, n_left, n_right, n_equal, n_incomparable, completed_seq
-         FROM queries
+    // A duplicate has no labels of its own: its counts are those of the query it duplicates
+    // (left and right exchanged if `swapped`), and so are the ones to leave out.
+    let rows: Vec<PreferenceRow> = sqlx::query_as(
+        "SELECT id, client_id, n_left, n_right, n_equal, n_incomparable, completed_seq,
+                duplicate_of IS NOT NULL AND swapped AS swapped,
+                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
+                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
+                   AND l.choice = 'left') AS x_left,
+                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
+                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
+                   AND l.choice = 'right') AS x_right,
+                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
+                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
+                   AND l.choice = 'equal') AS x_equal,
+                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
+                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
+                   AND l.choice = 'incomparable') AS x_incomparable
+         FROM queries q
          WHERE run_id = ?1 AND completed_seq IS NOT NULL AND completed_seq > ?2
          ORDER BY completed_seq LIMIT ?3",
     )
@@ -89,30 +177,49 @@ pub async fn preferences(
     .bind(i64::from(limit))
     .fetch_all(reader)
     .await?;
-    let next_cursor = rows.last().map_or(after, |row| row.6);
+    let next_cursor = rows.last().map_or(after, |row| row.completed_seq);
     let preferences = rows
         .into_iter()
-        .map(
-            |(query_id, client_id, left, right, equal, incomparable, _)| {
-                let counts = Counts {
-                    left: count(left),
-                    right: count(right),
-                    equal: count(equal),
-                    incomparable: count(incomparable),
-                };
-                Preference {
-                    query_id,
-                    client_id,
-                    mu: counts.mu(),
-                    counts,
-                }
-            },
-        )
+        .map(|row| {
+            let (x_left, x_right) = if row.swapped {
+                (row.x_right, row.x_left)
+            } else {
+                (row.x_left, row.x_right)
+            };
+            let counts = Counts {
+                left: count(row.n_left - x_left),
+                right: count(row.n_right - x_right),
+                equal: count(row.n_equal - row.x_equal),
+                incomparable: count(row.n_incomparable - row.x_incomparable),
+            };
+            Preference {
+                query_id: row.id,
+                client_id: row.client_id,
+                mu: counts.mu(),
+                counts,
+            }
+        })
         .collect();
     Ok(PreferencesPage {
         preferences,
         next_cursor,
     })
+}
+
+#[derive(sqlx::FromRow)]
+struct PreferenceRow {
+    id: i64,
+    client_id: String,
+    n_left: i64,
+    n_right: i64,
+    n_equal: i64,
+    n_incomparable: i64,
+    completed_seq: i64,
+    swapped: bool,
+    x_left: i64,
+    x_right: i64,
+    x_equal: i64,
+    x_incomparable: i64,
 }
 
 /// One stored label with what a run's stats need of its query.
@@ -164,4 +271,76 @@ pub async fn labels(reader: &SqlitePool, run_id: i64) -> Result<Vec<LabelRow>> {
     .bind(run_id)
     .fetch_all(reader)
     .await?)
+}
+
+/// A label with what the quality figures need of its query ([`crate::quality`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct QualityRow {
+    pub query_id: i64,
+    pub labeller_id: i64,
+    pub choice: Choice,
+    /// The known answer, for a gold pair.
+    pub gold: Option<Choice>,
+    /// The query it repeats, for a repeat.
+    pub repeat_of: Option<i64>,
+    /// A repeat's clips are the other way round.
+    pub swapped: bool,
+}
+
+fn choice(name: &str) -> Result<Choice> {
+    Choice::parse(name)
+        .ok_or_else(|| super::error::Error::Corrupt(format!("a label says {name:?}")))
+}
+
+#[derive(sqlx::FromRow)]
+struct QualitySql {
+    query_id: i64,
+    labeller_id: i64,
+    choice: String,
+    gold: Option<String>,
+    repeat_of: Option<i64>,
+    swapped: bool,
+}
+
+/// Every label of every run, for the labellers' quality figures.
+pub async fn quality_rows(reader: &SqlitePool) -> Result<Vec<QualityRow>> {
+    let rows: Vec<QualitySql> = sqlx::query_as(
+        "SELECT l.query_id, l.labeller_id, l.choice, q.gold, q.repeat_of, q.swapped
+         FROM labels l JOIN queries q ON q.id = l.query_id",
+    )
+    .fetch_all(reader)
+    .await?;
+    rows.into_iter()
+        .map(|row| {
+            Ok(QualityRow {
+                query_id: row.query_id,
+                labeller_id: row.labeller_id,
+                choice: choice(&row.choice)?,
+                gold: row.gold.as_deref().map(choice).transpose()?,
+                repeat_of: row.repeat_of,
+                swapped: row.swapped,
+            })
+        })
+        .collect()
+}
+
+/// Run `run_id`'s preference queries with two or more labels of labellers whose answers are
+/// not excluded, each as its count of [left, right, equal, incomparable].
+pub async fn agreement_units(reader: &SqlitePool, run_id: i64) -> Result<Vec<[u64; 4]>> {
+    let rows: Vec<(i64, i64, i64, i64)> = sqlx::query_as(
+        "SELECT SUM(l.choice = 'left'), SUM(l.choice = 'right'), SUM(l.choice = 'equal'),
+                SUM(l.choice = 'incomparable')
+         FROM labels l JOIN queries q ON q.id = l.query_id
+         JOIN labellers b ON b.id = l.labeller_id
+         WHERE q.run_id = ?1 AND q.gold IS NULL AND q.repeat_of IS NULL
+           AND NOT b.answers_excluded
+         GROUP BY l.query_id HAVING COUNT(*) >= 2",
+    )
+    .bind(run_id)
+    .fetch_all(reader)
+    .await?;
+    Ok(rows
+        .into_iter()
+        .map(|(l, r, e, i)| [count(l), count(r), count(e), count(i)])
+        .collect())
 }

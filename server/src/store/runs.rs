@@ -51,7 +51,9 @@ pub async fn list(pool: &SqlitePool, only: Option<i64>) -> Result<Vec<Run>> {
                         AND q.n_left + q.n_right + q.n_equal = 0), 0) AS discarded,
            COALESCE(SUM(q.completed_seq IS NULL AND EXISTS (
              SELECT 1 FROM leases s WHERE s.query_id = q.id AND s.expires_at > ?1)), 0) AS leased
-         FROM runs r LEFT JOIN queries q ON q.run_id = r.id
+         FROM runs r
+         -- Check queries (gold pairs, repeats) are no preferences: not counted here.
+         LEFT JOIN queries q ON q.run_id = r.id AND q.gold IS NULL AND q.repeat_of IS NULL
          WHERE ?2 IS NULL OR r.id = ?2
          GROUP BY r.id ORDER BY r.id",
     )

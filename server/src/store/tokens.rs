@@ -52,15 +52,16 @@ pub struct LabellerRow {
     pub name: String,
     pub created_at: i64,
     pub disabled_at: Option<i64>,
+    pub answers_excluded: bool,
 }
 
 /// Every labeller, by id.
 pub async fn all_labellers(reader: &SqlitePool) -> Result<Vec<LabellerRow>> {
-    Ok(
-        sqlx::query_as("SELECT id, name, created_at, disabled_at FROM labellers ORDER BY id")
-            .fetch_all(reader)
-            .await?,
+    Ok(sqlx::query_as(
+        "SELECT id, name, created_at, disabled_at, answers_excluded FROM labellers ORDER BY id",
     )
+    .fetch_all(reader)
+    .await?)
 }
 
 /// Milliseconds from lease to answer of every label, as (labeller id, ms).
@@ -72,20 +73,26 @@ pub async fn answer_times(reader: &SqlitePool) -> Result<Vec<(i64, i64)>> {
     )
 }
 
-/// Disable (at `now`) or enable labeller `id`; `false` if there is no such labeller.
-pub async fn set_disabled(
+/// Disable (at `now`) or enable labeller `id`, exclude its answers from μ or count them
+/// again (each left as it is if `None`); `false` if there is no such labeller.
+pub async fn update_labeller(
     writer: &SqlitePool,
     id: i64,
-    disabled: bool,
+    disabled: Option<bool>,
+    exclude_answers: Option<bool>,
     now: UnixMillis,
 ) -> Result<bool> {
     let done = sqlx::query(
-        "UPDATE labellers SET disabled_at = CASE WHEN ?2 THEN COALESCE(disabled_at, ?3) END
+        "UPDATE labellers SET
+           disabled_at = CASE WHEN ?2 IS NULL THEN disabled_at
+                              WHEN ?2 THEN COALESCE(disabled_at, ?3) END,
+           answers_excluded = COALESCE(?4, answers_excluded)
          WHERE id = ?1",
     )
     .bind(id)
     .bind(disabled)
     .bind(now.0)
+    .bind(exclude_answers)
     .execute(writer)
     .await?;
     Ok(done.rows_affected() == 1)

@@ -50,6 +50,7 @@ pub fn test_settings(dir: &TempDir) -> Settings {
         max_body_bytes: 4 * 1024 * 1024,
         web_dir: None,
         request_timeout: Duration::from_secs(30),
+        check_every: 10,
         // The page sends an answer at once; tests of the undo window set their own.
         answers: AnswerRules {
             undo: Duration::ZERO,
@@ -282,19 +283,30 @@ impl TestApp {
 
 /// A valid Pendulum-v1 clip of `steps` steps.
 pub fn clip(steps: usize) -> Value {
+    clip_marked(steps, 0.5)
+}
+
+/// A valid Pendulum-v1 clip of `steps` steps whose angular velocity reads `mark` throughout
+/// (clips with different marks are different clips).
+pub fn clip_marked(steps: usize, mark: f64) -> Value {
     let observations: Vec<[f64; 3]> = (0..=steps)
         .map(|t| {
             let theta = 0.1 * t as f64;
-            [theta.cos(), theta.sin(), 0.5]
+            [theta.cos(), theta.sin(), mark]
         })
         .collect();
     let actions: Vec<[f64; 1]> = (0..steps).map(|t| [(t as f64 * 0.3).sin()]).collect();
     json!({"env": "Pendulum-v1", "fps": 30, "observations": observations, "actions": actions})
 }
 
-/// A query with `client_id`, needing `labels` labels.
+/// A query with `client_id`, needing `labels` labels. Its pair is its own: queries with
+/// different `client_id`s are not duplicates of one another.
 pub fn query(client_id: &str, labels: u8) -> Value {
-    json!({"client_id": client_id, "left": clip(10), "right": clip(12), "labels_required": labels})
+    let mark = client_id
+        .bytes()
+        .fold(0.5, |acc: f64, b| acc * 1.01 + f64::from(b) * 1e-3);
+    json!({"client_id": client_id, "left": clip_marked(10, mark), "right": clip(12),
+           "labels_required": labels})
 }
 
 /// The error code of an error response.

@@ -116,7 +116,7 @@ async fn store_with_queries(dir: &TempDir, queries: usize) -> (Db, Writer) {
         .await
         .expect("clips");
     }
-    let (writer, _task) = Writer::spawn(&db).await.expect("writer");
+    let (writer, _task) = Writer::spawn(&db, 0).await.expect("writer");
     (db, writer)
 }
 

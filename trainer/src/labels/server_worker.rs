@@ -327,6 +327,8 @@ impl Worker {
                         right: q.right.clone(),
                         labels_required: Some(self.cfg.labels_required),
                         priority: None,
+                        gold: None,
+                        repeat_of: None,
                     })
                     .collect(),
             };

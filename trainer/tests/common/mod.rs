@@ -33,6 +33,7 @@ impl Server {
             max_body_bytes: 4 * 1024 * 1024,
             web_dir: None,
             request_timeout: Duration::from_secs(30),
+            check_every: 10,
             answers: server::config::AnswerRules::default(),
         };
         let (addr_tx, addr_rx) = std::sync::mpsc::channel();
