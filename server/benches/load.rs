@@ -373,6 +373,8 @@ async fn set_up(
             name: "load".into(),
             env: "Pendulum-v1".into(),
             config: None,
+            quota: None,
+            completion_code: None,
         })
         .send()
         .await?

@@ -84,6 +84,42 @@ impl RunName {
     }
 }
 
+/// What a run asks of each labeller: at most `quota` answers, then `completion_code`.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Quota {
+    pub quota: Option<u32>,
+    pub completion_code: Option<String>,
+}
+
+impl Quota {
+    pub const MAX: u32 = 100_000;
+    pub const MAX_CODE_CHARS: usize = 64;
+
+    pub fn parse(quota: Option<u32>, code: Option<&str>) -> Result<Self, Invalid> {
+        if let Some(n) = quota
+            && !(1..=Self::MAX).contains(&n)
+        {
+            return Err(Invalid::field(
+                "quota",
+                format!("must be between 1 and {}", Self::MAX),
+            ));
+        }
+        let code = code
+            .map(|raw| parse_name("completion_code", raw, Self::MAX_CODE_CHARS))
+            .transpose()?;
+        if code.is_some() && quota.is_none() {
+            return Err(Invalid::field(
+                "completion_code",
+                "is shown when a labeller reaches the quota: give a quota too",
+            ));
+        }
+        Ok(Quota {
+            quota,
+            completion_code: code,
+        })
+    }
+}
+
 /// One of [`wire::KNOWN_ENVS`].
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct EnvId(String);
@@ -313,6 +349,25 @@ mod tests {
         assert!(LabellerName::parse("a\u{0}b").is_err());
         assert!(RunName::parse(&"é".repeat(100)).is_ok());
         assert!(RunName::parse(&"é".repeat(101)).is_err());
+    }
+
+    #[test]
+    fn a_quota_is_bounded_and_a_code_needs_one() {
+        assert_eq!(Quota::parse(None, None), Ok(Quota::default()));
+        let q = Quota::parse(Some(50), Some(" C0DE-1 ")).expect("valid");
+        assert_eq!(
+            (q.quota, q.completion_code.as_deref()),
+            (Some(50), Some("C0DE-1"))
+        );
+        assert_eq!(
+            Quota::parse(Some(0), None).map_err(|e| e.field),
+            Err("quota".into())
+        );
+        assert!(Quota::parse(Some(100_001), None).is_err());
+        let err = Quota::parse(None, Some("C")).expect_err("code without quota");
+        assert_eq!(err.field, "completion_code");
+        assert!(Quota::parse(Some(5), Some(&"x".repeat(65))).is_err());
+        assert!(Quota::parse(Some(5), Some("")).is_err());
     }
 
     #[test]

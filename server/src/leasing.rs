@@ -35,6 +35,9 @@
 //!   never a preference; each labeller answers it at most once, a repeat only after answering
 //!   the query it repeats. After every `check_every` preference answers a labeller's next
 //!   lease is a check, if one is waiting for it; 0 mixes none in.
+//! - A run with a quota (`runs.quota`, `migrations/20261217000010_quota.sql`) leases none of
+//!   its queries to a labeller who has given it that many answers (a lease already held is
+//!   still handed back, so the pair on screen can be answered).
 //! - A duplicate (a preference query posted with the pair of an open one) is never leased:
 //!   when the query it duplicates completes, it completes too, with the same counts (left and
 //!   right following its clips), so the pair is shown once and every post of it is answered.
@@ -52,6 +55,9 @@ use crate::clock::UnixMillis;
 pub(crate) const NEW_QUERIES_SQL: &str = "SELECT id, priority, labels_required, run_id,
        gold IS NOT NULL, repeat_of, duplicate_of, swapped
      FROM queries WHERE id > ?1 ORDER BY id";
+
+/// A run's quota (read once per run, when the book first meets one of its queries).
+const QUOTA_SQL: &str = "SELECT quota FROM runs WHERE id = ?1";
 
 /// The labellers who answered a query (a repeat of it is offered to them).
 const ANSWERED_BY_SQL: &str = "SELECT labeller_id FROM labels WHERE query_id = ?1";
@@ -242,6 +248,10 @@ pub struct Book {
     since_check: HashMap<i64, u64>,
     /// A check after this many preference answers; 0: none.
     check_every: u64,
+    /// Each run's quota of answers per labeller, for the runs met so far.
+    quotas: HashMap<i64, Option<u64>>,
+    /// Answers of each (labeller, run), for the runs with a quota.
+    answered_in: HashMap<(i64, i64), u64>,
 }
 
 impl Book {
@@ -276,6 +286,27 @@ impl Book {
         for row in rows {
             book.take_in(conn, row)?;
         }
+        let mut quotas = conn.prepare("SELECT id, quota FROM runs")?;
+        let mut rows = quotas.query([])?;
+        while let Some(row) = rows.next()? {
+            let quota: Option<i64> = row.get(1)?;
+            book.quotas
+                .insert(row.get(0)?, quota.and_then(|q| u64::try_from(q).ok()));
+        }
+        drop(rows);
+        let mut answered = conn.prepare(
+            "SELECT l.labeller_id, q.run_id, COUNT(*) FROM labels l
+             JOIN queries q ON q.id = l.query_id
+             WHERE q.run_id IN (SELECT id FROM runs WHERE quota IS NOT NULL)
+             GROUP BY l.labeller_id, q.run_id",
+        )?;
+        let mut rows = answered.query([])?;
+        while let Some(row) = rows.next()? {
+            let n: i64 = row.get(2)?;
+            book.answered_in
+                .insert((row.get(0)?, row.get(1)?), u64::try_from(n).unwrap_or(0));
+        }
+        drop(rows);
         // Preference answers since each labeller's last check answer.
         let mut since = conn.prepare(
             "SELECT l.labeller_id, COUNT(*) FROM labels l JOIN queries q ON q.id = l.query_id
@@ -348,6 +379,12 @@ impl Book {
 
     /// Take in an open query read from the store (with no leases yet).
     fn take_in(&mut self, conn: &Connection, row: QueryRow) -> rusqlite::Result<()> {
+        if let std::collections::hash_map::Entry::Vacant(entry) = self.quotas.entry(row.run) {
+            let quota: Option<i64> = conn
+                .prepare_cached(QUOTA_SQL)?
+                .query_row([row.run], |r| r.get(0))?;
+            entry.insert(quota.and_then(|q| u64::try_from(q).ok()));
+        }
         if let Some(original) = row.duplicate_of {
             match self.open.get_mut(&original) {
                 Some(OpenQuery {
@@ -529,6 +566,10 @@ impl Book {
             completes
         ])?;
 
+        let run = self.open[&query_id].run;
+        if self.quotas.get(&run).copied().flatten().is_some() {
+            *self.answered_in.entry((labeller, run)).or_default() += 1;
+        }
         if check {
             self.since_check.insert(labeller, 0);
         } else {
@@ -594,6 +635,7 @@ impl Book {
             .map(|rank| &self.open[&rank.id])
             .find(|q| {
                 !q.answered_by.contains(&labeller)
+                    && !self.at_quota(labeller, q.run)
                     && match &q.kind {
                         Kind::Gold => true,
                         Kind::Repeat { eligible } => eligible.contains(&labeller),
@@ -608,8 +650,20 @@ impl Book {
         self.free
             .iter()
             .map(|rank| &self.open[&rank.id])
-            .find(|q| q.free_slots(now) > 0 && !q.answered_by.contains(&labeller))
+            .find(|q| {
+                q.free_slots(now) > 0
+                    && !q.answered_by.contains(&labeller)
+                    && !self.at_quota(labeller, q.run)
+            })
             .map(|q| q.rank.id)
+    }
+
+    /// Whether `labeller` has given run `run` the answers its quota asks for.
+    fn at_quota(&self, labeller: i64, run: i64) -> bool {
+        match self.quotas.get(&run).copied().flatten() {
+            None => false,
+            Some(quota) => self.answered_in.get(&(labeller, run)).copied().unwrap_or(0) >= quota,
+        }
     }
 
     /// Put `query_id` in `free` if it has a free slot at `now`, else park it until its first

@@ -43,6 +43,7 @@ async fn openapi() -> Json<utoipa::openapi::OpenApi> {
         routes::queries::create,
         routes::queries::next,
         routes::queries::answer,
+        routes::queries::progress,
         routes::preferences::list,
         routes::stats::show,
         routes::metrics::create,

@@ -124,6 +124,8 @@ fn fake_server(html_on: &'static str) -> String {
                     config: None,
                     created_at: "2026-12-13T00:00:00Z".into(),
                     status: wire::RunStatus::Active,
+                    quota: None,
+                    completion_code: None,
                     counts: wire::QueryCounts::default(),
                 };
                 (

@@ -9,6 +9,9 @@
 // played through once; an answer is held for `undo_ms` ("Recorded: Left — Undo") before it
 // is sent; and one the server refuses for going too fast (429) is kept and sent again after
 // its Retry-After.
+//
+// Progress is the server's (GET /api/v1/progress): "Answered 12 of 50" for the run being
+// labelled, and once a run's quota is reached and nothing more is leased, its completion code.
 "use strict";
 (function () {
   const POLL_MS = 3000;
@@ -21,6 +24,10 @@
     error: $("error"),
     empty: $("empty"),
     finished: $("finished"),
+    done: $("done"),
+    doneCount: $("done-count"),
+    completionCode: $("completion-code"),
+    quota: $("quota"),
     query: $("query"),
     instruction: $("instruction"),
     answered: $("answered"),
@@ -52,7 +59,7 @@
     pollTimer: null,
     watched: false, // both clips have played through once since the pair was shown
     held: null, // {choice, timer}: an answer waiting out its undo window
-    answered: Number(sessionStorage.getItem("rlhf-answered") || 0),
+    done: null, // the RunProgress whose quota this labeller has reached, with its code
   };
 
   function showError(message) {
@@ -94,6 +101,35 @@
     return fetch(path, init);
   }
 
+  // The server's count of this labeller's answers, for the run of the pair shown (else the
+  // first run still going); remembers a run whose quota is reached (its completion code).
+  async function refreshProgress() {
+    let runs;
+    try {
+      const response = await api("/api/v1/progress");
+      if (!response.ok) return;
+      runs = (await response.json()).runs || [];
+    } catch (_) {
+      return; // the count waits for the next answer; fetchNext reports a lost server
+    }
+    const shown = state.query && runs.find((r) => r.run_id === state.query.run_id);
+    const run = shown || runs.find((r) => r.status !== "finished") || runs[runs.length - 1];
+    el.answered.textContent = String(run ? run.answered : 0);
+    el.quota.textContent = run && run.quota ? " of " + run.quota : "";
+    state.done = runs.find((r) => r.completion_code) || null;
+  }
+
+  // Nothing to show: the completion code if a quota was reached, else `which`.
+  function showNothing(which) {
+    if (state.done) {
+      el.doneCount.textContent = String(state.done.quota);
+      el.completionCode.textContent = state.done.completion_code;
+      showEmpty(el.done);
+    } else {
+      showEmpty(which);
+    }
+  }
+
   function schedulePoll() {
     clearTimeout(state.pollTimer);
     state.pollTimer = setTimeout(fetchNext, POLL_MS);
@@ -115,14 +151,18 @@
     el.loading.hidden = true;
     if (response.status === 204) {
       if (!keepError) clearError();
-      showEmpty(el.empty);
+      state.query = null;
+      await refreshProgress();
+      showNothing(el.empty);
       schedulePoll();
       return;
     }
     if (response.status === 410) {
       // Every run is finished: say so, not an error. Keep asking (a new run may start).
       clearError();
-      showEmpty(el.finished);
+      state.query = null;
+      await refreshProgress();
+      showNothing(el.finished);
       schedulePoll();
       return;
     }
@@ -141,6 +181,7 @@
     }
     if (!keepError) clearError();
     showQuery(query);
+    refreshProgress();
   }
 
   // Show `which` of the two states without a pair (nothing waiting, or the run finished).
@@ -150,12 +191,14 @@
     el.query.hidden = true;
     el.empty.hidden = which !== el.empty;
     el.finished.hidden = which !== el.finished;
+    el.done.hidden = which !== el.done;
   }
 
   function showQuery(query) {
     state.query = query;
     el.empty.hidden = true;
     el.finished.hidden = true;
+    el.done.hidden = true;
     el.query.hidden = false;
     const env = query.left.env;
     el.instruction.textContent = INSTRUCTIONS[env] || GENERIC_INSTRUCTION;
@@ -291,7 +334,9 @@
       if (response.status === 409 && (await errorCode(response)) === "run_finished") {
         // The run ended while this pair was shown: nothing more is needed.
         clearError();
-        showEmpty(el.finished);
+        state.query = null;
+        await refreshProgress();
+        showNothing(el.finished);
         schedulePoll();
         return;
       }
@@ -317,9 +362,6 @@
         return;
       }
       clearError();
-      state.answered += 1;
-      sessionStorage.setItem("rlhf-answered", String(state.answered));
-      el.answered.textContent = String(state.answered);
       await fetchNext();
     } catch (err) {
       showError("Cannot send the answer (" + err.message + "); try again.");
@@ -361,6 +403,5 @@
   el.speed.addEventListener("change", () => {
     state.speed = Number(el.speed.value) || 1;
   });
-  el.answered.textContent = String(state.answered);
   fetchNext();
 })();

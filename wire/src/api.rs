@@ -93,6 +93,14 @@ pub struct NewRun {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[cfg_attr(feature = "openapi", schema(value_type = Option<Object>))]
     pub config: Option<serde_json::Value>,
+    /// At most this many answers per labeller (1–100,000); then its queries are no longer
+    /// leased to that labeller. None: no limit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub quota: Option<u32>,
+    /// Shown to a labeller who has given `quota` answers (1–64 printable characters; needs a
+    /// quota), to paste back into a crowd platform such as Prolific or MTurk.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub completion_code: Option<String>,
 }
 
 /// A run as `POST /api/v1/runs` (201) and `GET /api/v1/runs` return it.
@@ -109,6 +117,11 @@ pub struct Run {
     /// again (`finished`). A server older than this field sent none: `active`.
     #[serde(default)]
     pub status: RunStatus,
+    /// Answers asked of each labeller, if limited.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub quota: Option<u32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub completion_code: Option<String>,
     pub counts: QueryCounts,
 }
 
@@ -231,6 +244,27 @@ pub struct NextQuery {
     pub left: Clip,
     pub right: Clip,
     pub lease_expires_at: String,
+}
+
+/// `GET /api/v1/progress` (labeller): the calling labeller's answers on each run that is not
+/// finished or that it answered in.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct Progress {
+    pub runs: Vec<RunProgress>,
+}
+
+/// One run in [`Progress`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct RunProgress {
+    pub run_id: i64,
+    pub status: RunStatus,
+    /// This labeller's answers to the run's queries (checks included).
+    pub answered: u64,
+    pub quota: Option<u32>,
+    /// The run's completion code, once `answered` has reached `quota`.
+    pub completion_code: Option<String>,
 }
 
 /// `POST /api/v1/queries/{id}/answer` (labeller).

@@ -3,6 +3,8 @@
 //! - `POST /api/v1/runs/{run_id}/queries` stores pairs, idempotent by `client_id`.
 //! - `GET /api/v1/queries/next` leases the next query to the calling labeller (or 204).
 //! - `POST /api/v1/queries/{id}/answer` records the labeller's choice.
+//! - `GET /api/v1/progress`: the labeller's answers per run, "12 of 50", and the run's
+//!   completion code once its quota is reached.
 //!
 //! The rules of leasing and answering live in [`crate::leasing`]; [`crate::writer`] runs them.
 
@@ -11,7 +13,9 @@ use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
-use wire::{Answer, AnswerReceipt, ErrorBody, NewQueries, NextQuery, QueryIds, RunStatus};
+use wire::{
+    Answer, AnswerReceipt, ErrorBody, NewQueries, NextQuery, Progress, QueryIds, RunStatus,
+};
 
 use crate::auth::{Admin, Labeller};
 use crate::clock::UnixMillis;
@@ -29,6 +33,7 @@ pub fn router() -> Router<AppState> {
         .route("/api/v1/runs/{run_id}/queries", post(create))
         .route("/api/v1/queries/next", get(next))
         .route("/api/v1/queries/{id}/answer", post(answer))
+        .route("/api/v1/progress", get(progress))
 }
 
 /// Post query pairs to a run. A `client_id` the run already has creates nothing and returns
@@ -261,6 +266,23 @@ async fn answer(
         AnswerOutcome::UnknownQuery => Err(ApiError::NotFound("query")),
         AnswerOutcome::RunFinished => Err(run_finished()),
     }
+}
+
+/// The calling labeller's answers on each run that is not finished or that it answered in,
+/// with the run's quota and, once the quota is reached, its completion code.
+#[utoipa::path(get, path = "/api/v1/progress", tag = "labeller",
+    responses(
+        (status = 200, body = Progress),
+        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+    ),
+    security(("labeller_token" = []), ("labeller_cookie" = [])))]
+#[tracing::instrument(level = "debug", skip_all, fields(labeller_id = labeller.id))]
+async fn progress(
+    labeller: Labeller,
+    State(state): State<AppState>,
+) -> Result<Json<Progress>, ApiError> {
+    let runs = store::runs::progress(&state.db.reader, labeller.id).await?;
+    Ok(Json(Progress { runs }))
 }
 
 /// The 409 of an answer or a post to a finished run.

@@ -14,7 +14,7 @@ use wire::{ErrorBody, NewRun, QueryCounts, Run, RunList, RunStatus, RunUpdate};
 
 use crate::auth::Admin;
 use crate::clock::UnixMillis;
-use crate::domain::{EnvId, RunName};
+use crate::domain::{EnvId, Quota, RunName};
 use crate::error::ApiError;
 use crate::extract::{ApiJson, ApiPath};
 use crate::state::AppState;
@@ -43,6 +43,7 @@ async fn create(
 ) -> Result<(StatusCode, Json<Run>), ApiError> {
     let name = RunName::parse(&body.name)?;
     let env = EnvId::parse(&body.env)?;
+    let quota = Quota::parse(body.quota, body.completion_code.as_deref())?;
     let config = body
         .config
         .as_ref()
@@ -50,7 +51,15 @@ async fn create(
         .transpose()
         .map_err(anyhow::Error::from)?;
     let now = UnixMillis::now();
-    let id = store::runs::insert(&state.db.writer, &name, &env, config.as_deref(), now).await?;
+    let id = store::runs::insert(
+        &state.db.writer,
+        &name,
+        &env,
+        config.as_deref(),
+        &quota,
+        now,
+    )
+    .await?;
     tracing::info!(run_id = id, env = env.as_str(), "run created");
     let run = Run {
         id,
@@ -59,6 +68,8 @@ async fn create(
         config: body.config,
         created_at: now.rfc3339(),
         status: RunStatus::Active,
+        quota: quota.quota,
+        completion_code: quota.completion_code,
         counts: QueryCounts::default(),
     };
     Ok((StatusCode::CREATED, Json(run)))

@@ -1,11 +1,11 @@
 //! The `runs` table: a run, its env, and where its queries stand.
 
 use sqlx::SqlitePool;
-use wire::{QueryCounts, Run, RunStatus};
+use wire::{QueryCounts, Run, RunProgress, RunStatus};
 
 use super::error::{Error, Result, count};
 use crate::clock::UnixMillis;
-use crate::domain::{EnvId, RunName};
+use crate::domain::{EnvId, Quota, RunName};
 
 /// Store a new run created at `now`; its id.
 pub async fn insert(
@@ -13,15 +13,19 @@ pub async fn insert(
     name: &RunName,
     env: &EnvId,
     config: Option<&str>,
+    quota: &Quota,
     now: UnixMillis,
 ) -> Result<i64> {
     Ok(sqlx::query_scalar(
-        "INSERT INTO runs (name, env, config, created_at) VALUES (?1, ?2, ?3, ?4) RETURNING id",
+        "INSERT INTO runs (name, env, config, created_at, quota, completion_code)
+         VALUES (?1, ?2, ?3, ?4, ?5, ?6) RETURNING id",
     )
     .bind(name.as_str())
     .bind(env.as_str())
     .bind(config)
     .bind(now.0)
+    .bind(quota.quota)
+    .bind(quota.completion_code.as_deref())
     .fetch_one(writer)
     .await?)
 }
@@ -34,6 +38,8 @@ struct RunRow {
     config: Option<String>,
     created_at: i64,
     status: String,
+    quota: Option<u32>,
+    completion_code: Option<String>,
     total: i64,
     complete: i64,
     discarded: i64,
@@ -43,7 +49,7 @@ struct RunRow {
 /// All runs, or only `only`, with their query counts as of now.
 pub async fn list(pool: &SqlitePool, only: Option<i64>) -> Result<Vec<Run>> {
     let rows: Vec<RunRow> = sqlx::query_as(
-        "SELECT r.id, r.name, r.env, r.config, r.created_at, r.status,
+        "SELECT r.id, r.name, r.env, r.config, r.created_at, r.status, r.quota, r.completion_code,
            COUNT(q.id) AS total,
            COALESCE(SUM(q.completed_seq IS NOT NULL
                         AND q.n_left + q.n_right + q.n_equal > 0), 0) AS complete,
@@ -80,6 +86,8 @@ fn run_from_row(row: RunRow) -> Result<Run> {
         config,
         created_at: UnixMillis(row.created_at).rfc3339(),
         status,
+        quota: row.quota,
+        completion_code: row.completion_code,
         counts: QueryCounts {
             pending: count(row.total - row.complete - row.discarded - row.leased),
             leased: count(row.leased),
@@ -122,4 +130,52 @@ pub async fn env(pool: &SqlitePool, run_id: i64) -> Result<Option<String>> {
         .bind(run_id)
         .fetch_optional(pool)
         .await?)
+}
+
+#[derive(sqlx::FromRow)]
+struct ProgressRow {
+    run_id: i64,
+    status: String,
+    quota: Option<u32>,
+    code: Option<String>,
+    answered: i64,
+}
+
+/// Labeller `labeller`'s answers on each run that is not finished or that it answered in,
+/// by run id, with the run's status, quota and completion code.
+pub async fn progress(pool: &SqlitePool, labeller: i64) -> Result<Vec<RunProgress>> {
+    let rows: Vec<ProgressRow> = sqlx::query_as(
+        "SELECT r.id AS run_id, r.status, r.quota, r.completion_code AS code,
+                (SELECT COUNT(*) FROM queries q JOIN labels l ON l.query_id = q.id
+                 WHERE q.run_id = r.id AND l.labeller_id = ?1) AS answered
+         FROM runs r ORDER BY r.id",
+    )
+    .bind(labeller)
+    .fetch_all(pool)
+    .await?;
+    let mut runs = Vec::new();
+    for ProgressRow {
+        run_id,
+        status,
+        quota,
+        code,
+        answered,
+    } in rows
+    {
+        let status = RunStatus::parse(&status)
+            .ok_or_else(|| Error::Corrupt(format!("run {run_id} has status {status:?}")))?;
+        let answered: u64 = count(answered);
+        if status == RunStatus::Finished && answered == 0 {
+            continue;
+        }
+        let done = quota.is_some_and(|q| answered >= u64::from(q));
+        runs.push(RunProgress {
+            run_id,
+            status,
+            answered,
+            quota,
+            completion_code: code.filter(|_| done),
+        });
+    }
+    Ok(runs)
 }

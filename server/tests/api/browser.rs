@@ -901,3 +901,73 @@ async fn the_index_draws_each_runs_live_curves() {
         .await;
     session.close().await;
 }
+
+/// The page's progress line ("Answered 1 of 2").
+const PROGRESS: &str = "return document.getElementById('progress').textContent.trim()";
+
+const DONE_STATE: &str = r#"
+const done = document.getElementById('done');
+return !done.hidden && document.getElementById('query').hidden
+  && document.getElementById('completion-code').textContent;
+"#;
+
+#[tokio::test]
+async fn the_page_counts_answers_against_the_quota_and_then_shows_the_completion_code() {
+    let app = spawn_app_with(|settings| settings.answers.watch_first = false).await;
+    let ada = app.create_labeller("ada").await;
+    let run_id =
+        crate::progress::create_run_with(&app, json!({"quota": 2, "completion_code": "PRLF-7Q2X"}))
+            .await;
+    app.add_queries(run_id, three_pairs(20)).await;
+    let driver = Driver::start().await;
+    let profile = tempfile::tempdir().expect("profile dir");
+    let session = driver.session(profile.path(), "1280,1000").await;
+    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .wait_for("both canvases have drawn", CANVASES_DRAWN)
+        .await;
+    session
+        .wait_for(
+            "the progress names the quota",
+            "return document.getElementById('progress').textContent.includes('0 of 2')",
+        )
+        .await;
+
+    session.press("\u{E012}").await; // ArrowLeft
+    session
+        .wait_for(
+            "one answer is counted",
+            "return document.getElementById('progress').textContent.includes('1 of 2')",
+        )
+        .await;
+    assert_eq!(labels(&app).await, 1);
+    session
+        .wait_for("the next pair is shown", SHOWN_QUERY)
+        .await;
+    session.press("\u{E014}").await; // ArrowRight
+    let code = session
+        .wait_for("the completion code is shown", DONE_STATE)
+        .await;
+    assert_eq!(code.as_str(), Some("PRLF-7Q2X"));
+    assert_eq!(
+        session.run(PROGRESS).await.as_str(),
+        Some("Answered 2 of 2")
+    );
+    assert_eq!(labels(&app).await, 2, "the third pair was not leased");
+    session
+        .screenshot(&target_dir().join("label-page-done.png"))
+        .await;
+    session.close().await;
+
+    // On a phone, on a fresh load, the code is shown at once.
+    let profile = tempfile::tempdir().expect("profile dir");
+    let session = driver.session(profile.path(), "390,844").await;
+    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .wait_for("the completion code is shown on load", DONE_STATE)
+        .await;
+    session
+        .screenshot(&target_dir().join("label-page-done-phone.png"))
+        .await;
+    session.close().await;
+}

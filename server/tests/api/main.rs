@@ -14,6 +14,7 @@ mod leases;
 mod meta;
 mod metrics;
 mod preferences;
+pub mod progress;
 mod quality;
 mod queries;
 mod runs;

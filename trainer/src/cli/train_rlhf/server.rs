@@ -34,6 +34,8 @@ pub(super) fn connect(
         name: name.clone(),
         env: args.env.clone(),
         config: Some(serde_json::to_value(args)?),
+        quota: None,
+        completion_code: None,
     };
     let run = if resume {
         let text = std::fs::read_to_string(&path).with_context(|| {
