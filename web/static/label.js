@@ -200,6 +200,8 @@
     el.finished.hidden = true;
     el.done.hidden = true;
     el.query.hidden = false;
+    // A new pair starts at the top of the page (on a phone the last one may be scrolled).
+    window.scrollTo(0, 0);
     const env = query.left.env;
     el.instruction.textContent = INSTRUCTIONS[env] || GENERIC_INSTRUCTION;
     state.watched = !RULES.watch_first;

@@ -390,10 +390,12 @@ async fn the_page_draws_both_clips_and_the_right_arrow_answers_right() {
     session.close().await;
 }
 
-const STACKED: &str = r#"
+/// Both clips side by side and whole within the viewport.
+const SIDE_BY_SIDE: &str = r#"
 const l = document.getElementById('left').getBoundingClientRect();
 const r = document.getElementById('right').getBoundingClientRect();
-return r.top >= l.bottom && l.width <= window.innerWidth;
+return r.left >= l.right && r.right <= window.innerWidth && l.top >= 0
+  && Math.max(l.bottom, r.bottom) <= window.innerHeight;
 "#;
 
 #[tokio::test]
@@ -426,7 +428,11 @@ async fn at_phone_width_the_clips_stack_and_other_envs_are_drawn() {
     session
         .wait_for("both canvases have drawn", CANVASES_DRAWN)
         .await;
-    assert_eq!(session.run(STACKED).await, true, "the canvases stack");
+    assert_eq!(
+        session.run(SIDE_BY_SIDE).await,
+        true,
+        "both clips are seen at once"
+    );
     let instruction = session
         .run("return document.getElementById('instruction').textContent")
         .await;
@@ -968,6 +974,88 @@ async fn the_page_counts_answers_against_the_quota_and_then_shows_the_completion
         .await;
     session
         .screenshot(&target_dir().join("label-page-done-phone.png"))
+        .await;
+    session.close().await;
+}
+
+/// Every answer button is within the viewport.
+const ANSWERS_ON_SCREEN: &str = r#"
+return [...document.querySelectorAll('[data-choice]')].every((b) => {
+  const r = b.getBoundingClientRect();
+  return r.top >= 0 && r.bottom <= window.innerHeight && r.width > 0;
+});
+"#;
+
+#[tokio::test]
+async fn on_a_phone_both_clips_and_the_answers_are_on_screen_and_a_new_pair_starts_at_the_top() {
+    let app = spawn_app_with(|settings| settings.answers.watch_first = false).await;
+    let ada = app.create_labeller("ada").await;
+    let run_id = app.create_run("phone").await;
+    app.add_queries(run_id, three_pairs(20)).await;
+    let driver = Driver::start().await;
+    let profile = tempfile::tempdir().expect("profile dir");
+    let session = driver.session(profile.path(), "390,844").await;
+    // Headless Chromium's window is at least 500 px wide: the phone's viewport is emulated.
+    session
+        .post(
+            "/goog/cdp/execute",
+            json!({"cmd": "Emulation.setDeviceMetricsOverride",
+                   "params": {"width": 390, "height": 844, "deviceScaleFactor": 1, "mobile": true}}),
+        )
+        .await;
+    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .wait_for("both canvases have drawn", CANVASES_DRAWN)
+        .await;
+    assert_eq!(session.run("return window.innerWidth").await, 390);
+    assert_eq!(session.run(SIDE_BY_SIDE).await, true, "both clips at once");
+    assert_eq!(session.run(ANSWERS_ON_SCREEN).await, true, "the answers");
+    session
+        .screenshot(&target_dir().join("label-page-phone.png"))
+        .await;
+
+    // Scrolled down (the sticky answer bar stays on screen), an answer by tap: the next
+    // pair starts at the top.
+    session
+        .run("window.scrollTo(0, document.body.scrollHeight); return window.scrollY")
+        .await;
+    assert_eq!(session.run(ANSWERS_ON_SCREEN).await, true, "the bar sticks");
+    session
+        .run("document.querySelector('[data-choice=\"right\"]').click(); return true")
+        .await;
+    let started = Instant::now();
+    while labels(&app).await < 1 {
+        assert!(started.elapsed() < WAIT, "the tap was not recorded");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    session
+        .wait_for("the next pair is shown", SHOWN_QUERY)
+        .await;
+    assert_eq!(session.run("return window.scrollY").await, 0);
+
+    // On a touch screen the key hints are gone.
+    assert_eq!(
+        session
+            .run("return getComputedStyle(document.querySelector('.key-hints')).display")
+            .await,
+        "block"
+    );
+    session
+        .post(
+            "/goog/cdp/execute",
+            json!({"cmd": "Emulation.setTouchEmulationEnabled",
+                   "params": {"enabled": true, "maxTouchPoints": 1}}),
+        )
+        .await;
+    session
+        .wait_for(
+            "the key hints are hidden",
+            "return getComputedStyle(document.querySelector('.key-hints')).display === 'none' \
+             && getComputedStyle(document.querySelector('kbd')).display === 'none'",
+        )
+        .await;
+    session
+        .screenshot(&target_dir().join("label-page-phone-touch.png"))
         .await;
     session.close().await;
 }
