@@ -1059,3 +1059,65 @@ async fn on_a_phone_both_clips_and_the_answers_are_on_screen_and_a_new_pair_star
         .await;
     session.close().await;
 }
+
+/// The lowest WCAG contrast ratio of a visible `.meta` text against the page's background
+/// (the `Canvas` colour, read from a probe), over every such element.
+const LOWEST_META_CONTRAST: &str = r#"
+const rgb = (text) => {
+  const n = text.match(/[\d.]+/g).map(Number);
+  // "color(srgb r g b)" has channels in 0..1, "rgb(r, g, b)" in 0..255.
+  return text.startsWith('color(') ? n.slice(0, 3).map((v) => v * 255) : n.slice(0, 3);
+};
+const luminance = (c) => {
+  const [r, g, b] = c.map((v) => {
+    v /= 255;
+    return v <= 0.04045 ? v / 12.92 : Math.pow((v + 0.055) / 1.055, 2.4);
+  });
+  return 0.2126 * r + 0.7152 * g + 0.0722 * b;
+};
+const probe = document.createElement('div');
+probe.style.background = 'Canvas';
+document.body.append(probe);
+const background = luminance(rgb(getComputedStyle(probe).backgroundColor));
+probe.remove();
+const ratios = [...document.querySelectorAll('.meta')]
+  .filter((e) => e.offsetParent !== null && e.textContent.trim())
+  .map((e) => {
+    const l = luminance(rgb(getComputedStyle(e).color));
+    return (Math.max(l, background) + 0.05) / (Math.min(l, background) + 0.05);
+  });
+return ratios.length ? Math.min(...ratios) : 0;
+"#;
+
+#[tokio::test]
+async fn grey_text_has_at_least_aa_contrast_in_light_and_dark() {
+    let app = spawn_app().await;
+    let ada = app.create_labeller("ada").await;
+    let run_id = app.create_run("contrast").await;
+    app.add_queries(run_id, three_pairs(20)).await;
+    let driver = Driver::start().await;
+    let profile = tempfile::tempdir().expect("profile dir");
+    let session = driver.session(profile.path(), "1280,1000").await;
+    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .wait_for("both canvases have drawn", CANVASES_DRAWN)
+        .await;
+    for scheme in ["light", "dark"] {
+        session
+            .post(
+                "/goog/cdp/execute",
+                json!({"cmd": "Emulation.setEmulatedMedia", "params": {
+                    "features": [{"name": "prefers-color-scheme", "value": scheme}]}}),
+            )
+            .await;
+        let ratio = session.run(LOWEST_META_CONTRAST).await;
+        let ratio = ratio.as_f64().expect("a number");
+        assert!(ratio >= 4.5, "{scheme}: grey text at {ratio:.2}:1");
+        if scheme == "dark" {
+            session
+                .screenshot(&target_dir().join("label-page-dark.png"))
+                .await;
+        }
+    }
+    session.close().await;
+}
