@@ -1121,3 +1121,50 @@ async fn grey_text_has_at_least_aa_contrast_in_light_and_dark() {
     }
     session.close().await;
 }
+
+/// Where the left canvas and the answer buttons are, as one string.
+const LAYOUT: &str = r#"
+const top = (e) => Math.round(e.getBoundingClientRect().top);
+return [document.getElementById('left'), ...document.querySelectorAll('[data-choice]')]
+  .map(top).join(',');
+"#;
+
+#[tokio::test]
+async fn the_error_banner_does_not_move_the_clips_or_the_answers() {
+    let driver = Driver::start().await;
+    for size in ["1280,1000", "390,844"] {
+        let app = spawn_app_with(|settings| settings.answers.watch_first = false).await;
+        let ada = app.create_labeller("ada").await;
+        let run_id = app.create_run("banner").await;
+        app.add_queries(run_id, three_pairs(20)).await;
+        let profile = tempfile::tempdir().expect("profile dir");
+        let session = driver.session(profile.path(), size).await;
+        session.goto(&app.url(&format!("/label?token={ada}"))).await;
+        session
+            .wait_for("both canvases have drawn", CANVASES_DRAWN)
+            .await;
+        let before = session.run(LAYOUT).await;
+        // The server goes away; the answer cannot be sent and the page says so, the pair
+        // staying on screen.
+        app.stop().await;
+        session.press("\u{E012}").await; // ArrowLeft
+        session
+            .wait_for(
+                "the error is shown",
+                "const e = document.getElementById('error'); \
+                 return !e.hidden && e.textContent.includes('Cannot send the answer')",
+            )
+            .await;
+        assert_eq!(
+            session.run(LAYOUT).await,
+            before,
+            "{size}: the layout moved"
+        );
+        if size == "390,844" {
+            session
+                .screenshot(&target_dir().join("label-page-error-phone.png"))
+                .await;
+        }
+        session.close().await;
+    }
+}
