@@ -139,6 +139,7 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
         web_dir: None,
         request_timeout: Duration::from_secs(30),
         check_every: 10,
+        connections: server::serve::ConnectionLimits::default(),
         answers: server::config::AnswerRules::default(),
     };
     let app = server_runtime.spawn(Application::build(settings)).await??;

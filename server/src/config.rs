@@ -11,6 +11,7 @@ use std::time::Duration;
 use clap::{Args, Parser, Subcommand};
 
 use crate::db::{DatabaseSettings, Synchronous};
+use crate::serve::ConnectionLimits;
 
 /// The labelling service for learning from human preferences.
 #[derive(Debug, Parser)]
@@ -162,6 +163,15 @@ pub struct ServeArgs {
     /// repeat of a pair it answered), if one is waiting for it. 0: never.
     #[arg(long, env = "RLHF_CHECK_EVERY", default_value_t = 10)]
     pub check_every: u32,
+    /// A connection that has not sent a whole request head this many seconds after it opened
+    /// or after its last response (slow, silent or idle) is closed.
+    #[arg(long, env = "RLHF_HEADER_TIMEOUT_SECONDS", default_value_t = 30,
+          value_parser = clap::value_parser!(u64).range(1..=3_600))]
+    pub header_timeout_seconds: u64,
+    /// At most this many connections at once; more wait until one closes.
+    #[arg(long, env = "RLHF_MAX_CONNECTIONS", default_value_t = 512,
+          value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    pub max_connections: u32,
 }
 
 fn parse_undo_seconds(text: &str) -> Result<f64, String> {
@@ -185,6 +195,10 @@ impl ServeArgs {
             web_dir: self.web_dir.clone(),
             request_timeout: Duration::from_secs(30),
             check_every: self.check_every,
+            connections: ConnectionLimits {
+                header_timeout: Duration::from_secs(self.header_timeout_seconds),
+                max_connections: self.max_connections as usize,
+            },
             answers: AnswerRules {
                 watch_first: self.watch_first,
                 undo: Duration::from_secs_f64(self.undo_seconds),
@@ -208,6 +222,7 @@ pub struct Settings {
     pub request_timeout: Duration,
     /// A check query after this many preference answers of a labeller; 0: never.
     pub check_every: u32,
+    pub connections: ConnectionLimits,
     pub answers: AnswerRules,
 }
 
@@ -250,6 +265,31 @@ mod tests {
         assert_eq!(settings.max_body_bytes, 4 * 1024 * 1024);
         assert_eq!(settings.database.url, "sqlite://data/rlhf.db");
         assert_eq!(settings.answers, AnswerRules::default());
+        assert_eq!(settings.connections, ConnectionLimits::default());
+    }
+
+    #[test]
+    fn connection_limits_come_from_their_flags() {
+        let cli = Cli::try_parse_from([
+            "server",
+            "--header-timeout-seconds",
+            "5",
+            "--max-connections",
+            "64",
+        ])
+        .expect("parses");
+        let Command::Serve(args) = cli.into_command() else {
+            panic!("expected serve");
+        };
+        let limits = args.settings().connections;
+        assert_eq!(limits.header_timeout, Duration::from_secs(5));
+        assert_eq!(limits.max_connections, 64);
+        for bad in [
+            ["--max-connections", "0"],
+            ["--header-timeout-seconds", "0"],
+        ] {
+            assert!(Cli::try_parse_from(["server", bad[0], bad[1]]).is_err());
+        }
     }
 
     #[test]

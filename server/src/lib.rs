@@ -11,6 +11,7 @@
 //! Modules:
 //! - [`config`]: flags and environment → [`config::Settings`].
 //! - [`startup`]: [`startup::Application`] (bind, migrate, serve, shut down), [`startup::app`].
+//! - [`serve`]: the accept loop: connection cap, header and idle timeout, graceful shutdown.
 //! - [`state`]: [`state::AppState`], what every handler can reach.
 //! - [`routes`]: one module per slice of the API, each with `fn router()`.
 //! - [`store`]: every SQL statement of the routes and of [`auth`], as functions.
@@ -43,6 +44,7 @@ pub mod openapi;
 pub mod quality;
 pub mod ratecap;
 pub mod routes;
+pub mod serve;
 pub mod startup;
 pub mod state;
 pub mod store;

@@ -23,6 +23,7 @@ use crate::config::Settings;
 use crate::db::Db;
 use crate::error::ApiError;
 use crate::ratecap::AnswerCap;
+use crate::serve::{self, ConnectionLimits};
 use crate::state::{AppState, KnownLabellers, Shared};
 use crate::token::Token;
 use crate::writer::Writer;
@@ -59,6 +60,7 @@ pub struct Application {
     /// For the checkpointer; dropped at shutdown so that the writer thread can end.
     writer: Writer,
     writer_task: tokio::task::JoinHandle<()>,
+    connections: ConnectionLimits,
     generated_admin_token: Option<Token>,
 }
 
@@ -86,6 +88,7 @@ impl Application {
             db,
             writer,
             writer_task,
+            connections: settings.connections,
             generated_admin_token,
         })
     }
@@ -112,10 +115,7 @@ impl Application {
     {
         let checkpointer =
             checkpoint::spawn_checkpointer(&self.db, Duration::from_secs(1), self.writer);
-        let served = axum::serve(self.listener, self.router)
-            .with_graceful_shutdown(shutdown)
-            .await
-            .context("serving");
+        serve::serve(self.listener, self.router, self.connections, shutdown).await;
         checkpointer.abort();
         let _ = checkpointer.await;
         // The router (and with it every handle to the writer) is gone: the writer finishes
@@ -127,7 +127,7 @@ impl Application {
             tracing::warn!("the writer did not stop within 10 s");
         }
         self.db.close().await;
-        served
+        Ok(())
     }
 }
 

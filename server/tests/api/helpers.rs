@@ -51,6 +51,7 @@ pub fn test_settings(dir: &TempDir) -> Settings {
         web_dir: None,
         request_timeout: Duration::from_secs(30),
         check_every: 10,
+        connections: server::serve::ConnectionLimits::default(),
         // The page sends an answer at once; tests of the undo window set their own.
         answers: AnswerRules {
             undo: Duration::ZERO,

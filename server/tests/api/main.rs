@@ -6,6 +6,7 @@ mod answers;
 mod auth;
 mod browser;
 mod concurrency;
+mod connections;
 mod durability;
 mod helpers;
 mod label_page;

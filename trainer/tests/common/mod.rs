@@ -34,6 +34,7 @@ impl Server {
             web_dir: None,
             request_timeout: Duration::from_secs(30),
             check_every: 10,
+            connections: server::serve::ConnectionLimits::default(),
             answers: server::config::AnswerRules::default(),
         };
         let (addr_tx, addr_rx) = std::sync::mpsc::channel();
