@@ -13,7 +13,7 @@
 //! commit returns — but the last transactions may roll back on power loss or an OS crash,
 //! since the WAL is fsynced only at checkpoints. `--synchronous full` fsyncs every commit.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::str::FromStr;
 use std::time::Duration;
 
@@ -33,10 +33,58 @@ pub enum Synchronous {
     Full,
 }
 
+/// `url` as the `sqlite://FILE` URL the store opens: `sqlite://FILE`, `sqlite:FILE` or a bare
+/// path. Any other scheme is refused (there is no other backend yet; a `postgres://…` used to
+/// become a SQLite file under a folder `postgres:`), and so is an in-memory database, which
+/// the read and write pools and the writer thread could not share (each connection would get
+/// an empty database of its own).
+pub fn sqlite_file_url(url: &str) -> Result<String, String> {
+    let path = match url
+        .strip_prefix("sqlite://")
+        .or_else(|| url.strip_prefix("sqlite:"))
+    {
+        Some(path) => path,
+        None => {
+            // A scheme is two or more letters, digits, `+`, `-` or `.` before a colon (one
+            // letter is a Windows drive).
+            let scheme = url.split_once(':').map(|(scheme, _)| scheme).filter(|s| {
+                s.len() > 1
+                    && s.starts_with(|c: char| c.is_ascii_alphabetic())
+                    && s.chars()
+                        .all(|c| c.is_ascii_alphanumeric() || matches!(c, '+' | '-' | '.'))
+            });
+            if let Some(scheme) = scheme {
+                return Err(format!(
+                    "database URL {url:?}: unknown scheme {scheme:?}; the server stores in SQLite \
+                     only: give sqlite://FILE or a path"
+                ));
+            }
+            url
+        }
+    };
+    let (file, params) = path.split_once('?').unwrap_or((path, ""));
+    let in_memory = file == ":memory:"
+        || params
+            .split('&')
+            .any(|param| param.eq_ignore_ascii_case("mode=memory"));
+    if in_memory {
+        return Err(format!(
+            "database URL {url:?}: an in-memory database cannot be shared by the server's \
+             connections; give sqlite://FILE"
+        ));
+    }
+    if file.is_empty() {
+        return Err(format!(
+            "database URL {url:?} names no file; give sqlite://FILE"
+        ));
+    }
+    Ok(format!("sqlite://{path}"))
+}
+
 /// Where the store lives and how it writes.
 #[derive(Debug, Clone)]
 pub struct DatabaseSettings {
-    /// `sqlite://path/to/file.db` (or a bare path). Must be a file: two pools share it.
+    /// `sqlite://path/to/file.db` (or a bare path); see [`sqlite_file_url`].
     pub url: String,
     pub synchronous: Synchronous,
     /// Connections in the read pool.
@@ -58,18 +106,10 @@ pub struct Db {
 impl Db {
     /// Open (creating the file and its folder if needed), configure and migrate the store.
     pub async fn connect(settings: &DatabaseSettings) -> anyhow::Result<Db> {
-        let url = if settings.url.starts_with("sqlite:") {
-            settings.url.clone()
-        } else {
-            format!("sqlite://{}", settings.url)
-        };
+        let url = sqlite_file_url(&settings.url).map_err(|err| anyhow::anyhow!("{err}"))?;
         let options = SqliteConnectOptions::from_str(&url)
             .with_context(|| format!("parsing database url {url:?}"))?;
         let file = options.get_filename().to_owned();
-        anyhow::ensure!(
-            !file.as_os_str().is_empty() && file != Path::new(":memory:"),
-            "the database must be a file (the read and write pools share it), got {url:?}"
-        );
         if let Some(dir) = file.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)
                 .with_context(|| format!("creating the database folder {}", dir.display()))?;
@@ -135,5 +175,40 @@ impl Db {
     pub async fn close(&self) {
         self.reader.close().await;
         self.writer.close().await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_file_is_a_sqlite_url_and_anything_else_is_refused() {
+        for (given, url) in [
+            ("sqlite://data/rlhf.db", "sqlite://data/rlhf.db"),
+            ("sqlite:data/rlhf.db", "sqlite://data/rlhf.db"),
+            ("data/rlhf.db", "sqlite://data/rlhf.db"),
+            ("/tmp/x.db", "sqlite:///tmp/x.db"),
+            ("sqlite://x.db?mode=rwc", "sqlite://x.db?mode=rwc"),
+            ("C:/data/x.db", "sqlite://C:/data/x.db"),
+        ] {
+            assert_eq!(sqlite_file_url(given).as_deref(), Ok(url), "{given}");
+        }
+        for (given, says) in [
+            ("postgres://host/db", "unknown scheme \"postgres\""),
+            ("mysql://host/db", "unknown scheme \"mysql\""),
+            ("file:x.db", "unknown scheme \"file\""),
+            ("sqlite::memory:", "in-memory"),
+            ("sqlite://:memory:", "in-memory"),
+            (":memory:", "in-memory"),
+            ("sqlite://x.db?mode=memory", "in-memory"),
+            ("sqlite://?mode=memory&cache=shared", "in-memory"),
+            ("sqlite://", "names no file"),
+            ("", "names no file"),
+        ] {
+            let err = sqlite_file_url(given).expect_err(given);
+            assert!(err.contains(says), "{given}: {err}");
+            assert!(!err.contains('\n'), "{given}: one line");
+        }
     }
 }

@@ -19,6 +19,7 @@ pub mod progress;
 mod quality;
 mod queries;
 mod runs;
+mod security;
 mod standalone;
 mod storage;
 mod validation;
