@@ -265,6 +265,7 @@ pub fn run_rlhf(run_steps: usize) -> Result<()> {
             random_rate: 0.0,
             normalize_inputs: true,
             estimate_random_rate: false,
+            crop: 0,
         };
         let mut learner = RewardLearner::new(model, cfg, 0);
         let seg = |rng: &mut ChaCha8Rng| -> Vec<f32> {

@@ -142,6 +142,12 @@ pub struct RlhfConfig {
     /// model undertrained; 4 held up with 300 labels and with a labeller's mistakes, 2 did not).
     #[arg(long, default_value_t = 4)]
     pub reward_minibatches: usize,
+    /// Train the reward model on random windows of this many steps of each segment of a pair
+    /// (SURF's temporal crop, Park et al. 2022: the pair keeps its label); 0 = whole segments.
+    /// Off: on Pendulum-v1 it was worse with 1000 labels and with mistakes (docs/RLHF.md).
+    #[arg(long, default_value_t = 0)]
+    #[serde(default)]
+    pub reward_crop: usize,
     /// Ensemble members K (paper: 3), each trained on its own bootstrap resample; r̂ is the
     /// mean of the normalised members. 1 = a single predictor, as the seed.
     #[arg(long, default_value_t = 3)]
@@ -225,6 +231,7 @@ impl Default for RlhfConfig {
             reward_updates_every: 1000,
             reward_tail: 50,
             reward_minibatches: 4,
+            reward_crop: 0,
             ensemble: 3,
             query_selection: QuerySelection::Random,
             disagreement: false,
@@ -321,7 +328,7 @@ impl RlhfConfig {
     }
 
     pub fn validate(&self) -> Result<(), String> {
-        let checks: [(bool, &str); 11] = [
+        let checks: [(bool, &str); 12] = [
             (self.segment_len >= 1, "--segment-len must be at least 1"),
             (
                 self.steps_per_query >= 1,
@@ -356,6 +363,10 @@ impl RlhfConfig {
             (
                 self.reward_lr > 0.0 && self.reward_lr.is_finite(),
                 "--reward-lr must be positive",
+            ),
+            (
+                self.reward_crop <= self.segment_len,
+                "--reward-crop must not exceed --segment-len (0: whole segments)",
             ),
         ];
         match checks.iter().find(|(ok, _)| !ok) {

@@ -38,6 +38,8 @@ pub struct FitConfig {
     pub normalize_inputs: bool,
     /// Raise `random_rate` to the rate the held-out labels say (never below the assumed one).
     pub estimate_random_rate: bool,
+    /// Train on random windows of this many steps of each segment (0: whole segments).
+    pub crop: usize,
 }
 
 impl FitConfig {
@@ -51,6 +53,7 @@ impl FitConfig {
             random_rate: cfg.random_rate(),
             normalize_inputs: cfg.reward_input_norm,
             estimate_random_rate: cfg.estimate_random_rate,
+            crop: cfg.reward_crop,
         }
     }
 }
@@ -237,8 +240,12 @@ impl RewardLearner {
 
     fn update_members(&mut self, parallel: bool) {
         let start = Instant::now();
-        // Every member's minibatches, drawn in the order a member-by-member loop draws them.
-        let draws: Vec<Vec<Vec<usize>>> = self
+        // Every member's minibatches (and with --reward-crop each pair's two window starts),
+        // drawn in the order a member-by-member loop draws them.
+        let d = self.model.in_dim();
+        let (crop, pairs) = (self.cfg.crop, &self.pairs);
+        let rng = &mut self.rng;
+        let draws: Vec<Vec<Minibatch>> = self
             .train
             .iter()
             .map(|idx| {
@@ -247,9 +254,21 @@ impl RewardLearner {
                 }
                 (0..self.cfg.minibatches)
                     .map(|_| {
-                        (0..self.cfg.batch_size)
-                            .map(|_| idx[self.rng.random_range(0..idx.len())])
-                            .collect()
+                        let pairs_of: Vec<usize> = (0..self.cfg.batch_size)
+                            .map(|_| idx[rng.random_range(0..idx.len())])
+                            .collect();
+                        let starts = if crop == 0 {
+                            Vec::new()
+                        } else {
+                            let mut start = |seg: &[f32]| {
+                                rng.random_range(0..=(seg.len() / d).saturating_sub(crop))
+                            };
+                            pairs_of
+                                .iter()
+                                .map(|&i| [start(&pairs[i].left), start(&pairs[i].right)])
+                                .collect()
+                        };
+                        Minibatch { pairs_of, starts }
                     })
                     .collect()
             })
@@ -275,7 +294,8 @@ impl RewardLearner {
                 scratch,
                 draws,
             });
-        let train_member = move |job: MemberSteps| job.run(pairs, input_norm, random_rate, l2);
+        let train_member =
+            move |job: MemberSteps| job.run(pairs, input_norm, random_rate, l2, (d, crop));
         let results: Vec<Vec<BatchLoss>> = if parallel {
             std::thread::scope(|s| {
                 let handles: Vec<_> = jobs.map(|job| s.spawn(move || train_member(job))).collect();
@@ -373,14 +393,20 @@ impl RewardLearner {
     }
 }
 
+/// One Adam step's pairs, and with --reward-crop the first step of each pair's two windows.
+struct Minibatch {
+    pairs_of: Vec<usize>,
+    starts: Vec<[usize; 2]>,
+}
+
 /// One member's Adam steps of an update, on minibatches drawn beforehand.
 struct MemberSteps<'a> {
     member: &'a mut Member,
     adam: &'a mut Adam,
     grads: &'a mut Mlp,
     scratch: &'a mut TrainScratch,
-    /// Per Adam step: the indices of its minibatch's pairs.
-    draws: &'a [Vec<usize>],
+    /// Per Adam step: its minibatch.
+    draws: &'a [Minibatch],
 }
 
 impl MemberSteps<'_> {
@@ -391,6 +417,7 @@ impl MemberSteps<'_> {
         input_norm: &RunningMeanStd,
         random_rate: f64,
         l2: f32,
+        (d, crop): (usize, usize),
     ) -> Vec<BatchLoss> {
         let MemberSteps {
             member,
@@ -401,8 +428,16 @@ impl MemberSteps<'_> {
         } = self;
         adam.weight_decay = l2;
         let mut losses = Vec::with_capacity(draws.len());
-        for batch in draws {
-            let batch: Vec<&Pair> = batch.iter().map(|&i| &pairs[i]).collect();
+        for draw in draws {
+            // Temporal crops (SURF, Park et al. 2022): both windows keep the pair's label.
+            let windows: Vec<Pair> = (draw.pairs_of.iter().zip(&draw.starts))
+                .map(|(&i, &starts)| pairs[i].window(d, crop, starts))
+                .collect();
+            let batch: Vec<&Pair> = if crop == 0 {
+                draw.pairs_of.iter().map(|&i| &pairs[i]).collect()
+            } else {
+                windows.iter().collect()
+            };
             grads.zero();
             let (l, raw) =
                 loss_and_grad(&member.net, input_norm, &batch, random_rate, grads, scratch);
@@ -448,6 +483,12 @@ mod tests {
 
     #[test]
     fn members_in_parallel_train_exactly_as_one_after_another() {
+        for crop in [0, 4] {
+            parallel_equals_serial(crop);
+        }
+    }
+
+    fn parallel_equals_serial(crop: usize) {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let cfg = FitConfig {
             lr: 1e-3,
@@ -458,6 +499,7 @@ mod tests {
             random_rate: 0.1,
             normalize_inputs: false,
             estimate_random_rate: false,
+            crop,
         };
         let model = RewardModel::new(3, 1, 16, 3, &mut rng);
         let pairs: Vec<Pair> = (0..60)
@@ -481,7 +523,63 @@ mod tests {
         let (mut s, mut p) = (serial.stats, parallel.stats);
         (s.train_seconds, p.train_seconds) = (0.0, 0.0);
         assert_eq!(s, p);
-        assert!(s.updates == 5 && s.l2 != L2_START, "the updates ran: {s:?}");
+        assert_eq!(s.updates, 5, "the updates ran: {s:?}");
+        if crop == 0 {
+            assert_ne!(s.l2, L2_START, "the L2 adaptation ran: {s:?}");
+        }
+    }
+
+    #[test]
+    fn a_window_is_the_steps_it_names_and_keeps_the_label() {
+        let seg = |base: f32| (0..5 * 2).map(|i| base + i as f32).collect::<Vec<f32>>();
+        let pair = Pair {
+            left: seg(0.0),
+            right: seg(100.0),
+            mu: [0.0, 1.0],
+        };
+        let w = pair.window(2, 3, [2, 0]);
+        assert_eq!(w.left, [4.0, 5.0, 6.0, 7.0, 8.0, 9.0]);
+        assert_eq!(w.right, [100.0, 101.0, 102.0, 103.0, 104.0, 105.0]);
+        assert_eq!(w.mu, [0.0, 1.0]);
+        // A segment no longer than the window stays whole.
+        assert_eq!(pair.window(2, 5, [0, 0]).left, pair.left);
+    }
+
+    /// With crops, every minibatch still learns the ranking: the windows of a pair are scored
+    /// against its label, and a crop start past the end of a segment never happens.
+    #[test]
+    fn training_on_windows_learns_the_ranking() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let cfg = FitConfig {
+            lr: 3e-3,
+            batch_size: 32,
+            minibatches: 2,
+            l2: 0.0,
+            adaptive_l2: true,
+            random_rate: 0.1,
+            normalize_inputs: false,
+            estimate_random_rate: false,
+            crop: 5,
+        };
+        let mut learner = RewardLearner::new(RewardModel::new(2, 1, 16, 2, &mut rng), cfg, 5);
+        let sum = |s: &[f32]| s.chunks(3).map(|r| r[0]).sum::<f32>();
+        let pairs: Vec<Pair> = (0..300)
+            .map(|_| {
+                let left: Vec<f32> = (0..8 * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let right: Vec<f32> = (0..8 * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let mu = if sum(&left) > sum(&right) {
+                    [1.0, 0.0]
+                } else {
+                    [0.0, 1.0]
+                };
+                Pair { left, right, mu }
+            })
+            .collect();
+        learner.add(pairs);
+        for _ in 0..200 {
+            learner.update();
+        }
+        assert!(learner.stats.val_accuracy > 0.85, "{:?}", learner.stats);
     }
 
     /// Pairs whose preferred segment has the larger sum of its first feature, each answer flipped
@@ -497,6 +595,7 @@ mod tests {
             random_rate: 0.1,
             normalize_inputs: false,
             estimate_random_rate: estimate,
+            crop: 0,
         };
         let model = RewardModel::new(2, 1, 16, 2, &mut rng);
         let mut learner = RewardLearner::new(model, cfg, 5);
@@ -543,6 +642,7 @@ mod tests {
             random_rate: 0.1,
             normalize_inputs: false,
             estimate_random_rate: false,
+            crop: 0,
         };
         let mut learner = RewardLearner::new(RewardModel::new(2, 1, 8, 1, &mut rng), cfg, 1);
         // Labels that are coin flips: nothing explains them, so the estimate is high.

@@ -46,6 +46,23 @@ pub struct Pair {
 }
 
 impl Pair {
+    /// The pair cut to `len` steps of each segment (rows of width `d`), from steps
+    /// `starts[0]` of σ¹ and `starts[1]` of σ²; a segment shorter than `len` stays whole.
+    pub fn window(&self, d: usize, len: usize, starts: [usize; 2]) -> Pair {
+        let cut = |seg: &[f32], start: usize| {
+            let t = seg.len() / d;
+            let (start, len) = if t <= len { (0, t) } else { (start, len) };
+            seg[start * d..(start + len) * d].to_vec()
+        };
+        Pair {
+            left: cut(&self.left, starts[0]),
+            right: cut(&self.right, starts[1]),
+            mu: self.mu,
+        }
+    }
+}
+
+impl Pair {
     /// The pair of an answered query: both clips' features ([`super::segment::clip_features`])
     /// and μ from its labels' counts (`None`: all incomparable, so the pair is discarded). The
     /// one way from an answer to training data, for the loop and for a resumed run alike.
