@@ -467,6 +467,34 @@ fn poisson1(rng: &mut ChaCha8Rng) -> usize {
 mod tests {
     use super::*;
 
+    /// The tests' learner settings; each test changes what it is about.
+    const BASE: FitConfig = FitConfig {
+        lr: 3e-3,
+        batch_size: 32,
+        minibatches: 2,
+        l2: 0.0,
+        adaptive_l2: true,
+        random_rate: 0.1,
+        normalize_inputs: false,
+        estimate_random_rate: false,
+        crop: 0,
+    };
+
+    /// `n` pairs of 8-step segments of 3 features whose preferred segment has the larger sum of
+    /// its first feature, each answer flipped with probability `flip`.
+    fn ranked_pairs(rng: &mut ChaCha8Rng, n: usize, flip: f64) -> Vec<Pair> {
+        let sum = |s: &[f32]| s.chunks(3).map(|r| r[0]).sum::<f32>();
+        (0..n)
+            .map(|_| {
+                let left: Vec<f32> = (0..8 * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let right: Vec<f32> = (0..8 * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let left_better = (sum(&left) > sum(&right)) != rng.random_bool(flip);
+                let mu = if left_better { [1.0, 0.0] } else { [0.0, 1.0] };
+                Pair { left, right, mu }
+            })
+            .collect()
+    }
+
     #[test]
     fn poisson_one_has_mean_and_variance_one() {
         let mut rng = ChaCha8Rng::seed_from_u64(0);
@@ -494,12 +522,8 @@ mod tests {
             lr: 1e-3,
             batch_size: 16,
             minibatches: 3,
-            l2: 0.0,
-            adaptive_l2: true,
-            random_rate: 0.1,
-            normalize_inputs: false,
-            estimate_random_rate: false,
             crop,
+            ..BASE
         };
         let model = RewardModel::new(3, 1, 16, 3, &mut rng);
         let pairs: Vec<Pair> = (0..60)
@@ -550,32 +574,9 @@ mod tests {
     #[test]
     fn training_on_windows_learns_the_ranking() {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
-        let cfg = FitConfig {
-            lr: 3e-3,
-            batch_size: 32,
-            minibatches: 2,
-            l2: 0.0,
-            adaptive_l2: true,
-            random_rate: 0.1,
-            normalize_inputs: false,
-            estimate_random_rate: false,
-            crop: 5,
-        };
+        let cfg = FitConfig { crop: 5, ..BASE };
         let mut learner = RewardLearner::new(RewardModel::new(2, 1, 16, 2, &mut rng), cfg, 5);
-        let sum = |s: &[f32]| s.chunks(3).map(|r| r[0]).sum::<f32>();
-        let pairs: Vec<Pair> = (0..300)
-            .map(|_| {
-                let left: Vec<f32> = (0..8 * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
-                let right: Vec<f32> = (0..8 * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
-                let mu = if sum(&left) > sum(&right) {
-                    [1.0, 0.0]
-                } else {
-                    [0.0, 1.0]
-                };
-                Pair { left, right, mu }
-            })
-            .collect();
-        learner.add(pairs);
+        learner.add(ranked_pairs(&mut rng, 300, 0.0));
         for _ in 0..200 {
             learner.update();
         }
@@ -587,29 +588,12 @@ mod tests {
     fn estimated_rate(flip: f64, estimate: bool) -> f64 {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let cfg = FitConfig {
-            lr: 3e-3,
-            batch_size: 32,
-            minibatches: 2,
-            l2: 0.0,
-            adaptive_l2: true,
-            random_rate: 0.1,
-            normalize_inputs: false,
             estimate_random_rate: estimate,
-            crop: 0,
+            ..BASE
         };
         let model = RewardModel::new(2, 1, 16, 2, &mut rng);
         let mut learner = RewardLearner::new(model, cfg, 5);
-        let pairs: Vec<Pair> = (0..400)
-            .map(|_| {
-                let left: Vec<f32> = (0..8 * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
-                let right: Vec<f32> = (0..8 * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
-                let sum = |s: &[f32]| s.chunks(3).map(|r| r[0]).sum::<f32>();
-                let left_better = (sum(&left) > sum(&right)) != rng.random_bool(flip);
-                let mu = if left_better { [1.0, 0.0] } else { [0.0, 1.0] };
-                Pair { left, right, mu }
-            })
-            .collect();
-        learner.add(pairs);
+        learner.add(ranked_pairs(&mut rng, 400, flip));
         for _ in 0..300 {
             learner.update();
         }
@@ -634,15 +618,9 @@ mod tests {
     fn the_estimate_is_reported_when_it_is_not_used() {
         let mut rng = ChaCha8Rng::seed_from_u64(2);
         let cfg = FitConfig {
-            lr: 3e-3,
             batch_size: 16,
             minibatches: 1,
-            l2: 0.0,
-            adaptive_l2: true,
-            random_rate: 0.1,
-            normalize_inputs: false,
-            estimate_random_rate: false,
-            crop: 0,
+            ..BASE
         };
         let mut learner = RewardLearner::new(RewardModel::new(2, 1, 8, 1, &mut rng), cfg, 1);
         // Labels that are coin flips: nothing explains them, so the estimate is high.
