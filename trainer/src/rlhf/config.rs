@@ -168,6 +168,14 @@ pub struct RlhfConfig {
     /// With --query-selection disagreement: candidate pairs sampled per query asked.
     #[arg(long, default_value_t = 10)]
     pub candidates_per_query: usize,
+    /// Exploration bonus where the reward model is unsure (RUNE, Liang et al. 2022): the policy's
+    /// reward is r̂ + β·(the std of the members' normalised r̂), β falling linearly from this
+    /// value to 0 where the queries end (--query-until of --total-steps; without it, at the end
+    /// of training). 0 = off; needs --ensemble ≥ 2. Only PPO's reward changes: the segments,
+    /// queries and metrics keep r̂.
+    #[arg(long, default_value_t = 0.0)]
+    #[serde(default)]
+    pub explore_coef: f64,
     /// Hold out 1/e of the labels and adapt the L2 penalty so the validation loss stays between
     /// 1.1× and 1.5× the training loss (paper §2.2.3). On by default; `=false` to turn off.
     #[arg(long, default_value_t = true, num_args = 0..=1, require_equals = true, default_missing_value = "true", action = clap::ArgAction::Set)]
@@ -236,6 +244,7 @@ impl Default for RlhfConfig {
             query_selection: QuerySelection::Random,
             disagreement: false,
             candidates_per_query: 10,
+            explore_coef: 0.0,
             adaptive_l2: true,
             reward_l2: 0.0,
             reward_input_norm: false,
@@ -328,7 +337,7 @@ impl RlhfConfig {
     }
 
     pub fn validate(&self) -> Result<(), String> {
-        let checks: [(bool, &str); 12] = [
+        let checks: [(bool, &str); 14] = [
             (self.segment_len >= 1, "--segment-len must be at least 1"),
             (
                 self.steps_per_query >= 1,
@@ -363,6 +372,14 @@ impl RlhfConfig {
             (
                 self.reward_lr > 0.0 && self.reward_lr.is_finite(),
                 "--reward-lr must be positive",
+            ),
+            (
+                self.explore_coef >= 0.0 && self.explore_coef.is_finite(),
+                "--explore-coef must be 0 or more",
+            ),
+            (
+                self.explore_coef == 0.0 || self.ensemble >= 2,
+                "--explore-coef needs --ensemble 2 or more (the bonus is the members' spread)",
             ),
             (
                 self.reward_crop <= self.segment_len,

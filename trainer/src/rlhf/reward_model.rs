@@ -218,6 +218,12 @@ impl RewardModel {
 
     /// r̂(o, a): the mean of the members' normalised outputs, for one step (~1 µs per member).
     pub fn predict(&self, obs: &[f32], action: &[f32]) -> f64 {
+        self.predict_with_std(obs, action).0
+    }
+
+    /// r̂(o, a) as [`RewardModel::predict`] and the standard deviation of the members'
+    /// normalised outputs around it (0 with one member): how unsure the ensemble is here.
+    pub fn predict_with_std(&self, obs: &[f32], action: &[f32]) -> (f64, f64) {
         let mut buf = [0.0f32; ONE_ROW_WIDTH];
         let mut heap = Vec::new();
         let d = obs.len() + action.len();
@@ -231,12 +237,16 @@ impl RewardModel {
         x[obs.len()..].copy_from_slice(action);
         self.input_norm.normalize(x, INPUT_CLIP);
         let mut out = [0.0f32];
-        let mut sum = 0.0;
+        let (mut sum, mut sum_sq) = (0.0, 0.0);
         for m in &self.members {
             m.net.forward_one(x, &mut out);
-            sum += m.normalize(out[0]);
+            let r = m.normalize(out[0]);
+            sum += r;
+            sum_sq += r * r;
         }
-        sum / self.members.len() as f64
+        let k = self.members.len() as f64;
+        let mean = sum / k;
+        (mean, (sum_sq / k - mean * mean).max(0.0).sqrt())
     }
 
     /// Normalised ensemble-mean predictions for rows `(B, in_dim)`.

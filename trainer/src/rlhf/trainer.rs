@@ -135,6 +135,13 @@ impl Rlhf {
                     tx.clone(),
                     predict_nanos.clone(),
                 );
+                // RUNE's bonus ends where the queries do (counted in this copy's steps).
+                let explore_until = if cfg.query_until > 0.0 {
+                    (cfg.query_until * total_steps as f64) as usize
+                } else {
+                    total_steps
+                } / ppo_cfg.num_envs.max(1);
+                let wrapper = wrapper.with_exploration(cfg.explore_coef, explore_until);
                 let wrapper = if cfg.absorbing_reward {
                     wrapper.with_absorbing_reward(ppo_cfg.gamma, spec.max_episode_steps)
                 } else {

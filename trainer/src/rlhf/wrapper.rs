@@ -17,6 +17,11 @@
 //! hidden: the episode runs on to the time limit (Gymnasium's `terminate_when_unhealthy=False`;
 //! rl-teacher's `NeverDone`, the fixed horizon of Christiano et al. 2017), so a fallen Hopper
 //! lies in every later segment, earning nothing. On Hopper-v5 it did not help either.
+//!
+//! With [`RewardWrapper::with_exploration`] (`--explore-coef`) the policy is also paid RUNE's
+//! bonus (Liang et al. 2022), β·std of the members' r̂, where the ensemble disagrees, β
+//! falling linearly to 0 where the queries end, so the policy visits the states the labels do
+//! not yet cover while labels are still asked.
 
 use super::refit::{Published, Snapshot};
 use super::segment::Transition;
@@ -43,6 +48,24 @@ pub struct RewardWrapper {
     elapsed: usize,
     /// With `--never-terminate`: terminations are hidden from the policy and the collector.
     never_terminate: bool,
+    /// With `--explore-coef`: the bonus on the ensemble's spread and its schedule.
+    explore: Option<Explore>,
+    /// Steps of this env copy since the start.
+    steps: usize,
+}
+
+/// RUNE's exploration bonus: β·std of the members' r̂, β falling linearly from `coef` at the
+/// first step to 0 at step `until` of this env copy.
+#[derive(Clone, Copy, Debug)]
+struct Explore {
+    coef: f64,
+    until: usize,
+}
+
+impl Explore {
+    fn beta(&self, step: usize) -> f64 {
+        self.coef * (1.0 - step as f64 / self.until.max(1) as f64).max(0.0)
+    }
 }
 
 /// The absorbing state's reward for the rest of a fixed horizon.
@@ -73,12 +96,21 @@ impl RewardWrapper {
             absorbing: None,
             elapsed: 0,
             never_terminate: false,
+            explore: None,
+            steps: 0,
         }
     }
 
     /// Hides the env's terminations: episodes end only at the time limit.
     pub fn never_terminating(mut self) -> Self {
         self.never_terminate = true;
+        self
+    }
+
+    /// Adds RUNE's exploration bonus `beta·std` to the policy's reward, `beta` falling
+    /// linearly from `coef` to 0 at this copy's step `until` (`coef` 0: no bonus).
+    pub fn with_exploration(mut self, coef: f64, until: usize) -> Self {
+        self.explore = (coef > 0.0).then_some(Explore { coef, until });
         self
     }
 
@@ -117,7 +149,14 @@ impl Env for RewardWrapper {
         if self.snapshot.version() != self.model.version {
             self.model = self.snapshot.load();
         }
-        let r_hat = self.model.model.predict(&self.last_obs, action);
+        let (r_hat, bonus) = match self.explore {
+            Some(e) if e.beta(self.steps) > 0.0 => {
+                let (r_hat, std) = self.model.model.predict_with_std(&self.last_obs, action);
+                (r_hat, e.beta(self.steps) * std)
+            }
+            _ => (self.model.model.predict(&self.last_obs, action), 0.0),
+        };
+        self.steps += 1;
         self.predict_nanos
             .fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
         let mut step = self.inner.step(action);
@@ -146,7 +185,7 @@ impl Env for RewardWrapper {
             _ => 0.0,
         };
         Step {
-            reward: r_hat + absorbing,
+            reward: r_hat + bonus + absorbing,
             ..step
         }
     }
@@ -259,6 +298,47 @@ mod tests {
             }
         }
         steps
+    }
+
+    #[test]
+    fn the_spread_is_that_of_the_members_predictions() {
+        let (_, model, _) = wrapped();
+        let alone = |k: usize| {
+            let mut one = model.clone();
+            one.members = vec![model.members[k].clone()];
+            one.predict(&[0.3, 1.0], &[0.5])
+        };
+        let (mean, std) = model.predict_with_std(&[0.3, 1.0], &[0.5]);
+        let (a, b) = (alone(0), alone(1));
+        assert!(((a + b) / 2.0 - mean).abs() < 1e-12);
+        assert!(((a - b).abs() / 2.0 - std).abs() < 1e-9);
+        assert!(std > 0.0, "two differently initialised members disagree");
+        assert_eq!(mean, model.predict(&[0.3, 1.0], &[0.5]));
+    }
+
+    #[test]
+    fn the_exploration_bonus_pays_beta_times_the_spread_falling_to_zero() {
+        let (env, model, rx) = wrapped();
+        let mut env = env.with_exploration(0.5, 4);
+        let mut obs = env.reset(Some(0));
+        for i in 0..6 {
+            let s = env.step(&[0.2]);
+            let (r_hat, std) = model.predict_with_std(&obs, &[0.2]);
+            let beta = 0.5 * (1.0 - i as f64 / 4.0).max(0.0);
+            assert!((s.reward - (r_hat + beta * std)).abs() < 1e-12, "step {i}");
+            // The collector (segments, queries, metrics) sees r̂ alone.
+            assert_eq!(rx.recv().unwrap().predicted_reward, r_hat);
+            obs = if s.terminated {
+                env.reset(Some(0))
+            } else {
+                s.obs
+            };
+        }
+        // Off: the reward is r̂.
+        let (env, model, _rx) = wrapped();
+        let mut env = env.with_exploration(0.0, 4);
+        let obs = env.reset(Some(0));
+        assert_eq!(env.step(&[0.2]).reward, model.predict(&obs, &[0.2]));
     }
 
     #[test]
