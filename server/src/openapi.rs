@@ -46,6 +46,7 @@ async fn openapi() -> Json<utoipa::openapi::OpenApi> {
         routes::queries::progress,
         routes::preferences::list,
         routes::stats::show,
+        routes::export::export,
         routes::metrics::create,
         routes::metrics::series,
     ),

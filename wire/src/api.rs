@@ -306,6 +306,48 @@ pub struct PreferencesPage {
     pub next_cursor: i64,
 }
 
+/// One line of `GET /api/v1/runs/{run_id}/export` (admin, JSON Lines): a complete preference
+/// query with its two clips, μ, and every label it was given, in completion order. μ and
+/// `counts` leave out the labels of labellers whose answers are excluded (as the preferences
+/// page does); those labels are listed with `excluded: true`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct ExportedPreference {
+    pub query_id: i64,
+    pub client_id: String,
+    /// Its place in the run's completion order (the preferences cursor).
+    pub completed_seq: i64,
+    pub created_at: String,
+    pub completed_at: String,
+    pub labels_required: u8,
+    /// σ¹, shown on the left.
+    pub left: Clip,
+    /// σ², shown on the right.
+    pub right: Clip,
+    /// [μ_left, μ_right], or `null` when every counted label was incomparable.
+    pub mu: Option<[f64; 2]>,
+    pub counts: Counts,
+    /// Its labels in the order they were given; `choice` refers to this query's left and
+    /// right (a duplicate's labels are those of the query it duplicates, turned round if its
+    /// clips are the other way round).
+    pub labels: Vec<ExportedLabel>,
+}
+
+/// One label in an [`ExportedPreference`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct ExportedLabel {
+    pub labeller_id: i64,
+    pub choice: Choice,
+    /// When the labeller was handed the pair, and when the answer was stored.
+    pub leased_at: String,
+    pub answered_at: String,
+    /// `answered_at − leased_at`.
+    pub answer_seconds: f64,
+    /// The labeller's answers are excluded from μ.
+    pub excluded: bool,
+}
+
 /// `GET /api/v1/runs/{run_id}/stats` (admin).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]

@@ -21,12 +21,12 @@ pub mod envs;
 pub mod preference;
 
 pub use api::{
-    Agreement, Answer, AnswerReceipt, CreatedLabeller, ErrorBody, ErrorDetail, Labeller,
-    LabellerList, LabellerStats, LabellerUpdate, MAX_LABELS_REQUIRED, MAX_METRIC_NAME_CHARS,
-    MAX_METRIC_POINTS_PER_POST, MAX_METRICS_PER_POINT, MAX_SERIES_POINTS, MetricPoint,
-    MetricSeries, MetricsReceipt, NewLabeller, NewMetrics, NewQueries, NewQuery, NewRun, NextQuery,
-    Preference, PreferencesPage, Progress, QueryCounts, QueryIds, Run, RunList, RunProgress,
-    RunStats, RunStatus, RunUpdate,
+    Agreement, Answer, AnswerReceipt, CreatedLabeller, ErrorBody, ErrorDetail, ExportedLabel,
+    ExportedPreference, Labeller, LabellerList, LabellerStats, LabellerUpdate, MAX_LABELS_REQUIRED,
+    MAX_METRIC_NAME_CHARS, MAX_METRIC_POINTS_PER_POST, MAX_METRICS_PER_POINT, MAX_SERIES_POINTS,
+    MetricPoint, MetricSeries, MetricsReceipt, NewLabeller, NewMetrics, NewQueries, NewQuery,
+    NewRun, NextQuery, Preference, PreferencesPage, Progress, QueryCounts, QueryIds, Run, RunList,
+    RunProgress, RunStats, RunStatus, RunUpdate,
 };
 pub use clip::{Clip, ClipError, KNOWN_ENVS, MAX_FPS, MAX_STEPS, is_known_env};
 pub use preference::{Choice, Counts};

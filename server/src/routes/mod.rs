@@ -5,6 +5,7 @@
 //! - [`runs`]: `POST /api/v1/runs`, `GET /api/v1/runs`, `PATCH /api/v1/runs/{run_id}` (admin).
 //! - [`queries`]: posting query pairs (admin); `next` and `answer` (labeller).
 //! - [`preferences`]: the answered pairs with μ, by cursor (admin).
+//! - [`export`]: a run's preference set as streamed JSON Lines, labels and all (admin).
 //! - [`stats`]: a run's progress and each labeller's work (admin).
 //! - [`metrics`]: the trainer pushes a run's metrics (admin); anyone reads them as series
 //!   (the index page's live charts).
@@ -14,6 +15,7 @@
 //! - `/healthz` is here; `/api/v1/openapi.json` is [`crate::openapi`]'s.
 
 pub mod assets;
+pub mod export;
 pub mod labellers;
 pub mod metrics;
 pub mod pages;
@@ -34,6 +36,7 @@ pub fn router() -> Router<AppState> {
         .merge(queries::router())
         .merge(preferences::router())
         .merge(stats::router())
+        .merge(export::router())
         .merge(metrics::router())
         .merge(pages::router())
 }

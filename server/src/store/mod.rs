@@ -4,6 +4,7 @@
 //!
 //! - [`runs`]: creating runs, listing them with their query counts, a run's env.
 //! - [`queries`]: posting query pairs, the preferences page, a run's labels for its stats.
+//! - [`export`]: a run's complete queries with clips and labels, streamed for the export.
 //! - [`metrics`]: a run's metric points, stored and read as series.
 //! - [`tokens`]: the admin token's hash and the labellers' token hashes.
 //! - [`Error`]: what a call can fail with, whichever the table.
@@ -15,6 +16,7 @@
 //! query's `n_left`, `n_right`, `n_equal`, `n_incomparable`, which [`queries`] reads.
 
 mod error;
+pub mod export;
 pub mod metrics;
 pub mod queries;
 pub mod runs;

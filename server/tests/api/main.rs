@@ -8,6 +8,7 @@ mod browser;
 mod concurrency;
 mod connections;
 mod durability;
+mod export;
 mod helpers;
 mod label_page;
 mod labellers;
