@@ -376,6 +376,7 @@ async fn set_up(
             config: None,
             quota: None,
             completion_code: None,
+            budget: None,
         })
         .send()
         .await?

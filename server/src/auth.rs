@@ -11,7 +11,9 @@
 //! token is 401; a known token of the other role is 403. Tokens come from
 //! `Authorization: Bearer <token>` ([`presented_token`]). A labeller may instead present the
 //! HttpOnly, SameSite=Strict cookie [`LABELLER_COOKIE`] that `/label?token=…` sets
-//! ([`presented_labeller_token`]); a request authenticated by the cookie must also pass
+//! ([`presented_labeller_token`]), and the admin the cookie [`ADMIN_COOKIE`] that
+//! `/admin?token=…` sets (for the index page's operator figures); a request authenticated by
+//! either cookie must also pass
 //! [`check_same_origin`], the CSRF check: it carries [`CSRF_HEADER`] (which a cross-site form
 //! cannot send, and a cross-site `fetch` cannot send without a CORS preflight we never grant)
 //! and, where the browser says so, comes from our own origin. Bearer requests are unaffected.
@@ -39,6 +41,10 @@ pub fn presented_token(parts: &Parts) -> Option<&str> {
 
 /// The cookie holding a labeller's token, set by `GET /label?token=…`.
 pub const LABELLER_COOKIE: &str = "rlhf_labeller";
+
+/// The cookie holding the admin token, set by `GET /admin?token=…` so that the index page
+/// can show the operator's figures (labellers, labels over time).
+pub const ADMIN_COOKIE: &str = "rlhf_admin";
 
 /// The header (with value [`CSRF_HEADER_VALUE`]) the labelling page sends on every API call.
 pub const CSRF_HEADER: &str = "x-requested-with";
@@ -107,7 +113,14 @@ impl FromRequestParts<AppState> for Admin {
     type Rejection = ApiError;
 
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, ApiError> {
-        let token = presented_token(parts).ok_or(ApiError::Unauthorized)?;
+        let token = match presented_token(parts) {
+            Some(token) => token,
+            None => {
+                let token = cookie(&parts.headers, ADMIN_COOKIE).ok_or(ApiError::Unauthorized)?;
+                check_same_origin(parts)?;
+                token
+            }
+        };
         let hash = TokenHash::of(token);
         if hash.matches(&state.admin) {
             return Ok(Admin);

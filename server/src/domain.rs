@@ -120,6 +120,28 @@ impl Quota {
     }
 }
 
+/// The queries a run means to ask in all, if the trainer said: 1–[`Budget::MAX`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Budget(Option<u32>);
+
+impl Budget {
+    pub const MAX: u32 = 10_000_000;
+
+    pub fn parse(budget: Option<u32>) -> Result<Self, Invalid> {
+        match budget {
+            Some(n) if !(1..=Self::MAX).contains(&n) => Err(Invalid::field(
+                "budget",
+                format!("must be between 1 and {}", Self::MAX),
+            )),
+            other => Ok(Budget(other)),
+        }
+    }
+
+    pub fn get(self) -> Option<u32> {
+        self.0
+    }
+}
+
 /// One of [`wire::KNOWN_ENVS`].
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct EnvId(String);
@@ -318,6 +340,14 @@ impl PageLimit {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_budget_is_at_least_one_query_and_at_most_ten_million() {
+        assert_eq!(Budget::parse(None).map(Budget::get), Ok(None));
+        assert_eq!(Budget::parse(Some(50)).map(Budget::get), Ok(Some(50)));
+        assert!(Budget::parse(Some(0)).is_err());
+        assert!(Budget::parse(Some(Budget::MAX + 1)).is_err());
+    }
 
     fn clip(env: &str) -> Clip {
         Clip {

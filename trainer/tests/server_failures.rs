@@ -126,6 +126,7 @@ fn fake_server(html_on: &'static str) -> String {
                     status: wire::RunStatus::Active,
                     quota: None,
                     completion_code: None,
+                    budget: None,
                     counts: wire::QueryCounts::default(),
                 };
                 (

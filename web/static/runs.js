@@ -1,8 +1,11 @@
 // The index page's live training curves: for each run section (data-run-id), fetch its
 // metrics from GET /api/v1/runs/{id}/metrics and draw them on canvases — the true return of
-// the training episodes, and the Spearman and Pearson correlation of r̂ with r — then ask
-// every few seconds for the points after the last step seen, one request per metric.
-// Errors are shown in the run's section, and the curves already drawn stay.
+// the training episodes and of the evaluations, and the Spearman and Pearson correlation of
+// r̂ with r — then ask every few seconds for the points after the last step seen, one request
+// per metric. Errors are shown in the run's section, and the curves already drawn stay.
+// For the operator (signed in by /admin?token=…, an HttpOnly cookie) it also shows, from the
+// admin API, each run's status, progress and counts as they change, its labels over time and
+// agreement, an export link, and the labellers' table (GET /api/v1/labellers).
 // Data from the server only ever reaches the page through textContent and the canvases.
 "use strict";
 (function () {
@@ -12,7 +15,10 @@
   const CHARTS = {
     return: {
       yLabel: "return",
-      lines: [{ name: "charts/episodic_return", label: "episodic return", color: "#1f6fb4" }],
+      lines: [
+        { name: "charts/episodic_return", label: "training return", color: "#1f6fb4" },
+        { name: "eval/mean_return", label: "evaluation return", color: "#7c3aed" },
+      ],
     },
     correlation: {
       yLabel: "correlation",
@@ -23,6 +29,15 @@
       ],
     },
   };
+  // The operator's chart: x is the time since the run's first label, in seconds, minutes or
+  // hours by the span (GET /api/v1/runs/{id}/stats).
+  const LABELS_CHART = {
+    yLabel: "labels",
+    xLabel: "minutes since the first label",
+    formatX: (v, step) => formatValue(v, step),
+    lines: [{ name: "labels", label: "labels given", color: "#b45309" }],
+  };
+  const TIME_UNITS = [[120, 1, "seconds"], [7200, 60, "minutes"], [Infinity, 3600, "hours"]];
   const NAMES = Object.values(CHARTS).flatMap((chart) => chart.lines.map((line) => line.name));
   const LABELS = Object.fromEntries(
     Object.values(CHARTS).flatMap((chart) => chart.lines.map((line) => [line.name, line.label])),
@@ -34,10 +49,15 @@
     error: section.querySelector("[data-part=error]"),
     status: section.querySelector("[data-part=status]"),
     charts: section.querySelector("[data-part=charts]"),
-    canvases: Array.from(section.querySelectorAll("canvas[data-chart]")),
+    canvases: Array.from(section.querySelectorAll("[data-part=charts] canvas[data-chart]")),
     series: Object.fromEntries(NAMES.map((name) => [name, []])), // name → [[step, value], …]
     loaded: false,
+    operator: section.querySelector("[data-part=operator]"),
+    labelsCanvas: section.querySelector("canvas[data-chart=labels]"),
+    labels: null, // [[minutes, labels], …] once the operator's stats arrived
   }));
+  const CSRF = { "X-Requested-With": "rlhf", Accept: "application/json" };
+  let operator = null; // null: not known yet; false: not signed in; true: signed in
 
   // Read an API error in our shape ({"error": {"code", "message"}}) into a sentence.
   async function describe(response) {
@@ -236,7 +256,7 @@
       ctx.lineTo(x, plot.bottom);
       ctx.stroke();
       // The last label may not fit past the right edge: keep it inside the canvas.
-      const text = formatStep(v);
+      const text = (chart.formatX || formatStep)(v, xTicks.step);
       const half = ctx.measureText(text).width / 2;
       ctx.fillText(text, Math.min(x, width - half - 2), plot.bottom + 5);
     });
@@ -250,7 +270,7 @@
     ctx.stroke();
     ctx.fillStyle = "#222";
     ctx.textBaseline = "bottom";
-    ctx.fillText("step", (plot.left + plot.right) / 2, height - 2);
+    ctx.fillText(chart.xLabel || "step", (plot.left + plot.right) / 2, height - 2);
     ctx.save();
     ctx.translate(12, (plot.top + plot.bottom) / 2);
     ctx.rotate(-Math.PI / 2);
@@ -294,6 +314,150 @@
     }
   }
 
+  // An admin API call with the sign-in cookie; null when the visitor is not the operator.
+  async function adminGet(path) {
+    let response;
+    try {
+      response = await fetch(path, { cache: "no-store", credentials: "same-origin", headers: CSRF });
+    } catch (err) {
+      throw new Error("Cannot reach the server (" + err.message + ").");
+    }
+    if (response.status === 401 || response.status === 403) return null;
+    if (!response.ok) throw new Error(await describe(response));
+    return response.json();
+  }
+
+  const percent = (x) => (x === null || x === undefined ? "—" : Math.round(100 * x) + "%");
+  const seconds = (x) => (x === null || x === undefined ? "—" : x.toFixed(1) + " s");
+
+  // "12 of 50 queries labelled (24%), the run's budget", as the server first rendered it.
+  function progressText(run) {
+    const c = run.counts;
+    const posted = c.pending + c.leased + c.complete + c.discarded;
+    const labelled = c.complete + c.discarded;
+    const goal = run.budget || posted;
+    const pct = goal ? Math.floor((100 * labelled) / goal) : 0;
+    const ofWhat = run.budget ? "the run's budget" : "the queries posted so far (no budget given)";
+    return { labelled: labelled, goal: goal, posted: posted,
+             text: labelled + " of " + goal + " queries labelled (" + pct + "%), " + ofWhat };
+  }
+
+  function showRun(view, run) {
+    const p = progressText(run);
+    const bar = view.section.querySelector("progress");
+    bar.max = Math.max(1, p.goal);
+    bar.value = p.labelled;
+    bar.textContent = p.labelled + " of " + p.goal;
+    view.section.querySelector("[data-part=progress]").textContent = p.text;
+    const status = view.section.querySelector("[data-part=run-status]");
+    status.textContent = run.status;
+    status.className = "status status-" + run.status;
+    const dd = view.section.querySelectorAll(".counts dd");
+    [p.posted, run.counts.pending, run.counts.leased, run.counts.complete, run.counts.discarded]
+      .forEach((n, i) => { if (dd[i]) dd[i].textContent = String(n); });
+  }
+
+  function showStats(view, stats) {
+    const points = stats.labels_over_time || [];
+    const t0 = points.length ? points[0][0] : 0;
+    const span = points.length ? points[points.length - 1][0] - t0 : 0;
+    const [, unit, name] = TIME_UNITS.find(([below]) => span < below);
+    view.labelsUnit = name + " since the first label";
+    view.labels = points.map((p) => [(p[0] - t0) / unit, p[1]]);
+    const a = stats.agreement || {};
+    view.operator.querySelector("[data-part=agreement]").textContent =
+      "Agreement between labellers (Krippendorff's α): " +
+      (a.alpha === null || a.alpha === undefined ? "not yet measurable" : a.alpha.toFixed(2)) +
+      " over " + (a.queries || 0) + " queries with two or more labels.";
+    view.operator.hidden = false;
+    drawLabels(view);
+  }
+
+  function drawLabels(view) {
+    if (view.labels !== null && !view.operator.hidden) {
+      draw(view.labelsCanvas, { ...LABELS_CHART, xLabel: view.labelsUnit }, { labels: view.labels });
+    }
+  }
+
+  function showLabellers(list) {
+    const table = document.getElementById("labellers-table");
+    const status = document.getElementById("labellers-status");
+    if (!table) return;
+    const body = table.tBodies[0];
+    body.replaceChildren();
+    for (const l of list.labellers) {
+      const row = body.insertRow();
+      const state = l.disabled ? "disabled" : l.answers_excluded ? "answers excluded" : "active";
+      const cells = [
+        ["#", String(l.id)],
+        ["Name", l.name],
+        ["State", state],
+        ["Answers", String(l.answers)],
+        ["Median time", seconds(l.median_answer_seconds)],
+        ["Gold accuracy", percent(l.gold_accuracy) + (l.gold_answers ? " of " + l.gold_answers : "")],
+        ["Self-consistency", percent(l.self_consistency) + (l.repeat_answers ? " of " + l.repeat_answers : "")],
+        ["Agreement", percent(l.agreement) + (l.agreement_pairs ? " of " + l.agreement_pairs : "")],
+      ];
+      for (const [label, text] of cells) {
+        const cell = row.insertCell();
+        cell.dataset.label = label;
+        cell.textContent = text;
+      }
+    }
+    status.textContent = list.labellers.length
+      ? list.labellers.length + " labeller" + (list.labellers.length === 1 ? "" : "s") +
+        ", figures over every run. Times are from handing out a pair to its answer."
+      : "No labellers yet. An admin adds one with POST /api/v1/labellers.";
+    table.hidden = list.labellers.length === 0;
+  }
+
+  // The operator's figures: runs (status, progress, counts), each run's stats, the labellers.
+  async function refreshOperator() {
+    if (operator === false) return;
+    try {
+      const labellers = await adminGet("/api/v1/labellers");
+      if (labellers === null) {
+        operator = false;
+        return;
+      }
+      operator = true;
+      showLabellers(labellers);
+      const list = await adminGet("/api/v1/runs");
+      const byId = new Map(((list && list.runs) || []).map((r) => [String(r.id), r]));
+      await Promise.all(runs.map(async (view) => {
+        const run = byId.get(view.id);
+        if (run) showRun(view, run);
+        const stats = await adminGet("/api/v1/runs/" + encodeURIComponent(view.id) + "/stats");
+        if (stats) showStats(view, stats);
+      }));
+    } catch (err) {
+      const status = document.getElementById("labellers-status");
+      if (status) status.textContent = "Cannot load the operator's figures: " + err.message;
+    }
+  }
+
+  // The export link downloads with the cookie and the CSRF header (a plain link sends no header).
+  document.addEventListener("click", async (event) => {
+    const link = event.target.closest && event.target.closest("a[href$='/export']");
+    if (!link || !operator) return;
+    event.preventDefault();
+    try {
+      const response = await fetch(link.href, { credentials: "same-origin", headers: CSRF });
+      if (!response.ok) throw new Error(await describe(response));
+      const url = URL.createObjectURL(await response.blob());
+      const save = document.createElement("a");
+      save.href = url;
+      save.download = "run-" + link.closest("[data-run-id]").dataset.runId + ".jsonl";
+      document.body.appendChild(save);
+      save.click();
+      save.remove();
+      setTimeout(() => URL.revokeObjectURL(url), 10000);
+    } catch (err) {
+      const status = document.getElementById("labellers-status");
+      if (status) status.textContent = "Cannot export: " + err.message;
+    }
+  });
+
   // One refresh at a time, the next one REFRESH_MS after it ends; none while the tab is hidden.
   let timer = null;
   let refreshing = false;
@@ -302,11 +466,12 @@
     if (refreshing) return; // the refresh under way schedules the next
     refreshing = true;
     try {
-      if (!document.hidden) await Promise.all(runs.map(refresh));
+      if (!document.hidden) await Promise.all([...runs.map(refresh), refreshOperator()]);
     } finally {
       refreshing = false;
+      // Even after an error in drawing: the next refresh is always scheduled.
+      timer = setTimeout(refreshAll, REFRESH_MS);
     }
-    timer = setTimeout(refreshAll, REFRESH_MS);
   }
 
   let redraw = null;
@@ -314,10 +479,11 @@
     if (redraw === null) redraw = requestAnimationFrame(() => {
       redraw = null;
       runs.forEach(show);
+      runs.forEach(drawLabels);
     });
   });
   document.addEventListener("visibilitychange", () => {
     if (!document.hidden) refreshAll();
   });
-  if (runs.length) refreshAll();
+  refreshAll();
 })();

@@ -101,6 +101,10 @@ pub struct NewRun {
     /// quota), to paste back into a crowd platform such as Prolific or MTurk.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub completion_code: Option<String>,
+    /// The queries the trainer means to ask over the whole run (its `--max-queries`),
+    /// 1–10,000,000; the index page measures the labelling against it. None: not said.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub budget: Option<u32>,
 }
 
 /// A run as `POST /api/v1/runs` (201) and `GET /api/v1/runs` return it.
@@ -122,6 +126,9 @@ pub struct Run {
     pub quota: Option<u32>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub completion_code: Option<String>,
+    /// The queries the trainer means to ask in all, if it said.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub budget: Option<u32>,
     pub counts: QueryCounts,
 }
 
@@ -359,6 +366,11 @@ pub struct RunStats {
     /// Between labellers, over the run's queries with two or more labels.
     #[serde(default)]
     pub agreement: Agreement,
+    /// Labels given so far against time: `[unix seconds, labels given by then]`, in time
+    /// order, every label of the run's queries counted (check queries too), at most
+    /// [`MAX_SERIES_POINTS`] points (thinned evenly, keeping the last).
+    #[serde(default)]
+    pub labels_over_time: Vec<[f64; 2]>,
 }
 
 /// One labeller's work on one run.

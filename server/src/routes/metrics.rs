@@ -226,7 +226,7 @@ fn parse_names(raw: &str) -> Result<Vec<MetricName>, Invalid> {
 }
 
 /// Thin `points` evenly to at most `max` (≥ 2), keeping the first and the last.
-fn downsample(points: &mut Vec<[f64; 2]>, max: usize) {
+pub(crate) fn downsample(points: &mut Vec<[f64; 2]>, max: usize) {
     let n = points.len();
     if n <= max || max < 2 {
         return;

@@ -4,6 +4,9 @@
 //!   curves (`web/static/runs.js` draws them from `GET /api/v1/runs/{id}/metrics`).
 //! - `GET /label?token=…`: signs a labeller in — checks the token, sets the HttpOnly,
 //!   SameSite=Strict cookie [`LABELLER_COOKIE`] and redirects (303) to the clean `/label`.
+//! - `GET /admin?token=…`: signs the operator in with the admin token — sets the HttpOnly,
+//!   SameSite=Strict cookie [`ADMIN_COOKIE`] and redirects (303) to `/`, whose script then
+//!   shows the labellers and each run's labels over time.
 //! - `GET /label`: the labelling page (`label.html` + `web/static/label.js`, which draws the
 //!   clips and calls the labeller API with the cookie), or, without a valid cookie, a page
 //!   saying to use the link an admin hands out (401).
@@ -17,16 +20,18 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use serde::Deserialize;
 
-use crate::auth::{LABELLER_COOKIE, cookie, labeller_by_token};
+use crate::auth::{ADMIN_COOKIE, LABELLER_COOKIE, cookie, labeller_by_token};
 use crate::error::ApiError;
 use crate::extract::ApiQuery;
 use crate::state::AppState;
 use crate::store;
+use crate::token::TokenHash;
 
 pub fn router() -> Router<AppState> {
     Router::new()
         .route("/", get(index))
         .route("/label", get(label))
+        .route("/admin", get(admin_sign_in))
 }
 
 /// How long the sign-in cookie lasts: 30 days.
@@ -96,31 +101,9 @@ async fn label(
         if token.is_empty() || labeller_by_token(&state, token).await?.is_none() {
             return Ok(signed_out(true));
         }
-        // Behind a TLS-terminating proxy the cookie is also `Secure`.
-        let secure = headers
-            .get("x-forwarded-proto")
-            .is_some_and(|proto| proto.as_bytes().eq_ignore_ascii_case(b"https"));
-        let set_cookie = format!(
-            "{LABELLER_COOKIE}={token}; HttpOnly; SameSite=Strict; Path=/; \
-             Max-Age={COOKIE_MAX_AGE_SECS}{}",
-            if secure { "; Secure" } else { "" }
-        );
-        let set_cookie = HeaderValue::from_str(&set_cookie)
-            .map_err(|_| ApiError::BadRequest("the token holds invalid characters".into()))?;
+        let set_cookie = session_cookie(LABELLER_COOKIE, token, &headers)?;
         tracing::info!("a labeller signed in");
-        return Ok((
-            StatusCode::SEE_OTHER,
-            [
-                (header::LOCATION, HeaderValue::from_static("/label")),
-                (header::SET_COOKIE, set_cookie),
-                (header::CACHE_CONTROL, HeaderValue::from_static("no-store")),
-                (
-                    header::REFERRER_POLICY,
-                    HeaderValue::from_static("no-referrer"),
-                ),
-            ],
-        )
-            .into_response());
+        return Ok(signed_in_redirect("/label", set_cookie));
     }
     let signed_in = match cookie(&headers, LABELLER_COOKIE) {
         Some(token) => labeller_by_token(&state, token).await?.is_some(),
@@ -142,6 +125,53 @@ async fn label(
         .into_response())
 }
 
+/// `GET /admin?token=…`: the admin token in an HttpOnly cookie for the index page's script.
+#[tracing::instrument(skip_all)]
+async fn admin_sign_in(
+    State(state): State<AppState>,
+    ApiQuery(params): ApiQuery<SignIn>,
+    headers: HeaderMap,
+) -> Result<Response, ApiError> {
+    let token = params.token.as_deref().map(str::trim).unwrap_or_default();
+    if token.is_empty() || !TokenHash::of(token).matches(&state.admin) {
+        return Err(ApiError::Unauthorized);
+    }
+    let set_cookie = session_cookie(ADMIN_COOKIE, token, &headers)?;
+    tracing::info!("the operator signed in");
+    Ok(signed_in_redirect("/", set_cookie))
+}
+
+/// `Set-Cookie` for a sign-in cookie: HttpOnly, SameSite=Strict, and `Secure` behind a
+/// TLS-terminating proxy.
+fn session_cookie(name: &str, token: &str, headers: &HeaderMap) -> Result<HeaderValue, ApiError> {
+    let secure = headers
+        .get("x-forwarded-proto")
+        .is_some_and(|proto| proto.as_bytes().eq_ignore_ascii_case(b"https"));
+    let set_cookie = format!(
+        "{name}={token}; HttpOnly; SameSite=Strict; Path=/; Max-Age={COOKIE_MAX_AGE_SECS}{}",
+        if secure { "; Secure" } else { "" }
+    );
+    HeaderValue::from_str(&set_cookie)
+        .map_err(|_| ApiError::BadRequest("the token holds invalid characters".into()))
+}
+
+/// 303 to `location` with the sign-in cookie, neither cached nor sent on as a referrer.
+fn signed_in_redirect(location: &'static str, set_cookie: HeaderValue) -> Response {
+    (
+        StatusCode::SEE_OTHER,
+        [
+            (header::LOCATION, HeaderValue::from_static(location)),
+            (header::SET_COOKIE, set_cookie),
+            (header::CACHE_CONTROL, HeaderValue::from_static("no-store")),
+            (
+                header::REFERRER_POLICY,
+                HeaderValue::from_static("no-referrer"),
+            ),
+        ],
+    )
+        .into_response()
+}
+
 fn signed_out(bad_link: bool) -> Response {
     (
         StatusCode::UNAUTHORIZED,
@@ -157,12 +187,49 @@ struct RunView {
     name: String,
     env: String,
     created_at: String,
+    /// `active`, `paused` or `finished`.
+    status: &'static str,
     pending: u64,
     leased: u64,
     complete: u64,
     discarded: u64,
-    /// Share of queries with all their labels, in percent.
-    percent_done: u64,
+    /// Queries posted so far (check queries not counted).
+    posted: u64,
+    /// Queries with all their labels (complete or discarded).
+    labelled: u64,
+    /// What the progress bar measures against: the budget if the trainer gave one, else the
+    /// queries posted so far.
+    goal: u64,
+    /// "12 of 50 queries labelled (24%), the run's budget" and the like.
+    progress: String,
+}
+
+impl RunView {
+    fn new(run: wire::Run) -> RunView {
+        let c = run.counts;
+        let posted = c.pending + c.leased + c.complete + c.discarded;
+        let labelled = c.complete + c.discarded;
+        let (goal, of_what) = match run.budget {
+            Some(budget) => (u64::from(budget), "the run's budget"),
+            None => (posted, "the queries posted so far (no budget given)"),
+        };
+        let percent = (100 * labelled).checked_div(goal).unwrap_or(0);
+        RunView {
+            id: run.id,
+            name: run.name,
+            env: run.env,
+            created_at: run.created_at,
+            status: run.status.as_str(),
+            pending: c.pending,
+            leased: c.leased,
+            complete: c.complete,
+            discarded: c.discarded,
+            posted,
+            labelled,
+            goal,
+            progress: format!("{labelled} of {goal} queries labelled ({percent}%), {of_what}"),
+        }
+    }
 }
 
 #[derive(Template, WebTemplate)]
@@ -176,28 +243,16 @@ async fn index(State(state): State<AppState>) -> Result<Response, ApiError> {
     let runs = store::runs::list(&state.db.reader, None)
         .await?
         .into_iter()
-        .map(|run| {
-            let c = run.counts;
-            let total = c.pending + c.leased + c.complete + c.discarded;
-            let done = c.complete + c.discarded;
-            RunView {
-                id: run.id,
-                name: run.name,
-                env: run.env,
-                created_at: run.created_at,
-                pending: c.pending,
-                leased: c.leased,
-                complete: c.complete,
-                discarded: c.discarded,
-                percent_done: (100 * done).checked_div(total).unwrap_or(0),
-            }
-        })
+        .map(RunView::new)
         .collect();
     Ok((
-        [(
-            header::CONTENT_SECURITY_POLICY,
-            HeaderValue::from_static(PAGE_CSP),
-        )],
+        [
+            (
+                header::CONTENT_SECURITY_POLICY,
+                HeaderValue::from_static(PAGE_CSP),
+            ),
+            (header::CACHE_CONTROL, HeaderValue::from_static("no-store")),
+        ],
         IndexPage { runs },
     )
         .into_response())

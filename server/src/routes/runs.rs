@@ -14,7 +14,7 @@ use wire::{ErrorBody, NewRun, QueryCounts, Run, RunList, RunStatus, RunUpdate};
 
 use crate::auth::Admin;
 use crate::clock::UnixMillis;
-use crate::domain::{EnvId, Quota, RunName};
+use crate::domain::{Budget, EnvId, Quota, RunName};
 use crate::error::ApiError;
 use crate::extract::{ApiJson, ApiPath};
 use crate::state::AppState;
@@ -50,16 +50,17 @@ async fn create(
         .map(serde_json::to_string)
         .transpose()
         .map_err(anyhow::Error::from)?;
+    let budget = Budget::parse(body.budget)?;
     let now = UnixMillis::now();
-    let id = store::runs::insert(
-        &state.db.writer,
-        &name,
-        &env,
-        config.as_deref(),
-        &quota,
-        now,
-    )
-    .await?;
+    let draft = store::runs::RunDraft {
+        name: &name,
+        env: &env,
+        config: config.as_deref(),
+        quota: &quota,
+        budget: budget.get(),
+        created_at: now,
+    };
+    let id = store::runs::insert(&state.db.writer, &draft).await?;
     tracing::info!(run_id = id, env = env.as_str(), "run created");
     let run = Run {
         id,
@@ -70,6 +71,7 @@ async fn create(
         status: RunStatus::Active,
         quota: quota.quota,
         completion_code: quota.completion_code,
+        budget: budget.get(),
         counts: QueryCounts::default(),
     };
     Ok((StatusCode::CREATED, Json(run)))

@@ -1,18 +1,20 @@
 //! `GET /api/v1/runs/{run_id}/stats` (admin): how far a run's labelling is and how each
 //! labeller works — answers, median answer time, agreement with the majority — and how much
-//! the labellers agree beyond chance (Krippendorff's α, [`crate::quality`]).
+//! the labellers agree beyond chance (Krippendorff's α, [`crate::quality`]), and the labels
+//! given over time (the index page's chart).
 
 use std::collections::BTreeMap;
 
 use axum::extract::State;
 use axum::routing::get;
 use axum::{Json, Router};
-use wire::{ErrorBody, LabellerStats, RunStats};
+use wire::{ErrorBody, LabellerStats, MAX_SERIES_POINTS, RunStats};
 
 use crate::auth::Admin;
 use crate::error::ApiError;
 use crate::extract::ApiPath;
 use crate::quality;
+use crate::routes::metrics::downsample;
 use crate::state::AppState;
 use crate::store;
 use crate::store::queries::LabelRow;
@@ -42,12 +44,26 @@ async fn show(
         .ok_or(ApiError::NotFound("run"))?;
     let rows = store::queries::labels(&state.db.reader, run_id).await?;
     let units = store::queries::agreement_units(&state.db.reader, run_id).await?;
+    let times = store::queries::label_times(&state.db.reader, run_id).await?;
     Ok(Json(RunStats {
         run_id,
         counts: run.counts,
         labellers: summarise(&rows),
         agreement: quality::krippendorff_alpha(units),
+        labels_over_time: cumulative(&times),
     }))
+}
+
+/// `[unix seconds, labels given by then]` for each label time (ms, sorted), thinned to
+/// [`MAX_SERIES_POINTS`].
+fn cumulative(times: &[i64]) -> Vec<[f64; 2]> {
+    let mut points: Vec<[f64; 2]> = times
+        .iter()
+        .enumerate()
+        .map(|(i, &ms)| [ms as f64 / 1000.0, (i + 1) as f64])
+        .collect();
+    downsample(&mut points, MAX_SERIES_POINTS);
+    points
 }
 
 /// Per-labeller answers, median answer time and agreement with the majority, by labeller id.
@@ -114,6 +130,19 @@ mod tests {
             n_equal: counts[2],
             n_incomparable: counts[3],
         }
+    }
+
+    #[test]
+    fn labels_over_time_count_up_from_one() {
+        assert_eq!(cumulative(&[]), Vec::<[f64; 2]>::new());
+        assert_eq!(cumulative(&[1000, 2500]), [[1.0, 1.0], [2.5, 2.0]]);
+        let many: Vec<i64> = (0..3 * MAX_SERIES_POINTS as i64).collect();
+        let thinned = cumulative(&many);
+        assert_eq!(thinned.len(), MAX_SERIES_POINTS);
+        assert_eq!(
+            thinned.last(),
+            Some(&[many[many.len() - 1] as f64 / 1000.0, many.len() as f64])
+        );
     }
 
     #[test]

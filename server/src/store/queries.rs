@@ -273,6 +273,17 @@ pub async fn labels(reader: &SqlitePool, run_id: i64) -> Result<Vec<LabelRow>> {
     .await?)
 }
 
+/// When each label of run `run_id`'s queries was given, unix milliseconds, in time order.
+pub async fn label_times(reader: &SqlitePool, run_id: i64) -> Result<Vec<i64>> {
+    Ok(sqlx::query_scalar(
+        "SELECT l.answered_at FROM labels l JOIN queries q ON q.id = l.query_id
+         WHERE q.run_id = ?1 ORDER BY l.answered_at",
+    )
+    .bind(run_id)
+    .fetch_all(reader)
+    .await?)
+}
+
 /// A label with what the quality figures need of its query ([`crate::quality`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct QualityRow {

@@ -7,25 +7,31 @@ use super::error::{Error, Result, count};
 use crate::clock::UnixMillis;
 use crate::domain::{EnvId, Quota, RunName};
 
-/// Store a new run created at `now`; its id.
-pub async fn insert(
-    writer: &SqlitePool,
-    name: &RunName,
-    env: &EnvId,
-    config: Option<&str>,
-    quota: &Quota,
-    now: UnixMillis,
-) -> Result<i64> {
+/// A run to store, as `POST /api/v1/runs` parsed it.
+#[derive(Debug)]
+pub struct RunDraft<'a> {
+    pub name: &'a RunName,
+    pub env: &'a EnvId,
+    /// The trainer's configuration as JSON text.
+    pub config: Option<&'a str>,
+    pub quota: &'a Quota,
+    pub budget: Option<u32>,
+    pub created_at: UnixMillis,
+}
+
+/// Store a new run; its id.
+pub async fn insert(writer: &SqlitePool, run: &RunDraft<'_>) -> Result<i64> {
     Ok(sqlx::query_scalar(
-        "INSERT INTO runs (name, env, config, created_at, quota, completion_code)
-         VALUES (?1, ?2, ?3, ?4, ?5, ?6) RETURNING id",
+        "INSERT INTO runs (name, env, config, created_at, quota, completion_code, budget)
+         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7) RETURNING id",
     )
-    .bind(name.as_str())
-    .bind(env.as_str())
-    .bind(config)
-    .bind(now.0)
-    .bind(quota.quota)
-    .bind(quota.completion_code.as_deref())
+    .bind(run.name.as_str())
+    .bind(run.env.as_str())
+    .bind(run.config)
+    .bind(run.created_at.0)
+    .bind(run.quota.quota)
+    .bind(run.quota.completion_code.as_deref())
+    .bind(run.budget)
     .fetch_one(writer)
     .await?)
 }
@@ -40,6 +46,7 @@ struct RunRow {
     status: String,
     quota: Option<u32>,
     completion_code: Option<String>,
+    budget: Option<u32>,
     total: i64,
     complete: i64,
     discarded: i64,
@@ -50,6 +57,7 @@ struct RunRow {
 pub async fn list(pool: &SqlitePool, only: Option<i64>) -> Result<Vec<Run>> {
     let rows: Vec<RunRow> = sqlx::query_as(
         "SELECT r.id, r.name, r.env, r.config, r.created_at, r.status, r.quota, r.completion_code,
+           r.budget,
            COUNT(q.id) AS total,
            COALESCE(SUM(q.completed_seq IS NOT NULL
                         AND q.n_left + q.n_right + q.n_equal > 0), 0) AS complete,
@@ -88,6 +96,7 @@ fn run_from_row(row: RunRow) -> Result<Run> {
         status,
         quota: row.quota,
         completion_code: row.completion_code,
+        budget: row.budget,
         counts: QueryCounts {
             pending: count(row.total - row.complete - row.discarded - row.leased),
             leased: count(row.leased),

@@ -7,6 +7,9 @@
 //! an error when the server goes away (`target/index-charts.png`, `index-charts-phone.png`,
 //! `index-charts-error.png`).
 //!
+//! The set-up (chromedriver, a session, scripts that wait, screenshots) is shared with the other
+//! browser tests (`dashboard_page.rs`).
+//!
 //! Without Chromium this test fails and says what to install; `CHROMIUM` and `CHROMEDRIVER`
 //! override the binaries' paths.
 
@@ -33,7 +36,7 @@ fn binary(var: &str, default: &str) -> PathBuf {
 }
 
 /// chromedriver on a free port, killed on drop.
-struct Driver {
+pub(crate) struct Driver {
     child: Child,
     url: String,
     http: reqwest::Client,
@@ -47,7 +50,7 @@ impl Drop for Driver {
 }
 
 impl Driver {
-    async fn start() -> Driver {
+    pub(crate) async fn start() -> Driver {
         let chromedriver = binary("CHROMEDRIVER", "/usr/bin/chromedriver");
         let port = TcpListener::bind("127.0.0.1:0")
             .and_then(|l| l.local_addr())
@@ -93,7 +96,7 @@ impl Driver {
     }
 
     /// A browser with a fresh profile in `profile` and a window of `size` ("1280,1000").
-    async fn session(&self, profile: &Path, size: &str) -> Session<'_> {
+    pub(crate) async fn session(&self, profile: &Path, size: &str) -> Session<'_> {
         let chromium = binary("CHROMIUM", "/usr/bin/chromium");
         let args = [
             "--headless",
@@ -126,30 +129,30 @@ impl Driver {
     }
 }
 
-struct Session<'a> {
+pub(crate) struct Session<'a> {
     driver: &'a Driver,
     id: String,
 }
 
 impl Session<'_> {
-    async fn post(&self, path: &str, body: Value) -> Value {
+    pub(crate) async fn post(&self, path: &str, body: Value) -> Value {
         let path = format!("/session/{}{path}", self.id);
         self.driver
             .call(reqwest::Method::POST, &path, Some(body))
             .await
     }
 
-    async fn goto(&self, url: &str) {
+    pub(crate) async fn goto(&self, url: &str) {
         self.post("/url", json!({ "url": url })).await;
     }
 
-    async fn run(&self, script: &str) -> Value {
+    pub(crate) async fn run(&self, script: &str) -> Value {
         self.post("/execute/sync", json!({"script": script, "args": []}))
             .await
     }
 
     /// Run `script` until it returns something truthy (then return that), or fail with `what`.
-    async fn wait_for(&self, what: &str, script: &str) -> Value {
+    pub(crate) async fn wait_for(&self, what: &str, script: &str) -> Value {
         let started = Instant::now();
         loop {
             let value = self.run(script).await;
@@ -192,7 +195,7 @@ impl Session<'_> {
         self.post("/goog/cdp/execute", event("keyUp", false)).await;
     }
 
-    async fn screenshot(&self, path: &Path) {
+    pub(crate) async fn screenshot(&self, path: &Path) {
         let path_in_session = format!("/session/{}/screenshot", self.id);
         let encoded = self
             .driver
@@ -203,7 +206,7 @@ impl Session<'_> {
         println!("screenshot: {}", path.display());
     }
 
-    async fn close(self) {
+    pub(crate) async fn close(self) {
         let path = format!("/session/{}", self.id);
         self.driver.call(reqwest::Method::DELETE, &path, None).await;
     }
@@ -274,7 +277,7 @@ async fn create_run(app: &TestApp, env: &str) -> i64 {
 }
 
 /// `target/` (the parent of Cargo's per-target temp dir).
-fn target_dir() -> PathBuf {
+pub(crate) fn target_dir() -> PathBuf {
     let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
     tmp.parent().unwrap_or(tmp).to_path_buf()
 }
@@ -749,7 +752,7 @@ async fn an_answer_can_be_undone_within_its_window() {
 }
 
 /// Pixels of a chart canvas in a curve's colour (grid, axes and text are grey).
-fn curve_pixels(canvas_id: &str) -> String {
+pub(crate) fn curve_pixels(canvas_id: &str) -> String {
     format!(
         r#"
 const c = document.getElementById({canvas_id:?});
@@ -765,13 +768,13 @@ return n;
 }
 
 /// Whether a chart canvas shows its curves (more than a few pixels of their colours).
-fn curves_drawn(canvas_id: &str) -> String {
+pub(crate) fn curves_drawn(canvas_id: &str) -> String {
     curve_pixels(canvas_id).replace("return n;", "return n > 100;")
 }
 
 /// Training-like metrics for steps `from..to` (every 2048 env steps): a rising return and
 /// correlations that climb towards 0.7.
-fn training_metrics(from: u32, to: u32) -> Value {
+pub(crate) fn training_metrics(from: u32, to: u32) -> Value {
     let points: Vec<Value> = (from..to)
         .map(|i| {
             let t = f64::from(i) / 60.0;
@@ -835,7 +838,7 @@ async fn the_index_draws_each_runs_live_curves() {
     assert!(
         latest
             .as_str()
-            .is_some_and(|s| s.starts_with("Latest, at step 100,352: episodic return")),
+            .is_some_and(|s| s.starts_with("Latest, at step 100,352: training return")),
         "{latest}"
     );
     let errors_hidden = session
@@ -1062,7 +1065,7 @@ async fn on_a_phone_both_clips_and_the_answers_are_on_screen_and_a_new_pair_star
 
 /// The lowest WCAG contrast ratio of a visible `.meta` text against the page's background
 /// (the `Canvas` colour, read from a probe), over every such element.
-const LOWEST_META_CONTRAST: &str = r#"
+pub(crate) const LOWEST_META_CONTRAST: &str = r#"
 const rgb = (text) => {
   const n = text.match(/[\d.]+/g).map(Number);
   // "color(srgb r g b)" has channels in 0..1, "rgb(r, g, b)" in 0..255.

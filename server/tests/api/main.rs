@@ -7,6 +7,8 @@ mod auth;
 mod browser;
 mod concurrency;
 mod connections;
+mod dashboard;
+mod dashboard_page;
 mod durability;
 mod export;
 mod helpers;

@@ -36,6 +36,8 @@ pub(super) fn connect(
         config: Some(serde_json::to_value(args)?),
         quota: None,
         completion_code: None,
+        // The index page's progress bar measures the labelling against it.
+        budget: u32::try_from(args.rlhf.max_queries).ok(),
     };
     let run = if resume {
         let text = std::fs::read_to_string(&path).with_context(|| {
