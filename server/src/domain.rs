@@ -286,6 +286,20 @@ impl QueryDraft {
                     reason: format!("is {:?} but the run's env is {run_env:?}", clip.env),
                 });
             }
+            if clip.render.is_none()
+                && wire::envs::env_entry(&clip.env).is_some_and(|e| e.needs_render())
+            {
+                return Err(Invalid {
+                    code: "invalid_clip",
+                    field: format!("{path}.render"),
+                    reason: format!(
+                        "is required for {}: its clips are drawn from the render rows (one per \
+                         observation, see docs/MUJOCO.md), and without them a person cannot \
+                         judge the pair",
+                        clip.env
+                    ),
+                });
+            }
             serde_json::to_string(clip)
                 .map_err(|err| Invalid::field(path, format!("cannot be stored: {err}")))
         };
@@ -464,6 +478,22 @@ mod tests {
         q.left = clip("MountainCarContinuous-v0");
         let err = QueryDraft::parse(0, "Pendulum-v1", &q).expect_err("env");
         assert_eq!(err.field, "queries[0].left.env");
+    }
+
+    #[test]
+    fn a_mujoco_clip_needs_its_render_rows() {
+        let mut q = query();
+        q.left = clip("Hopper-v5");
+        q.right = clip("Hopper-v5");
+        let err = QueryDraft::parse(1, "Hopper-v5", &q).expect_err("no render rows");
+        assert_eq!(err.field, "queries[1].left.render");
+        assert!(err.reason.contains("Hopper-v5"), "{}", err.reason);
+        for side in [&mut q.left, &mut q.right] {
+            side.render = Some(vec![vec![0.0; 9]; 3]);
+        }
+        assert!(QueryDraft::parse(1, "Hopper-v5", &q).is_ok());
+        // Classic control draws from the observations.
+        assert!(QueryDraft::parse(0, "Pendulum-v1", &query()).is_ok());
     }
 
     #[test]

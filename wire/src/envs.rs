@@ -20,6 +20,16 @@ pub struct EnvEntry {
     pub instruction: &'static str,
 }
 
+impl EnvEntry {
+    /// Whether its clips can be shown only from their `render` rows: the MuJoCo tasks, whose
+    /// renderers draw the bodies' positions (docs/MUJOCO.md), which the observations alone do
+    /// not give. The server refuses such a clip without them (422 naming the env) instead of
+    /// showing unlabelled traces nobody can judge.
+    pub fn needs_render(&self) -> bool {
+        self.mujoco
+    }
+}
+
 const fn env(
     id: &'static str,
     mujoco: bool,

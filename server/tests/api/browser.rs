@@ -251,17 +251,21 @@ fn mountain_car(steps: usize, x0: f64, step: f64, force: f64) -> Value {
            "actions": actions})
 }
 
-/// A clip of an env without a renderer (drawn as observation traces).
-fn traces(steps: usize, phase: f64) -> Value {
-    let observations: Vec<[f64; 4]> = (0..=steps)
+/// An InvertedPendulum-v5 clip with its render rows (`mujoco_planar.js`: a head of the cart's
+/// position and the pole's angle, then the pole as one capsule `[ax, ay, bx, by, r]`).
+fn inverted_pendulum(steps: usize, phase: f64) -> Value {
+    let angle = |t: usize| 0.3 * (0.1 * t as f64 + phase).sin();
+    let cart = |t: usize| 0.2 * (0.05 * t as f64 + phase).sin();
+    let observations: Vec<[f64; 4]> = (0..=steps).map(|t| [cart(t), angle(t), 0.0, 0.0]).collect();
+    let render: Vec<[f64; 7]> = (0..=steps)
         .map(|t| {
-            let x = 0.1 * t as f64 + phase;
-            [x.sin(), x.cos(), 0.5 * x, (2.0 * x).sin()]
+            let (x, a) = (cart(t), angle(t));
+            [x, a, x, 0.0, x + 0.6 * a.sin(), 0.6 * a.cos(), 0.05]
         })
         .collect();
     let actions: Vec<[f64; 1]> = (0..steps).map(|_| [0.0]).collect();
     json!({"env": "InvertedPendulum-v5", "fps": 50, "observations": observations,
-           "actions": actions})
+           "actions": actions, "render": render})
 }
 
 async fn create_run(app: &TestApp, env: &str) -> i64 {
@@ -418,7 +422,10 @@ async fn at_phone_width_the_clips_stack_and_other_envs_are_drawn() {
     let other = create_run(&app, "InvertedPendulum-v5").await;
     app.add_queries(
         other,
-        vec![json!({"client_id": "t1", "left": traces(80, 0.0), "right": traces(80, 1.0)})],
+        vec![
+            json!({"client_id": "t1", "left": inverted_pendulum(80, 0.0),
+                    "right": inverted_pendulum(80, 1.0)}),
+        ],
     )
     .await;
 
@@ -453,8 +460,8 @@ async fn at_phone_width_the_clips_stack_and_other_envs_are_drawn() {
     session.press("\u{E012}").await; // ArrowLeft
     session
         .wait_for(
-            "the next (traces) query is shown",
-            // A MuJoCo clip without render rows: its task's instruction, drawn as traces.
+            "the next (MuJoCo) query is shown",
+            // A MuJoCo clip from its render rows, with its task's instruction.
             "return document.getElementById('instruction').textContent.includes('pole stays upright')",
         )
         .await;
@@ -466,7 +473,7 @@ async fn at_phone_width_the_clips_stack_and_other_envs_are_drawn() {
         .wait_for("both canvases have drawn", CANVASES_DRAWN)
         .await;
     session
-        .screenshot(&target_dir().join("label-page-phone-traces.png"))
+        .screenshot(&target_dir().join("label-page-phone-mujoco.png"))
         .await;
     session.close().await;
 }

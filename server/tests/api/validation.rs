@@ -211,3 +211,44 @@ async fn a_body_that_is_not_declared_json_is_415() {
     assert_eq!(response.status(), StatusCode::UNSUPPORTED_MEDIA_TYPE);
     assert_eq!(error_code(response).await, "unsupported_media_type");
 }
+
+#[tokio::test]
+async fn a_mujoco_clip_without_render_rows_is_422_naming_the_env() {
+    let app = spawn_app().await;
+    let response = app
+        .post(
+            "/api/v1/runs",
+            Some(ADMIN_TOKEN),
+            &json!({"name": "hopper", "env": "Hopper-v5"}),
+        )
+        .await;
+    assert_eq!(response.status(), StatusCode::CREATED);
+    let run_id = response.json::<wire::Run>().await.expect("a run").id;
+    let hopper = |render: bool| {
+        let mut clip = json!({"env": "Hopper-v5", "fps": 125,
+            "observations": vec![vec![0.0; 11]; 4], "actions": vec![vec![0.0; 3]; 3]});
+        if render {
+            clip["render"] = json!(vec![vec![0.0; 9]; 4]);
+        }
+        clip
+    };
+    let response = app
+        .post_queries(
+            run_id,
+            vec![json!({"client_id": "h1", "left": hopper(true), "right": hopper(false)})],
+        )
+        .await;
+    let message = unprocessable(response, "invalid_clip").await;
+    assert!(
+        message.starts_with("queries[0].right.render: is required for Hopper-v5"),
+        "{message}"
+    );
+    assert_eq!(app.count("queries").await, 0, "nothing stored");
+    let response = app
+        .post_queries(
+            run_id,
+            vec![json!({"client_id": "h1", "left": hopper(true), "right": hopper(true)})],
+        )
+        .await;
+    assert!(response.status().is_success(), "{}", response.status());
+}
