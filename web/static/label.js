@@ -224,6 +224,16 @@
   const frames = (clip) => clip.observations.length;
   const duration = (clip) => frames(clip) / clip.fps;
 
+  // A thin bar along the bottom of a clip's canvas: how far through its own frames it is (the
+  // shorter clip's bar is full while it holds its last frame).
+  function drawClipProgress(ctx, t, n, w, h) {
+    const done = n > 1 ? t / (n - 1) : 1;
+    ctx.fillStyle = "#dadce0";
+    ctx.fillRect(0, h - 5, w, 5);
+    ctx.fillStyle = "#1a73e8";
+    ctx.fillRect(0, h - 5, Math.round(w * done), 5);
+  }
+
   // Both clips share one clock; the loop is as long as the longer clip, and the shorter one
   // holds its last frame until both start over together.
   function drawFrame() {
@@ -244,6 +254,7 @@
       const t = Math.min(frames(clip) - 1, Math.floor(time * clip.fps));
       try {
         rendererFor(clip.env)(ctx, clip, t, canvas.width, canvas.height);
+        drawClipProgress(ctx, t, frames(clip), canvas.width, canvas.height);
       } catch (err) {
         showError("Cannot draw the " + (i === 0 ? "left" : "right") + " clip: " + err.message);
         stopPlayback();

@@ -8,7 +8,7 @@
 //! `index-charts-error.png`).
 //!
 //! The set-up (chromedriver, a session, scripts that wait, screenshots) is shared with the other
-//! browser tests (`dashboard_page.rs`).
+//! browser tests (`dashboard_page.rs`, `clip_aids.rs`).
 //!
 //! Without Chromium this test fails and says what to install; `CHROMIUM` and `CHROMEDRIVER`
 //! override the binaries' paths.
@@ -232,7 +232,7 @@ fn base64_decode(text: &str) -> Vec<u8> {
 }
 
 /// A Pendulum-v1 clip: θ from `theta0` moving by `step` per frame, a constant torque.
-fn pendulum(steps: usize, theta0: f64, step: f64, torque: f64) -> Value {
+pub(crate) fn pendulum(steps: usize, theta0: f64, step: f64, torque: f64) -> Value {
     let observations: Vec<[f64; 3]> = (0..=steps)
         .map(|t| {
             let theta = theta0 + step * t as f64;
@@ -244,7 +244,7 @@ fn pendulum(steps: usize, theta0: f64, step: f64, torque: f64) -> Value {
 }
 
 /// A MountainCarContinuous-v0 clip: the car from `x0` moving by `step` per frame.
-fn mountain_car(steps: usize, x0: f64, step: f64, force: f64) -> Value {
+pub(crate) fn mountain_car(steps: usize, x0: f64, step: f64, force: f64) -> Value {
     let observations: Vec<[f64; 2]> = (0..=steps).map(|t| [x0 + step * t as f64, step]).collect();
     let actions: Vec<[f64; 1]> = (0..steps).map(|_| [force]).collect();
     json!({"env": "MountainCarContinuous-v0", "fps": 30, "observations": observations,
@@ -268,7 +268,7 @@ fn inverted_pendulum(steps: usize, phase: f64) -> Value {
            "actions": actions, "render": render})
 }
 
-async fn create_run(app: &TestApp, env: &str) -> i64 {
+pub(crate) async fn create_run(app: &TestApp, env: &str) -> i64 {
     let response = app
         .post(
             "/api/v1/runs",
@@ -297,7 +297,7 @@ async fn stored_choice(app: &TestApp, query_id: i64) -> Option<String> {
     choice
 }
 
-const CANVASES_DRAWN: &str = r#"
+pub(crate) const CANVASES_DRAWN: &str = r#"
 const drawn = (id) => {
   const c = document.getElementById(id);
   if (!c || c.offsetParent === null) return false;

@@ -5,6 +5,7 @@
 mod answers;
 mod auth;
 mod browser;
+mod clip_aids;
 mod concurrency;
 mod connections;
 mod dashboard;

@@ -1,6 +1,8 @@
 // MountainCarContinuous-v0 from its state. Observation [position, velocity]; the hill is
-// y = sin(3x) over x ∈ [−1.2, 0.6]; the flag stands at x = 0.45. Action [force] in [−1, 1],
-// drawn as an arrow on the car.
+// y = sin(3x) over x ∈ [−1.2, 0.6]; the flag (the goal) stands at x = 0.45. Action [force] in
+// [−1, 1], drawn as an arrow on the car. A clip moves the car only a little, so the clip's
+// start is marked (a tick and a faint ghost of the car), the stretch of hill the car has
+// covered so far is drawn as a trail, and the distance left to the flag is written out.
 "use strict";
 (function () {
   const MIN_X = -1.2;
@@ -56,12 +58,57 @@
     ctx.closePath();
     ctx.fill();
 
+    ctx.fillStyle = "#202124";
+    ctx.font = "12px system-ui, sans-serif";
+    ctx.textAlign = "center";
+    ctx.fillText("goal", fx, fy - 46);
+
+    const clampX = (v) => Math.max(MIN_X, Math.min(MAX_X, v));
+    const slope = (v) => {
+      const eps = 1e-3;
+      return Math.atan2(sy(v + eps) - sy(v - eps), sx(v + eps) - sx(v - eps));
+    };
+    const car = (v, alpha) => {
+      ctx.save();
+      ctx.globalAlpha = alpha;
+      ctx.translate(sx(v), sy(v));
+      ctx.rotate(slope(v));
+      ctx.fillStyle = "#1a73e8";
+      ctx.fillRect(-20, -22, 40, 16);
+      ctx.restore();
+    };
+
+    // The start: a tick on the hill and a ghost of the car where the clip began.
+    const x0 = clampX(clip.observations[0][0]);
+    car(x0, 0.2);
+    ctx.strokeStyle = "#5f6368";
+    ctx.lineWidth = 2;
+    ctx.beginPath();
+    ctx.moveTo(sx(x0), sy(x0) + 4);
+    ctx.lineTo(sx(x0), sy(x0) + 16);
+    ctx.stroke();
+    ctx.fillStyle = "#3c4043";
+    ctx.fillText("start", sx(x0), sy(x0) + 28);
+    ctx.textAlign = "left";
+
+    // The trail: every position so far, along the hill, in a translucent band.
+    ctx.strokeStyle = "rgba(26, 115, 232, 0.35)";
+    ctx.lineWidth = 8;
+    ctx.lineCap = "round";
+    ctx.beginPath();
+    for (let i = 0; i <= t; i++) {
+      const v = clampX(clip.observations[i][0]);
+      if (i === 0) ctx.moveTo(sx(v), sy(v));
+      else ctx.lineTo(sx(v), sy(v));
+    }
+    ctx.stroke();
+    ctx.lineCap = "butt";
+
     // The car, tilted with the slope.
-    const clamped = Math.max(MIN_X, Math.min(MAX_X, x));
+    const clamped = clampX(x);
     const px = sx(clamped);
     const py = sy(clamped);
-    const eps = 1e-3;
-    const angle = Math.atan2(sy(clamped + eps) - sy(clamped - eps), sx(clamped + eps) - sx(clamped - eps));
+    const angle = slope(clamped);
     ctx.save();
     ctx.translate(px, py);
     ctx.rotate(angle);
@@ -95,7 +142,9 @@
 
     ctx.fillStyle = "#5f6368";
     ctx.font = "14px system-ui, sans-serif";
-    ctx.fillText("position " + x.toFixed(2) + "  force " + force.toFixed(2), 10, 20);
+    const left = Math.max(0, GOAL_X - x);
+    ctx.fillText("position " + x.toFixed(2) + "  force " + force.toFixed(2) +
+      "  " + (left > 0 ? left.toFixed(2) + " to the goal" : "at the goal"), 10, 20);
   }
 
   window.RLHF_RENDERERS = window.RLHF_RENDERERS || {};

@@ -1,6 +1,8 @@
 // Pendulum-v1 from its state. Observation [cos θ, sin θ, θ̇], θ = 0 upright, angles
 // counter-clockwise; action [torque] in [−2, 2]. Draws the rod from the pivot, the pivot,
-// and an arc around the pivot whose length and direction show the torque.
+// and an arc around the pivot whose length and direction show the torque; behind them a faint
+// ghost of the rod where the clip started and the trail of its tip so far, so that where the
+// pendulum came from stays in view.
 "use strict";
 (function () {
   const MAX_TORQUE = 2;
@@ -26,6 +28,27 @@
     ctx.lineTo(cx, cy - len);
     ctx.stroke();
     ctx.setLineDash([]);
+
+    // The start, faint, and the tip's trail up to now.
+    const tip = (o) => [cx - len * o[1], cy - len * o[0]];
+    const [gx, gy] = tip(clip.observations[0]);
+    ctx.strokeStyle = "rgba(179, 38, 30, 0.18)";
+    ctx.lineCap = "round";
+    ctx.lineWidth = 14;
+    ctx.beginPath();
+    ctx.moveTo(cx, cy);
+    ctx.lineTo(gx, gy);
+    ctx.stroke();
+    ctx.strokeStyle = "rgba(179, 38, 30, 0.35)";
+    ctx.lineWidth = 3;
+    ctx.beginPath();
+    for (let i = 0; i <= t; i++) {
+      const [px, py] = tip(clip.observations[i]);
+      if (i === 0) ctx.moveTo(px, py);
+      else ctx.lineTo(px, py);
+    }
+    ctx.stroke();
+    ctx.lineCap = "butt";
 
     // Torque arc: counter-clockwise for positive torque (as θ grows). Screen y points down,
     // so the world's counter-clockwise is the canvas's anticlockwise.
