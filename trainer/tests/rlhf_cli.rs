@@ -40,6 +40,7 @@ fn learned_runs_get_the_learned_defaults_unless_a_flag_says_otherwise() {
     assert_eq!(c["ppo"]["ent_coef"], 0.05, "{c}");
     assert_eq!(c["ppo"]["init_log_std"], 1.0);
     assert_eq!(c["ppo"]["bound_coef"], 1.0);
+    assert_eq!(c["ppo"]["max_std_ratio"], 2.0);
     assert_eq!(c["rlhf"]["query_until"], 0.5);
     assert_eq!(c["rlhf"]["ensemble"], 3);
     assert_eq!(c["rlhf"]["adaptive_l2"], true);
@@ -74,6 +75,7 @@ fn learned_runs_get_the_learned_defaults_unless_a_flag_says_otherwise() {
         "the seed's runs started at σ = 1"
     );
     assert_eq!(c["ppo"]["bound_coef"], 0.0);
+    assert_eq!(c["ppo"]["max_std_ratio"], 0.0);
     let c = config_of("true", &[]);
     assert_eq!(
         c["ppo"]["ent_coef"], 0.0,
@@ -81,6 +83,7 @@ fn learned_runs_get_the_learned_defaults_unless_a_flag_says_otherwise() {
     );
     assert_eq!(c["ppo"]["init_log_std"], 0.0);
     assert_eq!(c["ppo"]["bound_coef"], 0.0);
+    assert_eq!(c["ppo"]["max_std_ratio"], 0.0);
 }
 
 #[test]

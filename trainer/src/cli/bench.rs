@@ -191,6 +191,7 @@ fn learned_ppo() -> PpoConfig {
         ent_coef: learned_defaults::ENT_COEF,
         init_log_std: learned_defaults::INIT_LOG_STD,
         bound_coef: learned_defaults::BOUND_COEF,
+        max_std_ratio: learned_defaults::MAX_STD_RATIO,
         ..Default::default()
     }
 }

@@ -132,6 +132,10 @@ pub mod learned_defaults {
     /// sample clips to the same torque, and the policy never tried another there (docs/RLHF.md,
     /// "The saturation trap"); 0.1 was too weak.
     pub const BOUND_COEF: f64 = 1.0;
+    /// Cap on σ at twice the half action range: the entropy bonus above, in several action
+    /// dimensions, otherwise grows σ without end once samples clip (Hopper-v5: σ ≈ 37, the
+    /// policy falling at once); on Pendulum-v1 no run of the report studies came near it.
+    pub const MAX_STD_RATIO: f64 = 2.0;
 }
 
 impl TrainArgs {
@@ -153,6 +157,9 @@ impl TrainArgs {
         }
         if !explicit("bound_coef") && !self.rlhf.seed_defaults {
             self.ppo.bound_coef = learned_defaults::BOUND_COEF;
+        }
+        if !explicit("max_std_ratio") && !self.rlhf.seed_defaults {
+            self.ppo.max_std_ratio = learned_defaults::MAX_STD_RATIO;
         }
         if self.rlhf.seed_defaults {
             let seed = crate::rlhf::RlhfConfig::seed();

@@ -56,6 +56,13 @@ pub struct PpoConfig {
     #[arg(long, default_value_t = 0.0)]
     #[serde(default)]
     pub bound_coef: f64,
+    /// Cap on the policy's σ, as a multiple of half the action range (0 = none): past a few
+    /// half-ranges nearly every sample clips to a bound, so more σ changes nothing the env
+    /// sees and only earns entropy bonus, which then grows σ without end (Hopper-v5 with
+    /// --ent-coef 0.05: σ ≈ 37). A --reward learned run uses 2 unless this flag is given.
+    #[arg(long, default_value_t = 0.0)]
+    #[serde(default)]
+    pub max_std_ratio: f64,
     /// Value-loss coefficient.
     #[arg(long, default_value_t = 0.5)]
     pub vf_coef: f64,
@@ -98,6 +105,7 @@ impl Default for PpoConfig {
             clip_vloss: false,
             ent_coef: 0.0,
             bound_coef: 0.0,
+            max_std_ratio: 0.0,
             vf_coef: 0.5,
             max_grad_norm: 0.5,
             target_kl: 0.0,
@@ -117,7 +125,7 @@ impl PpoConfig {
 
     /// Checks the values make sense, naming the flag that doesn't.
     pub fn validate(&self) -> Result<(), String> {
-        let checks: [(bool, &str); 9] = [
+        let checks: [(bool, &str); 10] = [
             (self.num_envs >= 1, "--num-envs must be at least 1"),
             (self.num_steps >= 1, "--num-steps must be at least 1"),
             (
@@ -144,6 +152,10 @@ impl PpoConfig {
             (
                 self.bound_coef >= 0.0 && self.bound_coef.is_finite(),
                 "--bound-coef must be 0 or positive",
+            ),
+            (
+                self.max_std_ratio >= 0.0 && self.max_std_ratio.is_finite(),
+                "--max-std-ratio must be 0 (no cap) or positive",
             ),
         ];
         match checks.iter().find(|(ok, _)| !ok) {

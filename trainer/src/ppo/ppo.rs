@@ -176,6 +176,8 @@ impl Ppo {
         };
         self.optimizer.lr = lr as f32;
         m.learning_rate = lr;
+        let std_cap = std_cap(&cfg, envs.spec());
+        cap_log_std(&mut self.agent.actor.log_std, &std_cap);
 
         // ---- Rollout: act in the envs without gradients.
         let b = &mut self.buf;
@@ -332,6 +334,7 @@ impl Ppo {
                     },
                     &cfg,
                 );
+                cap_log_std(&mut self.agent.actor.log_std, &std_cap);
                 epoch_kl = s.approx_kl;
                 sum.add(&s);
                 n_mb += 1;
@@ -352,6 +355,26 @@ impl Ppo {
         m.explained_variance = explained_variance(&b.values, &b.returns);
         m.time_update = tu.elapsed();
         m
+    }
+}
+
+/// The largest log σ of each action dimension under `--max-std-ratio` (none when it is 0):
+/// ln(ratio · half the action range).
+fn std_cap(cfg: &PpoConfig, spec: &crate::env::EnvSpec) -> Vec<f32> {
+    if cfg.max_std_ratio <= 0.0 {
+        return Vec::new();
+    }
+    spec.action_low
+        .iter()
+        .zip(&spec.action_high)
+        .map(|(lo, hi)| (cfg.max_std_ratio * 0.5 * (hi - lo) as f64).ln() as f32)
+        .collect()
+}
+
+/// Projects the policy's log σ onto the cap (an empty cap leaves it alone).
+fn cap_log_std(log_std: &mut [f32], cap: &[f32]) {
+    for (l, &c) in log_std.iter_mut().zip(cap) {
+        *l = l.min(c);
     }
 }
 
@@ -396,5 +419,35 @@ mod tests {
         };
         assert_eq!(format!("{:?}", run(3)), format!("{:?}", run(3)));
         assert_ne!(format!("{:?}", run(3)), format!("{:?}", run(4)));
+    }
+
+    /// A large entropy bonus grows σ past any bound; --max-std-ratio holds it at the cap
+    /// (Pendulum's half range is 2, so ratio 1.5 caps σ at 3), from the first rollout on.
+    #[test]
+    fn the_std_cap_holds_sigma_where_the_entropy_bonus_would_grow_it() {
+        let last_log_std = |max_std_ratio| {
+            let cfg = PpoConfig {
+                num_steps: 64,
+                update_epochs: 4,
+                ent_coef: 5.0,
+                learning_rate: 0.05,
+                init_log_std: 1.5,
+                max_std_ratio,
+                ..Default::default()
+            };
+            let mut envs = VecEnv::new("Pendulum-v1", cfg.num_envs).unwrap();
+            envs.reset(1);
+            let mut ppo = Ppo::new(cfg, "Pendulum-v1", 3, 1, 1, 2048);
+            for _ in 0..4 {
+                ppo.iterate(&mut envs);
+            }
+            ppo.agent.actor.log_std[0]
+        };
+        let cap = 3.0f32.ln();
+        assert!(last_log_std(0.0) > cap + 0.5, "without a cap σ grows");
+        assert!(
+            (last_log_std(1.5) - cap).abs() < 1e-6,
+            "with it σ stays at 3"
+        );
     }
 }
