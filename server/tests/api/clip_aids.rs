@@ -2,7 +2,8 @@
 //! set-up of `browser.rs`: each clip's own progress bar along the bottom of its canvas (the
 //! shorter clip's is full while it holds its last frame), and MountainCar's start (a tick and a
 //! ghost of the car), its goal flag and the trail the car has covered; Pendulum's ghost of the
-//! starting rod and the trail of its tip. Screenshots: `target/label-car.png` (1280×800) and
+//! starting rod and the trail of its tip; and what "Equally good" and "Can't tell" mean, shown
+//! under the buttons and tied to them. Screenshots: `target/label-car.png` (1280×800) and
 //! `target/label-car-phone.png` (390×844).
 
 use serde_json::json;
@@ -82,6 +83,26 @@ async fn each_clip_has_its_own_progress_bar_and_the_car_its_start_goal_and_trail
         )
         .await;
     println!("progress bars (left, right): {bars}");
+    // "Equally good" and "Can't tell" are explained on the page, each tied to its button.
+    let help = session
+        .run(
+            "return ['equal', 'incomparable'].map((c) => { \
+               const b = document.querySelector(`[data-choice=${c}]`); \
+               const d = document.getElementById(b.getAttribute('aria-describedby')); \
+               return d.offsetParent !== null && d.textContent.replace(/\\s+/g, ' ').trim(); })",
+        )
+        .await;
+    let help = help.as_array().expect("two texts");
+    assert!(
+        help[0]
+            .as_str()
+            .is_some_and(|t| t.contains("half to each clip")),
+        "{help:?}"
+    );
+    assert!(
+        help[1].as_str().is_some_and(|t| t.contains("left out")),
+        "{help:?}"
+    );
     session
         .screenshot(&target_dir().join("label-car.png"))
         .await;

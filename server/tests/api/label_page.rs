@@ -60,6 +60,11 @@ async fn the_sign_in_link_sets_the_cookie_and_the_page_then_loads() {
     let html = response.text().await.expect("html");
     assert!(html.contains(r#"<canvas id="left""#));
     assert!(html.contains("/static/label.js"));
+    // "Equally good" and "Can't tell" say what they do, tied to their buttons.
+    assert!(html.contains(r#"data-choice="equal" aria-describedby="help-equal""#));
+    assert!(html.contains(r#"data-choice="incomparable" aria-describedby="help-incomparable""#));
+    assert!(html.contains(r#"<dd id="help-equal">"#) && html.contains("half to each clip"));
+    assert!(html.contains(r#"<dd id="help-incomparable">"#) && html.contains("left out"));
 }
 
 #[tokio::test]
