@@ -14,7 +14,14 @@
 //! cargo bench -p server --bench load -- --synchronous full # fsync every commit
 //! cargo bench -p server --bench load -- --rate 5000 --timeline  # and p99 per second
 //! cargo bench -p server --bench load -- --rate 5000 --no-settle # crowd right after set-up
+//! # a backlog that needs 3 labels a query, one labeller far ahead of the others:
+//! cargo bench -p server --bench load -- --queries 100000 --labels-required 3 \
+//!     --fast-labellers 1 --rate 1000 --seconds 30
 //! ```
+//!
+//! `GET next` p99 is also printed for the first and the last 10% of the crowd phase, for the
+//! `--fast-labellers` (unpaced) and for the rest: a lease pick whose cost grows with what a
+//! labeller has already answered shows as a last 10% slower than the first.
 //!
 //! The server runs on a runtime of its own (threads named `server`, as if it were another
 //! process on the same cores) and the crowd on another (`client`); at the end the bench
@@ -58,6 +65,14 @@ struct Args {
     /// Total answers per second to offer, spread over the labellers; 0 = as fast as possible.
     #[arg(long, default_value_t = 0.0)]
     rate: f64,
+    /// Labels each query needs (from that many different labellers).
+    #[arg(long, default_value_t = 1)]
+    labels_required: u8,
+    /// The first this many labellers ignore `--rate` and go as fast as they can: with fewer
+    /// of them than `--labels-required`, the queries they answered wait for the slower rest,
+    /// so each one's answered-but-open queries pile up in the lease order.
+    #[arg(long, default_value_t = 0)]
+    fast_labellers: usize,
     /// Steps per clip (Pendulum-v1: 3 observation values, 1 action value per step).
     #[arg(long, default_value_t = 25)]
     steps: usize,
@@ -184,7 +199,12 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
         (args.rate > 0.0).then(|| Duration::from_secs_f64(args.labellers as f64 / args.rate));
     let skip_clips = args.skip_clips;
     let mut tasks = tokio::task::JoinSet::new();
-    for (labeller_id, token) in labellers {
+    for (i, (labeller_id, token)) in labellers.into_iter().enumerate() {
+        let interval = if i < args.fast_labellers {
+            None
+        } else {
+            interval
+        };
         let client = client.clone();
         let base = base.clone();
         let barrier = barrier.clone();
@@ -244,6 +264,7 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
     let _ = stop.send(());
     server.await??;
     report(&logs, elapsed);
+    first_and_last_tenth(&logs, elapsed, args.fast_labellers);
     let wal_sizes = wal_sizes.lock().unwrap_or_else(|e| e.into_inner()).clone();
     println!(
         "WAL: at most {:.1} MiB during the crowd phase",
@@ -405,7 +426,7 @@ async fn set_up(
                 client_id: format!("pair-{i}"),
                 left: clip(args.steps, i as f64),
                 right: clip(args.steps, i as f64 + 0.5),
-                labels_required: None,
+                labels_required: Some(args.labels_required),
                 priority: None,
                 gold: None,
                 repeat_of: None,
@@ -598,6 +619,45 @@ fn report(logs: &[TaskLog], elapsed: Duration) {
             ms(percentile(&all, 50.0)),
             ms(percentile(&all, 99.0)),
             ms(all.last().copied().unwrap_or_default()),
+        );
+    }
+}
+
+/// `GET next` p99 in the first and the last 10% of the crowd phase (by when it was sent), for
+/// the first `fast` labellers and for the others.
+fn first_and_last_tenth(logs: &[TaskLog], elapsed: Duration, fast: usize) {
+    let tenth = elapsed / 10;
+    let groups: [(&str, &[TaskLog]); 2] = [
+        ("fast", &logs[..fast.min(logs.len())]),
+        ("paced", &logs[fast.min(logs.len())..]),
+    ];
+    for (name, group) in groups {
+        if group.is_empty() {
+            continue;
+        }
+        let window = |keep: &dyn Fn(Duration) -> bool| {
+            let mut latencies: Vec<Duration> = group
+                .iter()
+                .flat_map(|l| l.next_sent.iter().zip(&l.next_latency))
+                .filter(|(sent, _)| keep(**sent))
+                .map(|(_, latency)| *latency)
+                .collect();
+            latencies.sort_unstable();
+            latencies
+        };
+        let first = window(&|sent| sent < tenth);
+        let last = window(&|sent| sent >= elapsed - tenth);
+        let ms = |d: Duration| d.as_secs_f64() * 1e3;
+        println!(
+            "GET next ({name}, {} labellers): first 10% n={} p50={:.2} p99={:.2} ms, \
+             last 10% n={} p50={:.2} p99={:.2} ms",
+            group.len(),
+            first.len(),
+            ms(percentile(&first, 50.0)),
+            ms(percentile(&first, 99.0)),
+            last.len(),
+            ms(percentile(&last, 50.0)),
+            ms(percentile(&last, 99.0)),
         );
     }
 }
