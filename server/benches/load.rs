@@ -34,7 +34,7 @@
 //! instead and measures the latency at that load, which is what a crowd of people (or bots
 //! that think) produces.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -199,6 +199,11 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
         (args.rate > 0.0).then(|| Duration::from_secs_f64(args.labellers as f64 / args.rate));
     let skip_clips = args.skip_clips;
     let mut tasks = tokio::task::JoinSet::new();
+    let fast: HashSet<i64> = labellers
+        .iter()
+        .take(args.fast_labellers)
+        .map(|&(id, _)| id)
+        .collect();
     for (i, (labeller_id, token)) in labellers.into_iter().enumerate() {
         let interval = if i < args.fast_labellers {
             None
@@ -264,7 +269,7 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
     let _ = stop.send(());
     server.await??;
     report(&logs, elapsed);
-    first_and_last_tenth(&logs, elapsed, args.fast_labellers);
+    first_and_last_tenth(&logs, elapsed, &fast);
     let wal_sizes = wal_sizes.lock().unwrap_or_else(|e| e.into_inner()).clone();
     println!(
         "WAL: at most {:.1} MiB during the crowd phase",
@@ -624,14 +629,12 @@ fn report(logs: &[TaskLog], elapsed: Duration) {
 }
 
 /// `GET next` p99 in the first and the last 10% of the crowd phase (by when it was sent), for
-/// the first `fast` labellers and for the others.
-fn first_and_last_tenth(logs: &[TaskLog], elapsed: Duration, fast: usize) {
+/// the `fast` labellers and for the others.
+fn first_and_last_tenth(logs: &[TaskLog], elapsed: Duration, fast: &HashSet<i64>) {
     let tenth = elapsed / 10;
-    let groups: [(&str, &[TaskLog]); 2] = [
-        ("fast", &logs[..fast.min(logs.len())]),
-        ("paced", &logs[fast.min(logs.len())..]),
-    ];
-    for (name, group) in groups {
+    let (quick, paced): (Vec<&TaskLog>, Vec<&TaskLog>) =
+        logs.iter().partition(|l| fast.contains(&l.labeller_id));
+    for (name, group) in [("fast", quick), ("paced", paced)] {
         if group.is_empty() {
             continue;
         }

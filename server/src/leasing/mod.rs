@@ -41,6 +41,17 @@
 //! - A duplicate (a preference query posted with the pair of an open one) is never leased:
 //!   when the query it duplicates completes, it completes too, with the same counts (left and
 //!   right following its clips), so the pair is shown once and every post of it is answered.
+//!
+//! What a lease costs (issue 18, items 2 and 9):
+//! - A pick does not walk the open queries a labeller has already answered again: each
+//!   labeller's walk starts where its last one stopped ([`cursor`]).
+//! - A renewal adds nothing to [`Book::parked`], and stale entries never outnumber the open
+//!   queries by more than [`PARKED_SLACK`]: the heap is bounded by the book, not by how often
+//!   or for how long leases are renewed.
+//!
+//! Files: `mod.rs` (the book), `cursor.rs` (where each labeller's walk starts), `tests.rs`.
+
+mod cursor;
 
 use std::cmp::{Ordering, Reverse};
 use std::collections::{BTreeSet, BinaryHeap, HashMap};
@@ -50,6 +61,10 @@ use rusqlite::{Connection, OptionalExtension, params};
 use wire::{Choice, RunStatus};
 
 use crate::clock::UnixMillis;
+use cursor::Cursors;
+
+/// Stale entries [`Book::parked`] may hold beyond two per open query before it is rebuilt.
+const PARKED_SLACK: usize = 1024;
 
 /// The queries posted since the last look ([`Book::refresh`]).
 pub(crate) const NEW_QUERIES_SQL: &str = "SELECT id, priority, labels_required, run_id,
@@ -208,8 +223,8 @@ struct OpenQuery {
     /// Labellers who answered it, in order; its label count is their number.
     answered_by: Vec<i64>,
     leases: Vec<HeldLease>,
-    /// `None` while it has a free slot (it is in [`Book::free`]); else the time its first
-    /// live lease expires (it has an entry in [`Book::parked`] for that time).
+    /// `None` while it has a free slot (it is in [`Book::free`]); else the time of its entry
+    /// in [`Book::parked`], when its first live lease was to expire as it was parked.
     parked_until: Option<i64>,
 }
 
@@ -231,8 +246,10 @@ pub struct Book {
     open: HashMap<i64, OpenQuery>,
     /// Open queries with a free slot, in lease order.
     free: BTreeSet<Rank>,
-    /// Open queries without one, by the time their first live lease expires (entries whose
-    /// time no longer matches the query's `parked_until` are stale and skipped).
+    /// Open queries without one, by when to look at them again: the time their first live
+    /// lease expired when they were parked (a renewal since moves the expiry later, and the
+    /// query is parked again when its entry comes up). Entries whose time no longer matches
+    /// the query's `parked_until` are stale and skipped; [`Book::compact_parked`] bounds them.
     parked: BinaryHeap<Reverse<(i64, i64)>>,
     /// The queries each labeller holds a lease row on.
     held: HashMap<i64, Vec<i64>>,
@@ -252,6 +269,20 @@ pub struct Book {
     quotas: HashMap<i64, Option<u64>>,
     /// Answers of each (labeller, run), for the runs with a quota.
     answered_in: HashMap<(i64, i64), u64>,
+    /// Where each labeller's next walk through `free` starts.
+    cursors: Cursors,
+    /// Queries looked at by the picks from `free` so far: a pick's cost, for the tests.
+    examined: u64,
+}
+
+/// Whether a labeller may take an open query now ([`Book::open_to`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Open {
+    Yes,
+    /// Not now: no free slot.
+    NotNow,
+    /// Not while the query is open: answered by the labeller, or its run's quota reached.
+    Never,
 }
 
 impl Book {
@@ -439,7 +470,7 @@ impl Book {
             if check {
                 self.checks.insert(rank);
             } else {
-                self.free.insert(rank);
+                self.enter_free(rank);
             }
         }
         Ok(())
@@ -645,17 +676,75 @@ impl Book {
             .map(|q| q.rank.id)
     }
 
-    /// The first query in lease order with a free slot that `labeller` has not answered.
-    fn first_free(&self, labeller: i64, now: i64) -> Option<i64> {
-        self.free
-            .iter()
-            .map(|rank| &self.open[&rank.id])
-            .find(|q| {
-                q.free_slots(now) > 0
-                    && !q.answered_by.contains(&labeller)
-                    && !self.at_quota(labeller, q.run)
-            })
-            .map(|q| q.rank.id)
+    /// The first query in lease order with a free slot that `labeller` has not answered, in
+    /// its run's quota: the first of those that entered `free` behind its cursor and of its
+    /// walk from the cursor ([`cursor`]). The walk moves the cursor to where it stopped.
+    fn first_free(&mut self, labeller: i64, now: i64) -> Option<i64> {
+        let mut examined = 0;
+        let mut behind = None;
+        let mut forget = Vec::new();
+        for rank in self.cursors.pending(labeller) {
+            examined += 1;
+            if !self.free.contains(&rank) {
+                forget.push(rank);
+                continue;
+            }
+            match self.open_to(rank.id, labeller, now) {
+                Open::Yes => {
+                    behind = Some(rank);
+                    break;
+                }
+                Open::NotNow => {}
+                Open::Never => forget.push(rank),
+            }
+        }
+        for rank in forget {
+            self.cursors.drop_pending(labeller, rank);
+        }
+        let walk = match self.cursors.start(labeller) {
+            Some(at) => self.free.range(at..),
+            None => self.free.range(..),
+        };
+        let (mut found, mut not_now, mut last) = (None, None, None);
+        for &rank in walk {
+            examined += 1;
+            last = Some(rank);
+            match self.open_to(rank.id, labeller, now) {
+                Open::Yes => {
+                    found = Some(rank);
+                    break;
+                }
+                Open::NotNow => {
+                    not_now.get_or_insert(rank);
+                }
+                Open::Never => {}
+            }
+        }
+        // Every free query the walk passed over before this one is closed to it for good.
+        if let Some(at) = not_now.or(found).or(last) {
+            self.cursors.advance(labeller, at);
+        }
+        self.examined += examined;
+        behind.or(found).map(|rank| rank.id)
+    }
+
+    /// Whether `labeller` may take open query `query_id` at `now`.
+    fn open_to(&self, query_id: i64, labeller: i64, now: i64) -> Open {
+        let query = &self.open[&query_id];
+        if query.answered_by.contains(&labeller) || self.at_quota(labeller, query.run) {
+            Open::Never
+        } else if query.free_slots(now) > 0 {
+            Open::Yes
+        } else {
+            Open::NotNow
+        }
+    }
+
+    /// `rank` has a free slot: into `free`, and the cursors that passed it hear of it.
+    fn enter_free(&mut self, rank: Rank) {
+        if self.free.insert(rank) {
+            self.cursors.entered(rank);
+        }
     }
 
     /// Whether `labeller` has given run `run` the answers its quota asks for.
@@ -685,7 +774,8 @@ impl Book {
         }
         if query.free_slots(now) > 0 {
             query.parked_until = None;
-            self.free.insert(query.rank);
+            let rank = query.rank;
+            self.enter_free(rank);
             return;
         }
         self.free.remove(&query.rank);
@@ -697,10 +787,32 @@ impl Book {
             .min()
             // No live lease and no free slot: k labels, which `close` would have removed.
             .unwrap_or(now);
-        if query.parked_until != Some(until) {
-            query.parked_until = Some(until);
-            self.parked.push(Reverse((until, query_id)));
+        match query.parked_until {
+            // Its entry comes up before `until` (a renewal moved the first expiry later) and
+            // parks it again then: a renewal adds no entry to the heap (each one used to, a
+            // stale entry per renewal for as long as the lease is held). Or it is this entry.
+            Some(entry) if entry == until || (now < entry && entry <= until) => {}
+            _ => {
+                query.parked_until = Some(until);
+                self.parked.push(Reverse((until, query_id)));
+                self.compact_parked();
+            }
         }
+    }
+
+    /// Rebuild `parked` from the open queries once its stale entries (of queries that were
+    /// freed or closed before their entry came up) make it more than twice as large as the
+    /// book plus [`PARKED_SLACK`]; each rebuild follows as many pushes or closes as it costs.
+    /// Called after each push and each close, so the bound holds between any two calls.
+    fn compact_parked(&mut self) {
+        if self.parked.len() <= 2 * self.open.len() + PARKED_SLACK {
+            return;
+        }
+        self.parked = self
+            .open
+            .iter()
+            .filter_map(|(&id, query)| query.parked_until.map(|until| Reverse((until, id))))
+            .collect();
     }
 
     /// Move the queries whose first lease has expired by `now` back to `free`.
@@ -729,6 +841,7 @@ impl Book {
         for lease in &query.leases {
             self.release(lease.labeller, query_id);
         }
+        self.compact_parked();
     }
 
     fn release(&mut self, labeller: i64, query_id: i64) {
@@ -779,317 +892,4 @@ fn refusal(
 }
 
 #[cfg(test)]
-pub(crate) mod tests {
-    use super::*;
-
-    const MINUTE: Duration = Duration::from_secs(60);
-
-    /// A store with the real schema, one run, `labellers` labellers and the given queries
-    /// (labels required, priority).
-    pub(crate) fn store(labellers: i64, queries: &[(i64, f64)]) -> Connection {
-        let conn = Connection::open_in_memory().expect("in-memory database");
-        for migration in crate::db::MIGRATOR.iter() {
-            conn.execute_batch(migration.sql.as_str())
-                .unwrap_or_else(|err| panic!("migration {}: {err}", migration.description));
-        }
-        conn.execute(
-            "INSERT INTO runs (name, env, created_at) VALUES ('r', 'Pendulum-v1', 0)",
-            [],
-        )
-        .expect("run");
-        for l in 1..=labellers {
-            conn.execute(
-                "INSERT INTO labellers (id, name, token_hash, created_at) VALUES (?1, 'l', ?2, 0)",
-                params![l, l.to_le_bytes().to_vec()],
-            )
-            .expect("labeller");
-        }
-        add(&conn, queries);
-        conn
-    }
-
-    fn add(conn: &Connection, queries: &[(i64, f64)]) {
-        for (k, priority) in queries {
-            conn.execute(
-                "INSERT INTO queries (run_id, client_id, labels_required, priority, created_at)
-                 VALUES (1, hex(randomblob(8)), ?1, ?2, 0)",
-                params![k, priority],
-            )
-            .expect("query");
-            conn.execute(
-                "INSERT INTO query_clips (query_id, left_clip, right_clip)
-                 VALUES (last_insert_rowid(), '{}', '{}')",
-                [],
-            )
-            .expect("clips");
-        }
-    }
-
-    fn lease(book: &mut Book, conn: &Connection, labeller: i64, now: i64) -> Option<i64> {
-        book.lease_next(conn, labeller, UnixMillis(now), MINUTE)
-            .expect("lease")
-            .map(|l| l.query_id)
-    }
-
-    fn answer(book: &mut Book, conn: &Connection, labeller: i64, query: i64) -> AnswerOutcome {
-        book.answer(conn, labeller, query, Choice::Left, UnixMillis(1))
-            .expect("answer")
-    }
-
-    #[test]
-    fn highest_priority_first_then_oldest() {
-        let conn = store(3, &[(1, 0.0), (1, 2.0), (1, 0.0), (1, 2.0)]);
-        let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
-        assert_eq!(lease(&mut book, &conn, 1, 0), Some(2));
-        assert_eq!(lease(&mut book, &conn, 2, 0), Some(4));
-        assert_eq!(lease(&mut book, &conn, 3, 0), Some(1));
-        // Asking again hands back the held lease.
-        assert_eq!(lease(&mut book, &conn, 1, 5), Some(2));
-    }
-
-    #[test]
-    fn k_slots_then_expiry_frees_one() {
-        let conn = store(4, &[(2, 0.0)]);
-        let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
-        assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
-        assert_eq!(lease(&mut book, &conn, 2, 10), Some(1));
-        assert_eq!(lease(&mut book, &conn, 3, 20), None);
-        // Labeller 1's lease (0 + 60 s) expires: its slot goes to labeller 3.
-        assert_eq!(lease(&mut book, &conn, 3, 60_000), Some(1));
-        assert_eq!(lease(&mut book, &conn, 4, 60_001), None);
-        // The late answer of labeller 1 is still accepted: the query needs two labels.
-        assert_eq!(
-            answer(&mut book, &conn, 1, 1),
-            AnswerOutcome::Stored { complete: false }
-        );
-        assert_eq!(
-            answer(&mut book, &conn, 3, 1),
-            AnswerOutcome::Stored { complete: true }
-        );
-        assert_eq!(
-            answer(&mut book, &conn, 2, 1),
-            AnswerOutcome::AlreadyComplete
-        );
-        assert_eq!(lease(&mut book, &conn, 4, 60_002), None);
-    }
-
-    #[test]
-    fn answers_are_checked_against_leases_and_labels() {
-        let conn = store(2, &[(2, 0.0)]);
-        let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
-        assert_eq!(answer(&mut book, &conn, 1, 1), AnswerOutcome::NotLeased);
-        assert_eq!(answer(&mut book, &conn, 1, 9), AnswerOutcome::UnknownQuery);
-        assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
-        assert_eq!(
-            answer(&mut book, &conn, 1, 1),
-            AnswerOutcome::Stored { complete: false }
-        );
-        assert_eq!(
-            answer(&mut book, &conn, 1, 1),
-            AnswerOutcome::AlreadyStored { complete: false }
-        );
-        assert_eq!(
-            book.answer(&conn, 1, 1, Choice::Right, UnixMillis(2))
-                .expect("answer"),
-            AnswerOutcome::DifferentAnswer {
-                stored: Choice::Left
-            }
-        );
-        // Labeller 1 answered it: never leased to it again.
-        assert_eq!(lease(&mut book, &conn, 1, 1), None);
-    }
-
-    #[test]
-    fn a_reloaded_book_matches_the_one_that_wrote_the_store() {
-        let conn = store(3, &[(2, 0.0), (1, 0.0), (3, 1.0)]);
-        let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
-        assert_eq!(lease(&mut book, &conn, 1, 0), Some(3));
-        answer(&mut book, &conn, 1, 3);
-        assert_eq!(lease(&mut book, &conn, 2, 0), Some(3));
-        assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
-        let mut reloaded = Book::load(&conn, UnixMillis(1), 0).expect("reload");
-        for book in [&mut book, &mut reloaded] {
-            assert_eq!(lease(book, &conn, 1, 1), Some(1), "held lease handed back");
-            assert_eq!(lease(book, &conn, 3, 1), Some(3), "the third slot of 3");
-        }
-    }
-
-    #[test]
-    fn only_an_active_runs_queries_are_leased() {
-        let conn = store(2, &[(1, 0.0), (1, 0.0)]);
-        let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
-        assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
-        let set = |book: &mut Book, status| {
-            book.set_run_status(&conn, 1, status, UnixMillis(1))
-                .expect("status")
-        };
-        assert!(set(&mut book, RunStatus::Paused));
-        assert!(
-            !book
-                .set_run_status(&conn, 9, RunStatus::Paused, UnixMillis(1))
-                .expect("status")
-        );
-        assert_eq!(lease(&mut book, &conn, 2, 1), None, "paused");
-        assert_eq!(
-            lease(&mut book, &conn, 1, 1),
-            None,
-            "a held lease is not handed back"
-        );
-        // A reloaded book reads the status from the store.
-        let mut reloaded = Book::load(&conn, UnixMillis(1), 0).expect("reload");
-        assert_eq!(lease(&mut reloaded, &conn, 2, 1), None);
-        assert_eq!(
-            answer(&mut book, &conn, 1, 1),
-            AnswerOutcome::Stored { complete: true },
-            "an answer on a held lease is taken while paused"
-        );
-        assert!(set(&mut book, RunStatus::Active));
-        assert_eq!(lease(&mut book, &conn, 2, 2), Some(2));
-        assert!(set(&mut book, RunStatus::Finished));
-        assert_eq!(answer(&mut book, &conn, 2, 2), AnswerOutcome::RunFinished);
-        assert_eq!(lease(&mut book, &conn, 1, 2), None);
-    }
-
-    /// Add a query of run 1 with `columns` (SQL) set to `values` beside the usual ones.
-    fn add_kind(conn: &Connection, columns: &str, values: &str) -> i64 {
-        conn.execute(
-            &format!(
-                "INSERT INTO queries (run_id, client_id, labels_required, priority, created_at,
-                                      {columns})
-                 VALUES (1, hex(randomblob(8)), 1, 0, 0, {values})"
-            ),
-            [],
-        )
-        .expect("query");
-        let id = conn.last_insert_rowid();
-        conn.execute(
-            "INSERT INTO query_clips (query_id, left_clip, right_clip) VALUES (?1, '{}', '{}')",
-            [id],
-        )
-        .expect("clips");
-        id
-    }
-
-    #[test]
-    fn a_check_comes_after_every_n_preference_answers_once_per_labeller() {
-        let conn = store(2, &[(1, 0.0); 6]);
-        let gold = add_kind(&conn, "gold", "'left'");
-        let mut book = Book::load(&conn, UnixMillis(0), 2).expect("load");
-        // Answered one millisecond apart, as a reloaded book orders them by time.
-        let mut t = 0;
-        let mut answer_next = |book: &mut Book, labeller| {
-            t += 1;
-            let id = lease(book, &conn, labeller, t)?;
-            let outcome = book
-                .answer(&conn, labeller, id, Choice::Left, UnixMillis(t))
-                .expect("answer");
-            assert_eq!(
-                outcome,
-                AnswerOutcome::Stored {
-                    complete: id != gold
-                }
-            );
-            Some(id)
-        };
-        let served: Vec<_> = (0..5).map(|_| answer_next(&mut book, 1)).collect();
-        assert_eq!(
-            served,
-            [Some(1), Some(2), Some(gold), Some(3), Some(4)],
-            "the gold pair after two answers, once"
-        );
-        // A gold pair never completes: labeller 2 gets it too, after its own two answers.
-        let served: Vec<_> = (0..3).map(|_| answer_next(&mut book, 2)).collect();
-        assert_eq!(served, [Some(5), Some(6), Some(gold)]);
-        // Reloaded: labeller 1 has answered two preferences since its check, labeller 2 none.
-        let mut reloaded = Book::load(&conn, UnixMillis(100), 2).expect("reload");
-        let gold2 = add_kind(&conn, "gold", "'right'");
-        reloaded.refresh(&conn, UnixMillis(100)).expect("refresh");
-        assert_eq!(lease(&mut reloaded, &conn, 1, 100), Some(gold2));
-        assert_eq!(
-            lease(&mut reloaded, &conn, 2, 100),
-            None,
-            "not due: nothing waiting"
-        );
-        // With check_every 0 no check is ever leased (labeller 1's lease on gold2 expired).
-        let later = 100 + 61_000;
-        let mut none = Book::load(&conn, UnixMillis(later), 0).expect("load");
-        assert_eq!(lease(&mut none, &conn, 1, later), None);
-        assert_eq!(lease(&mut reloaded, &conn, 1, later), Some(gold2));
-    }
-
-    #[test]
-    fn a_repeat_goes_only_to_those_who_answered_its_query() {
-        let conn = store(2, &[(2, 0.0), (1, 0.0), (1, 0.0)]);
-        let repeat = add_kind(&conn, "repeat_of, swapped", "1, 1");
-        let mut book = Book::load(&conn, UnixMillis(0), 1).expect("load");
-        assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
-        answer(&mut book, &conn, 1, 1);
-        assert_eq!(lease(&mut book, &conn, 1, 0), Some(repeat));
-        answer(&mut book, &conn, 1, repeat);
-        // Labeller 2 has not answered query 1 yet: no repeat for it after query 1's slot…
-        assert_eq!(lease(&mut book, &conn, 2, 0), Some(1));
-        answer(&mut book, &conn, 2, 1);
-        // …but once it has, the repeat is its check.
-        assert_eq!(lease(&mut book, &conn, 2, 0), Some(repeat));
-        assert_eq!(
-            answer(&mut book, &conn, 2, repeat),
-            AnswerOutcome::Stored { complete: false }
-        );
-        let (done,): (Option<i64>,) = conn
-            .query_row(
-                "SELECT completed_seq FROM queries WHERE id = ?1",
-                [repeat],
-                |r| Ok((r.get(0)?,)),
-            )
-            .expect("row");
-        assert_eq!(done, None, "a check is never a preference");
-    }
-
-    #[test]
-    fn a_duplicate_is_never_leased_and_completes_with_its_query() {
-        let conn = store(1, &[(1, 0.0)]);
-        let dup = add_kind(&conn, "duplicate_of, swapped", "1, 1");
-        let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
-        let later = add_kind(&conn, "duplicate_of", "1");
-        book.refresh(&conn, UnixMillis(0)).expect("refresh");
-        assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
-        assert_eq!(
-            answer(&mut book, &conn, 1, 1),
-            AnswerOutcome::Stored { complete: true }
-        );
-        assert_eq!(
-            lease(&mut book, &conn, 1, 0),
-            None,
-            "the duplicates are not served"
-        );
-        let counts = |id: i64| -> (i64, i64, Option<i64>) {
-            conn.query_row(
-                "SELECT n_left, n_right, completed_seq FROM queries WHERE id = ?1",
-                [id],
-                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)),
-            )
-            .expect("row")
-        };
-        assert_eq!(counts(1), (1, 0, Some(1)));
-        assert_eq!(
-            counts(dup),
-            (0, 1, Some(2)),
-            "swapped: left there is right here"
-        );
-        assert_eq!(counts(later), (1, 0, Some(3)));
-    }
-
-    #[test]
-    fn new_queries_are_seen_at_the_next_refresh() {
-        let conn = store(1, &[]);
-        let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
-        assert_eq!(lease(&mut book, &conn, 1, 0), None);
-        add(&conn, &[(1, -0.0), (1, 0.0)]);
-        book.refresh(&conn, UnixMillis(0)).expect("refresh");
-        assert_eq!(
-            lease(&mut book, &conn, 1, 0),
-            Some(1),
-            "−0.0 is 0.0: oldest first"
-        );
-    }
-}
+pub(crate) mod tests;
