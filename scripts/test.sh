@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The README's test command: installs what the tests need if it is missing (Debian's chromium
 # and chromium-driver for the browser tests, as root or through sudo; MuJoCo 3.17.0's shared
-# library from the PyPI wheel), then runs every test, the MuJoCo tasks included.
+# library from the PyPI wheel; axe-core's engine, axe.min.js, from npm's registry for the
+# accessibility test, with Debian's npm if there is none), then runs every test, the MuJoCo
+# tasks included.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -14,4 +16,24 @@ if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; the
 fi
 
 bash scripts/fetch_mujoco.sh
+
+# axe-core: the engine alone (not @axe-core/cli, whose driver manager downloads a browser from
+# outside any package registry). npm pack checks the tarball against the registry's integrity
+# hash; server/tests/api/axe.rs injects the file into the pages through WebDriver.
+AXE_VERSION=4.14.1
+export AXE_CORE_JS="$PWD/target/axe-core/$AXE_VERSION/axe.min.js"
+if [ ! -s "$AXE_CORE_JS" ]; then
+  echo "== fetching axe-core $AXE_VERSION from npm (accessibility test)"
+  if ! command -v npm >/dev/null; then
+    sudo_cmd=""
+    if [ "$(id -u)" -ne 0 ]; then sudo_cmd="sudo"; fi
+    $sudo_cmd apt-get update -q
+    DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y -q npm
+  fi
+  tmp=$(mktemp -d)
+  (cd "$tmp" && npm pack --silent "axe-core@$AXE_VERSION" >/dev/null && tar xzf "axe-core-$AXE_VERSION.tgz" package/axe.min.js)
+  mkdir -p "$(dirname "$AXE_CORE_JS")"
+  mv "$tmp/package/axe.min.js" "$AXE_CORE_JS"
+  rm -rf "$tmp"
+fi
 cargo test --workspace --features trainer/mujoco "$@"

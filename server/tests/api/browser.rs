@@ -8,7 +8,7 @@
 //! `index-charts-error.png`).
 //!
 //! The set-up (chromedriver, a session, scripts that wait, screenshots) is shared with the other
-//! browser tests (`dashboard_page.rs`, `clip_aids.rs`).
+//! browser tests (`dashboard_page.rs`, `clip_aids.rs`, `axe.rs`).
 //!
 //! Without Chromium this test fails and says what to install; `CHROMIUM` and `CHROMEDRIVER`
 //! override the binaries' paths.
@@ -148,6 +148,13 @@ impl Session<'_> {
 
     pub(crate) async fn run(&self, script: &str) -> Value {
         self.post("/execute/sync", json!({"script": script, "args": []}))
+            .await
+    }
+
+    /// Run an asynchronous `script`: it ends by calling `arguments[arguments.length - 1]`
+    /// with its result.
+    pub(crate) async fn run_async(&self, script: &str) -> Value {
+        self.post("/execute/async", json!({"script": script, "args": []}))
             .await
     }
 

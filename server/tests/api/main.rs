@@ -4,6 +4,7 @@
 
 mod answers;
 mod auth;
+mod axe;
 mod browser;
 mod clip_aids;
 mod concurrency;
