@@ -120,13 +120,12 @@ async fn the_export_has_every_complete_query_with_its_clips_mu_and_labels() {
     );
     for label in &a_line.labels {
         assert!(label.answer_seconds >= 0.0 && label.answer_seconds < 60.0);
-        assert!(
-            label.leased_at <= label.answered_at,
-            "RFC 3339 in UTC sorts"
-        );
+        assert!(instant(&label.leased_at) <= instant(&label.answered_at));
         assert!(!label.excluded);
     }
-    assert!(a_line.created_at <= a_line.completed_at);
+    // Compared as instants: RFC 3339 strings do not sort when one has no fraction of a
+    // second ("…:05Z" after "…:05.3Z").
+    assert!(instant(&a_line.created_at) <= instant(&a_line.completed_at));
     // The duplicate's clips are the other way round, and so are its labels.
     let d = &lines[2];
     assert_eq!(d.left, a_line.right);
@@ -242,4 +241,10 @@ async fn only_the_admin_exports_a_run_that_exists() {
         "{op}"
     );
     assert!(doc["components"]["schemas"]["ExportedPreference"].is_object());
+}
+
+/// An RFC 3339 timestamp of the API as an instant.
+fn instant(s: &str) -> time::OffsetDateTime {
+    time::OffsetDateTime::parse(s, &time::format_description::well_known::Rfc3339)
+        .unwrap_or_else(|e| panic!("{s:?} is not RFC 3339: {e}"))
 }
