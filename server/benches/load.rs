@@ -689,15 +689,21 @@ fn timeline(logs: &[TaskLog], wal_sizes: &[u64]) {
     }
 }
 
-/// Every accepted answer is in `labels` exactly once, with its choice, and nothing else is.
+/// Every accepted answer is in `labels` exactly once, with its choice (as the labeller was
+/// shown the pair: `--swap-sides` stores a swapped lease's "left" as "right"), and nothing
+/// else is.
 async fn verify(db_url: &str, logs: &[TaskLog]) -> anyhow::Result<()> {
     let pool = sqlx::SqlitePool::connect(db_url).await?;
-    let rows: Vec<(i64, i64, String)> =
-        sqlx::query_as("SELECT query_id, labeller_id, choice FROM labels")
+    let rows: Vec<(i64, i64, String, bool)> =
+        sqlx::query_as("SELECT query_id, labeller_id, choice, swapped FROM labels")
             .fetch_all(&pool)
             .await?;
     let mut stored: HashMap<(i64, i64), String> = HashMap::with_capacity(rows.len());
-    for (query_id, labeller_id, choice) in rows {
+    for (query_id, labeller_id, choice, swapped) in rows {
+        let choice = match Choice::parse(&choice) {
+            Some(seen) if swapped => seen.mirrored().as_str().to_owned(),
+            _ => choice,
+        };
         ensure!(
             stored.insert((query_id, labeller_id), choice).is_none(),
             "label ({query_id}, {labeller_id}) stored twice"

@@ -159,6 +159,12 @@ pub struct ServeArgs {
     /// it, at least one); more get 429 with Retry-After. 0: no cap.
     #[arg(long, env = "RLHF_MAX_ANSWERS_PER_MINUTE", default_value_t = 0)]
     pub max_answers_per_minute: u32,
+    /// Show each labeller a pair in an order drawn at random for its lease (and store the
+    /// answer about the pair as posted), so a leaning to one side cancels out. false: every
+    /// pair as posted.
+    #[arg(long, env = "RLHF_SWAP_SIDES", default_value_t = true,
+          action = clap::ArgAction::Set, value_name = "BOOL")]
+    pub swap_sides: bool,
     /// After this many preference answers a labeller's next pair is a check (a gold pair or a
     /// repeat of a pair it answered), if one is waiting for it. 0: never.
     #[arg(long, env = "RLHF_CHECK_EVERY", default_value_t = 10)]
@@ -204,6 +210,7 @@ impl ServeArgs {
                 undo: Duration::from_secs_f64(self.undo_seconds),
                 max_per_minute: (self.max_answers_per_minute > 0)
                     .then_some(self.max_answers_per_minute),
+                swap_sides: self.swap_sides,
             },
         }
     }
@@ -236,6 +243,8 @@ pub struct AnswerRules {
     pub undo: Duration,
     /// At most this many answers per labeller a minute (429 beyond); `None`: no cap.
     pub max_per_minute: Option<u32>,
+    /// Each lease shows its pair in a random order, and its answer is mirrored back.
+    pub swap_sides: bool,
 }
 
 impl Default for AnswerRules {
@@ -245,6 +254,7 @@ impl Default for AnswerRules {
             watch_first: true,
             undo: Duration::from_secs(2),
             max_per_minute: None,
+            swap_sides: true,
         }
     }
 }

@@ -22,6 +22,7 @@ use crate::auth;
 use crate::config::Settings;
 use crate::db::Db;
 use crate::error::ApiError;
+use crate::leasing::Rules;
 use crate::ratecap::AnswerCap;
 use crate::serve::{self, ConnectionLimits};
 use crate::state::{AppState, KnownLabellers, Shared};
@@ -72,7 +73,11 @@ impl Application {
         let db = Db::connect(&settings.database).await?;
         let (admin, generated_admin_token) =
             auth::admin_token(&db, settings.admin_token.as_deref()).await?;
-        let (writer, writer_task) = Writer::spawn(&db, u64::from(settings.check_every)).await?;
+        let rules = Rules {
+            check_every: u64::from(settings.check_every),
+            swap_sides: settings.answers.swap_sides,
+        };
+        let (writer, writer_task) = Writer::spawn(&db, rules).await?;
         let state = AppState::new(Shared {
             db: db.clone(),
             writer: writer.clone(),

@@ -26,9 +26,10 @@ use wire::{Choice, RunStatus};
 
 use crate::clock::UnixMillis;
 use crate::db::Db;
-use crate::leasing::{AnswerOutcome, Book, Lease};
+use crate::leasing::{AnswerOutcome, Book, Lease, Rules};
 
-/// A lease with what the labeller needs to see: the query's run and its clips, as stored.
+/// A lease with what the labeller needs to see: the query's run and its clips, as stored
+/// (the lease says which to show on the left: [`Lease::swapped`]).
 #[derive(Debug)]
 pub struct LeasedQuery {
     pub lease: Lease,
@@ -119,15 +120,15 @@ enum Done {
 }
 
 impl Writer {
-    /// Open the writer's connection to `db`'s file, read the book (a check query after every
-    /// `check_every` preference answers, see [`Book`]) and start the thread. The thread ends
-    /// when every `Writer` handle has been dropped and the queue is empty.
-    pub async fn spawn(db: &Db, check_every: u64) -> anyhow::Result<(Writer, JoinHandle<()>)> {
+    /// Open the writer's connection to `db`'s file, read the book (handing out queries by
+    /// `rules`, see [`Book`]) and start the thread. The thread ends when every `Writer`
+    /// handle has been dropped and the queue is empty.
+    pub async fn spawn(db: &Db, rules: Rules) -> anyhow::Result<(Writer, JoinHandle<()>)> {
         let db = db.clone();
         let (conn, book) = tokio::task::spawn_blocking(move || -> anyhow::Result<_> {
             let conn = db.open_batch_writer()?;
-            let book = Book::load(&conn, UnixMillis::now(), check_every)
-                .context("reading the lease book")?;
+            let book =
+                Book::load(&conn, UnixMillis::now(), rules).context("reading the lease book")?;
             Ok((conn, book))
         })
         .await
@@ -138,7 +139,7 @@ impl Writer {
         std::thread::Builder::new()
             .name("rlhf-writer".to_owned())
             .spawn(move || {
-                run(conn, book, queue, check_every);
+                run(conn, book, queue, rules);
                 let _ = finished.send(());
             })
             .context("starting the writer thread")?;
@@ -224,7 +225,7 @@ impl Writer {
 }
 
 /// The writer thread: take what has queued up (at least one job), run it as one batch.
-fn run(mut conn: Connection, mut book: Book, mut queue: mpsc::Receiver<Job>, check_every: u64) {
+fn run(mut conn: Connection, mut book: Book, mut queue: mpsc::Receiver<Job>, rules: Rules) {
     let mut batch = Vec::with_capacity(MAX_BATCH);
     let mut stale = false;
     while let Some(job) = queue.blocking_recv() {
@@ -236,7 +237,7 @@ fn run(mut conn: Connection, mut book: Book, mut queue: mpsc::Receiver<Job>, che
             }
         }
         if stale {
-            match Book::load(&conn, UnixMillis::now(), check_every) {
+            match Book::load(&conn, UnixMillis::now(), rules) {
                 Ok(fresh) => {
                     book = fresh;
                     stale = false;
@@ -396,7 +397,11 @@ mod tests {
     fn the_hot_statements_are_prepared_once() {
         let queries = vec![(1, 0.0); 40];
         let mut conn = store(2, &queries);
-        let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
+        let rules = Rules {
+            check_every: 0,
+            swap_sides: true,
+        };
+        let mut book = Book::load(&conn, UnixMillis(0), rules).expect("load");
         for step in 0..40 {
             let tx = conn.transaction().expect("transaction");
             book.refresh(&tx, UnixMillis(step)).expect("refresh");

@@ -243,6 +243,9 @@ pub struct QueryIds {
 
 /// `GET /api/v1/queries/next` (labeller) → 200. The query is leased to the caller until
 /// `lease_expires_at`; asking again before then returns the same query with a fresh lease.
+/// `left` and `right` are as this lease shows them: with `--swap-sides` (the default) each
+/// new lease draws the order at random, and the answer, about the clips as shown, is stored
+/// about the pair as posted. The order stays for the lease's life (renewals, a reload).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct NextQuery {
@@ -353,6 +356,10 @@ pub struct ExportedLabel {
     pub answer_seconds: f64,
     /// The labeller's answers are excluded from μ.
     pub excluded: bool,
+    /// The labeller was shown this pair the other way round (`right` on the left); `choice`
+    /// is about the pair as exported all the same. A labeller's leaning to one side shows as
+    /// choices that follow the side shown.
+    pub shown_swapped: bool,
 }
 
 /// `GET /api/v1/runs/{run_id}/stats` (admin).

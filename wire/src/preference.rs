@@ -55,6 +55,17 @@ impl Choice {
     pub fn parse(name: &str) -> Option<Choice> {
         Choice::ALL.into_iter().find(|c| c.as_str() == name)
     }
+
+    /// The same judgement about the pair with its clips exchanged: left and right swap,
+    /// equal and incomparable stay (the server shows a pair in either order and stores the
+    /// answer about the pair as posted).
+    pub fn mirrored(self) -> Choice {
+        match self {
+            Choice::Left => Choice::Right,
+            Choice::Right => Choice::Left,
+            other => other,
+        }
+    }
 }
 
 /// How many labels of each kind a query received.
@@ -114,6 +125,16 @@ mod tests {
         assert_eq!(Choice::Right.mu(), Some([0.0, 1.0]));
         assert_eq!(Choice::Equal.mu(), Some([0.5, 0.5]));
         assert_eq!(Choice::Incomparable.mu(), None);
+    }
+
+    #[test]
+    fn a_mirrored_choice_has_the_mirrored_mu() {
+        for choice in Choice::ALL {
+            let mirrored = choice.mirrored().mu().map(|[l, r]| [r, l]);
+            assert_eq!(mirrored, choice.mu(), "{choice:?}");
+            assert_eq!(choice.mirrored().mirrored(), choice);
+        }
+        assert_eq!(Choice::Left.mirrored(), Choice::Right);
     }
 
     #[test]

@@ -30,6 +30,13 @@
 //! The bookkeeping after a label (counts, completion number, releasing leases) is done by the
 //! triggers of `migrations/20261213000002_lease_and_label_triggers.sql` in the same statement.
 //!
+//! Sides (`migrations/20261218000012_lease_sides.sql`): with [`Rules::swap_sides`] each new
+//! lease row gets a random bit, kept for the row's life (a renewal, a reload or a late answer
+//! sees the same order). A swapped lease shows the query's right clip on the left
+//! ([`Lease::swapped`]); its answer, given about what was shown, is mirrored back before it is
+//! stored, so the labels, counts, μ and the quality figures are all about the query as
+//! posted, and a labeller's leaning to one side falls on both clips alike.
+//!
 //! Checks and duplicates (`migrations/20261217000009_quality_checks.sql`):
 //! - A check query (a gold pair, or a deliberate repeat of a pair) never completes and is
 //!   never a preference; each labeller answers it at most once, a repeat only after answering
@@ -91,24 +98,36 @@ pub(crate) const SETTLE_DUPLICATE_SQL: &str =
 /// Change a run's status ([`Book::set_run_status`]).
 pub(crate) const RUN_STATUS_SQL: &str = "UPDATE runs SET status = ?2 WHERE id = ?1";
 
-/// Grant or renew a lease ([`Book::lease_next`]).
+/// Grant or renew a lease ([`Book::lease_next`]); a renewal keeps the row's sides.
 pub(crate) const LEASE_SQL: &str =
-    "INSERT INTO leases (query_id, labeller_id, leased_at, expires_at)
-     VALUES (?1, ?2, ?3, ?4)
+    "INSERT INTO leases (query_id, labeller_id, leased_at, expires_at, swapped)
+     VALUES (?1, ?2, ?3, ?4, ?5)
      ON CONFLICT (query_id, labeller_id) DO UPDATE SET
        leased_at = excluded.leased_at, expires_at = excluded.expires_at";
 
 /// Store a label ([`Book::answer`]); the trigger `label_counted` does the bookkeeping (the
 /// one tally of choices into a query's counts).
 pub(crate) const LABEL_SQL: &str =
-    "INSERT INTO labels (query_id, labeller_id, choice, leased_at, answered_at, completes)
-     VALUES (?1, ?2, ?3, ?4, ?5, ?6)";
+    "INSERT INTO labels (query_id, labeller_id, choice, leased_at, answered_at, completes,
+                         swapped)
+     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)";
+
+/// How the book hands out queries (the server's flags).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Rules {
+    /// A check after this many preference answers of a labeller; 0: none.
+    pub check_every: u64,
+    /// Show each new lease's pair in a random order (`--swap-sides`); off: as posted.
+    pub swap_sides: bool,
+}
 
 /// A lease just granted or renewed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Lease {
     pub query_id: i64,
     pub expires_at: UnixMillis,
+    /// Show the query's right clip on the left (and its left on the right).
+    pub swapped: bool,
 }
 
 /// What became of an answer.
@@ -118,7 +137,8 @@ pub enum AnswerOutcome {
     Stored { complete: bool },
     /// This labeller had already given this very answer (200).
     AlreadyStored { complete: bool },
-    /// This labeller had already given another answer (409).
+    /// This labeller had already given another answer (409), `stored` as its lease showed
+    /// the pair.
     DifferentAnswer { stored: Choice },
     /// The query has all its labels (409).
     AlreadyComplete,
@@ -167,6 +187,8 @@ struct HeldLease {
     labeller: i64,
     leased_at: i64,
     expires_at: i64,
+    /// The pair is shown with its clips exchanged ([`Lease::swapped`]).
+    swapped: bool,
 }
 
 /// What an open query is for.
@@ -263,8 +285,8 @@ pub struct Book {
     repeats_of: HashMap<i64, Vec<i64>>,
     /// Preference answers of each labeller since its last check answer.
     since_check: HashMap<i64, u64>,
-    /// A check after this many preference answers; 0: none.
-    check_every: u64,
+    /// A check after this many preference answers, and whether sides are drawn per lease.
+    rules: Rules,
     /// Each run's quota of answers per labeller, for the runs met so far.
     quotas: HashMap<i64, Option<u64>>,
     /// Answers of each (labeller, run), for the runs with a quota.
@@ -286,11 +308,11 @@ enum Open {
 }
 
 impl Book {
-    /// Read the open queries with their labels and leases from the store; a check after
-    /// every `check_every` preference answers (0: none).
-    pub fn load(conn: &Connection, now: UnixMillis, check_every: u64) -> rusqlite::Result<Book> {
+    /// Read the open queries with their labels and leases from the store, to hand them
+    /// out by `rules`.
+    pub fn load(conn: &Connection, now: UnixMillis, rules: Rules) -> rusqlite::Result<Book> {
         let mut book = Book {
-            check_every,
+            rules,
             ..Book::default()
         };
         let mut runs = conn.prepare("SELECT id, status FROM runs WHERE status != 'active'")?;
@@ -369,7 +391,7 @@ impl Book {
             }
         }
         let mut leases = conn.prepare(
-            "SELECT s.query_id, s.labeller_id, s.leased_at, s.expires_at FROM leases s
+            "SELECT s.query_id, s.labeller_id, s.leased_at, s.expires_at, s.swapped FROM leases s
              JOIN queries q ON q.id = s.query_id WHERE q.completed_seq IS NULL",
         )?;
         let mut rows = leases.query([])?;
@@ -379,6 +401,7 @@ impl Book {
                 labeller: row.get(1)?,
                 leased_at: row.get(2)?,
                 expires_at: row.get(3)?,
+                swapped: row.get(4)?,
             };
             if let Some(query) = book.open.get_mut(&query_id) {
                 query.leases.push(lease);
@@ -532,21 +555,29 @@ impl Book {
         let expires_at = now.plus(lease);
         let query = &self.open[&query_id];
         // Renewing a live lease keeps when it started (the label records how long it took).
-        let leased_at = match query.lease_of(labeller) {
+        let held = query.lease_of(labeller);
+        let leased_at = match held {
             Some(held) if held.expires_at > now.0 => held.leased_at,
             _ => now.0,
+        };
+        // The row keeps its sides while it lives: the pair on screen is the pair answered.
+        let swapped = match held {
+            Some(held) => held.swapped,
+            None => self.rules.swap_sides && coin()?,
         };
         conn.prepare_cached(LEASE_SQL)?.execute(params![
             query_id,
             labeller,
             leased_at,
-            expires_at.0
+            expires_at.0,
+            swapped
         ])?;
 
         let held = HeldLease {
             labeller,
             leased_at,
             expires_at: expires_at.0,
+            swapped,
         };
         let query = self.open.get_mut(&query_id).expect("chosen from the book");
         match query.leases.iter_mut().find(|l| l.labeller == labeller) {
@@ -560,10 +591,12 @@ impl Book {
         Ok(Some(Lease {
             query_id,
             expires_at,
+            swapped,
         }))
     }
 
-    /// Record `choice` by `labeller` for `query_id` (the caller commits).
+    /// Record `choice` by `labeller` for `query_id` (the caller commits): a choice about the
+    /// pair as its lease showed it, stored about the pair as posted.
     pub fn answer(
         &mut self,
         conn: &Connection,
@@ -586,15 +619,21 @@ impl Book {
         };
         let check = query.kind.is_check();
         let completes = !check && query.answered_by.len() as i64 + 1 >= query.labels_required;
+        let stored = if lease.swapped {
+            choice.mirrored()
+        } else {
+            choice
+        };
         // The trigger `label_counted` counts it, numbers the completion of the last label
         // and deletes the lease rows it releases.
         conn.prepare_cached(LABEL_SQL)?.execute(params![
             query_id,
             labeller,
-            choice.as_str(),
+            stored.as_str(),
             lease.leased_at,
             now.0,
-            completes
+            completes,
+            lease.swapped
         ])?;
 
         let run = self.open[&query_id].run;
@@ -658,7 +697,7 @@ impl Book {
     /// preference answers since its last check.
     fn due_check(&self, labeller: i64) -> Option<i64> {
         let since = self.since_check.get(&labeller).copied().unwrap_or(0);
-        if self.check_every == 0 || since < self.check_every {
+        if self.rules.check_every == 0 || since < self.rules.check_every {
             return None;
         }
         self.checks
@@ -854,7 +893,15 @@ impl Book {
     }
 }
 
-/// Why an answer was not stored (the rare path: retries, conflicts, unknown ids).
+/// A fair coin from the operating system's generator (a new lease row's sides).
+fn coin() -> rusqlite::Result<bool> {
+    getrandom::u32()
+        .map(|bits| bits & 1 == 1)
+        .map_err(|err| rusqlite::Error::ToSqlConversionFailure(Box::new(err)))
+}
+
+/// Why an answer was not stored (the rare path: retries, conflicts, unknown ids), `choice`
+/// being about the pair as the labeller's lease showed it.
 fn refusal(
     conn: &Connection,
     labeller: i64,
@@ -865,7 +912,8 @@ fn refusal(
         .prepare_cached(
             "SELECT q.completed_seq IS NOT NULL,
                     (SELECT choice FROM labels WHERE query_id = q.id AND labeller_id = ?2),
-                    EXISTS (SELECT 1 FROM leases WHERE query_id = q.id AND labeller_id = ?2)
+                    EXISTS (SELECT 1 FROM labels
+                            WHERE query_id = q.id AND labeller_id = ?2 AND swapped)
              FROM queries q WHERE q.id = ?1",
         )?
         .query_row(params![query_id, labeller], |row| {
@@ -874,9 +922,16 @@ fn refusal(
         .optional()?;
     Ok(match row {
         None => AnswerOutcome::UnknownQuery,
-        Some((complete, Some(stored), _)) => match Choice::parse(&stored) {
-            Some(stored) if stored == choice => AnswerOutcome::AlreadyStored { complete },
-            Some(stored) => AnswerOutcome::DifferentAnswer { stored },
+        // The stored choice as that labeller saw the pair: as it answered it.
+        Some((complete, Some(stored), swapped)) => match Choice::parse(&stored) {
+            Some(stored) => {
+                let seen = if swapped { stored.mirrored() } else { stored };
+                if seen == choice {
+                    AnswerOutcome::AlreadyStored { complete }
+                } else {
+                    AnswerOutcome::DifferentAnswer { stored: seen }
+                }
+            }
             None => {
                 return Err(rusqlite::Error::FromSqlConversionFailure(
                     1,

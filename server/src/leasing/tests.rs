@@ -45,6 +45,14 @@ fn add(conn: &Connection, queries: &[(i64, f64)]) {
     }
 }
 
+/// A check after every `check_every` preference answers (0: none); pairs shown as posted.
+fn checks(check_every: u64) -> Rules {
+    Rules {
+        check_every,
+        swap_sides: false,
+    }
+}
+
 fn lease(book: &mut Book, conn: &Connection, labeller: i64, now: i64) -> Option<i64> {
     book.lease_next(conn, labeller, UnixMillis(now), MINUTE)
         .expect("lease")
@@ -59,7 +67,7 @@ fn answer(book: &mut Book, conn: &Connection, labeller: i64, query: i64) -> Answ
 #[test]
 fn highest_priority_first_then_oldest() {
     let conn = store(3, &[(1, 0.0), (1, 2.0), (1, 0.0), (1, 2.0)]);
-    let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
+    let mut book = Book::load(&conn, UnixMillis(0), checks(0)).expect("load");
     assert_eq!(lease(&mut book, &conn, 1, 0), Some(2));
     assert_eq!(lease(&mut book, &conn, 2, 0), Some(4));
     assert_eq!(lease(&mut book, &conn, 3, 0), Some(1));
@@ -70,7 +78,7 @@ fn highest_priority_first_then_oldest() {
 #[test]
 fn k_slots_then_expiry_frees_one() {
     let conn = store(4, &[(2, 0.0)]);
-    let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
+    let mut book = Book::load(&conn, UnixMillis(0), checks(0)).expect("load");
     assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
     assert_eq!(lease(&mut book, &conn, 2, 10), Some(1));
     assert_eq!(lease(&mut book, &conn, 3, 20), None);
@@ -96,7 +104,7 @@ fn k_slots_then_expiry_frees_one() {
 #[test]
 fn answers_are_checked_against_leases_and_labels() {
     let conn = store(2, &[(2, 0.0)]);
-    let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
+    let mut book = Book::load(&conn, UnixMillis(0), checks(0)).expect("load");
     assert_eq!(answer(&mut book, &conn, 1, 1), AnswerOutcome::NotLeased);
     assert_eq!(answer(&mut book, &conn, 1, 9), AnswerOutcome::UnknownQuery);
     assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
@@ -122,12 +130,12 @@ fn answers_are_checked_against_leases_and_labels() {
 #[test]
 fn a_reloaded_book_matches_the_one_that_wrote_the_store() {
     let conn = store(3, &[(2, 0.0), (1, 0.0), (3, 1.0)]);
-    let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
+    let mut book = Book::load(&conn, UnixMillis(0), checks(0)).expect("load");
     assert_eq!(lease(&mut book, &conn, 1, 0), Some(3));
     answer(&mut book, &conn, 1, 3);
     assert_eq!(lease(&mut book, &conn, 2, 0), Some(3));
     assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
-    let mut reloaded = Book::load(&conn, UnixMillis(1), 0).expect("reload");
+    let mut reloaded = Book::load(&conn, UnixMillis(1), checks(0)).expect("reload");
     for book in [&mut book, &mut reloaded] {
         assert_eq!(lease(book, &conn, 1, 1), Some(1), "held lease handed back");
         assert_eq!(lease(book, &conn, 3, 1), Some(3), "the third slot of 3");
@@ -137,7 +145,7 @@ fn a_reloaded_book_matches_the_one_that_wrote_the_store() {
 #[test]
 fn only_an_active_runs_queries_are_leased() {
     let conn = store(2, &[(1, 0.0), (1, 0.0)]);
-    let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
+    let mut book = Book::load(&conn, UnixMillis(0), checks(0)).expect("load");
     assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
     let set = |book: &mut Book, status| {
         book.set_run_status(&conn, 1, status, UnixMillis(1))
@@ -156,7 +164,7 @@ fn only_an_active_runs_queries_are_leased() {
         "a held lease is not handed back"
     );
     // A reloaded book reads the status from the store.
-    let mut reloaded = Book::load(&conn, UnixMillis(1), 0).expect("reload");
+    let mut reloaded = Book::load(&conn, UnixMillis(1), checks(0)).expect("reload");
     assert_eq!(lease(&mut reloaded, &conn, 2, 1), None);
     assert_eq!(
         answer(&mut book, &conn, 1, 1),
@@ -194,7 +202,7 @@ fn add_kind(conn: &Connection, columns: &str, values: &str) -> i64 {
 fn a_check_comes_after_every_n_preference_answers_once_per_labeller() {
     let conn = store(2, &[(1, 0.0); 6]);
     let gold = add_kind(&conn, "gold", "'left'");
-    let mut book = Book::load(&conn, UnixMillis(0), 2).expect("load");
+    let mut book = Book::load(&conn, UnixMillis(0), checks(2)).expect("load");
     // Answered one millisecond apart, as a reloaded book orders them by time.
     let mut t = 0;
     let mut answer_next = |book: &mut Book, labeller| {
@@ -221,7 +229,7 @@ fn a_check_comes_after_every_n_preference_answers_once_per_labeller() {
     let served: Vec<_> = (0..3).map(|_| answer_next(&mut book, 2)).collect();
     assert_eq!(served, [Some(5), Some(6), Some(gold)]);
     // Reloaded: labeller 1 has answered two preferences since its check, labeller 2 none.
-    let mut reloaded = Book::load(&conn, UnixMillis(100), 2).expect("reload");
+    let mut reloaded = Book::load(&conn, UnixMillis(100), checks(2)).expect("reload");
     let gold2 = add_kind(&conn, "gold", "'right'");
     reloaded.refresh(&conn, UnixMillis(100)).expect("refresh");
     assert_eq!(lease(&mut reloaded, &conn, 1, 100), Some(gold2));
@@ -232,7 +240,7 @@ fn a_check_comes_after_every_n_preference_answers_once_per_labeller() {
     );
     // With check_every 0 no check is ever leased (labeller 1's lease on gold2 expired).
     let later = 100 + 61_000;
-    let mut none = Book::load(&conn, UnixMillis(later), 0).expect("load");
+    let mut none = Book::load(&conn, UnixMillis(later), checks(0)).expect("load");
     assert_eq!(lease(&mut none, &conn, 1, later), None);
     assert_eq!(lease(&mut reloaded, &conn, 1, later), Some(gold2));
 }
@@ -241,7 +249,7 @@ fn a_check_comes_after_every_n_preference_answers_once_per_labeller() {
 fn a_repeat_goes_only_to_those_who_answered_its_query() {
     let conn = store(2, &[(2, 0.0), (1, 0.0), (1, 0.0)]);
     let repeat = add_kind(&conn, "repeat_of, swapped", "1, 1");
-    let mut book = Book::load(&conn, UnixMillis(0), 1).expect("load");
+    let mut book = Book::load(&conn, UnixMillis(0), checks(1)).expect("load");
     assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
     answer(&mut book, &conn, 1, 1);
     assert_eq!(lease(&mut book, &conn, 1, 0), Some(repeat));
@@ -269,7 +277,7 @@ fn a_repeat_goes_only_to_those_who_answered_its_query() {
 fn a_duplicate_is_never_leased_and_completes_with_its_query() {
     let conn = store(1, &[(1, 0.0)]);
     let dup = add_kind(&conn, "duplicate_of, swapped", "1, 1");
-    let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
+    let mut book = Book::load(&conn, UnixMillis(0), checks(0)).expect("load");
     let later = add_kind(&conn, "duplicate_of", "1");
     book.refresh(&conn, UnixMillis(0)).expect("refresh");
     assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
@@ -302,7 +310,7 @@ fn a_duplicate_is_never_leased_and_completes_with_its_query() {
 #[test]
 fn new_queries_are_seen_at_the_next_refresh() {
     let conn = store(1, &[]);
-    let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
+    let mut book = Book::load(&conn, UnixMillis(0), checks(0)).expect("load");
     assert_eq!(lease(&mut book, &conn, 1, 0), None);
     add(&conn, &[(1, -0.0), (1, 0.0)]);
     book.refresh(&conn, UnixMillis(0)).expect("refresh");
@@ -331,7 +339,7 @@ fn first_free_from_the_start(book: &Book, labeller: i64, now: i64) -> Option<i64
 fn a_pick_does_not_walk_again_what_the_labeller_answered() {
     // One labeller alone through 2,000 queries needing 2 labels: each stays open behind it.
     let conn = store(2, &[(2, 0.0); 2000]);
-    let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
+    let mut book = Book::load(&conn, UnixMillis(0), checks(0)).expect("load");
     let mut slowest = 0;
     for id in 1..=2000 {
         let before = book.examined;
@@ -368,7 +376,7 @@ fn the_cursor_pick_is_the_pick_from_the_start() {
     // the walk from the start would have chosen.
     let labellers = 6;
     let conn = store(labellers, &[]);
-    let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
+    let mut book = Book::load(&conn, UnixMillis(0), checks(0)).expect("load");
     let mut rng = Rng(0x5eed_0018);
     let mut now = 0;
     let mut paused = false;
@@ -424,7 +432,7 @@ fn the_cursor_pick_is_the_pick_from_the_start() {
 #[test]
 fn a_labeller_who_stops_asking_loses_its_cursor_not_its_queries() {
     let conn = store(2, &[(1, 0.0)]);
-    let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
+    let mut book = Book::load(&conn, UnixMillis(0), checks(0)).expect("load");
     assert_eq!(lease(&mut book, &conn, 1, 0), Some(1));
     answer(&mut book, &conn, 1, 1);
     assert_eq!(book.cursors.len(), 1);
@@ -438,7 +446,7 @@ fn a_labeller_who_stops_asking_loses_its_cursor_not_its_queries() {
 #[test]
 fn a_renewal_adds_nothing_to_the_parked_heap() {
     let conn = store(2, &[(1, 0.0)]);
-    let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
+    let mut book = Book::load(&conn, UnixMillis(0), checks(0)).expect("load");
     for t in 0..10_000 {
         assert_eq!(lease(&mut book, &conn, 1, t), Some(1), "renewed");
     }
@@ -456,7 +464,7 @@ fn stale_parked_entries_are_bounded_by_the_book() {
     // Each query parked by its lease and closed by its answer long before the lease's end.
     let n = 3 * PARKED_SLACK;
     let conn = store(1, &vec![(1, 0.0); n]);
-    let mut book = Book::load(&conn, UnixMillis(0), 0).expect("load");
+    let mut book = Book::load(&conn, UnixMillis(0), checks(0)).expect("load");
     for id in 1..=n as i64 {
         assert_eq!(lease(&mut book, &conn, 1, id), Some(id));
         answer(&mut book, &conn, 1, id);
@@ -467,4 +475,81 @@ fn stale_parked_entries_are_bounded_by_the_book() {
         "{}",
         book.parked.len()
     );
+}
+
+#[test]
+fn a_lease_keeps_its_sides_and_its_answer_is_stored_about_the_posted_pair() {
+    let conn = store(1, &vec![(1, 0.0); 64]);
+    let rules = Rules {
+        check_every: 0,
+        swap_sides: true,
+    };
+    let mut book = Book::load(&conn, UnixMillis(0), rules).expect("load");
+    let (mut seen, mut asked) = ([0; 2], Vec::new());
+    for t in 0..64 {
+        let first = book
+            .lease_next(&conn, 1, UnixMillis(t), MINUTE)
+            .expect("lease")
+            .expect("a query");
+        // Renewed, after a reload, after the lease expired: the same sides.
+        let renewed = book
+            .lease_next(&conn, 1, UnixMillis(t), MINUTE)
+            .expect("renew");
+        let mut reloaded = Book::load(&conn, UnixMillis(t), rules).expect("reload");
+        let again = reloaded
+            .lease_next(&conn, 1, UnixMillis(t + 120_000), MINUTE)
+            .expect("lease");
+        assert_eq!(renewed.map(|l| l.swapped), Some(first.swapped));
+        assert_eq!(again.map(|l| l.swapped), Some(first.swapped));
+        seen[usize::from(first.swapped)] += 1;
+        // "Left" about what was shown: the posted right clip when swapped.
+        let outcome = book
+            .answer(&conn, 1, first.query_id, Choice::Left, UnixMillis(t))
+            .expect("answer");
+        assert_eq!(outcome, AnswerOutcome::Stored { complete: true });
+        asked.push((first.query_id, first.swapped));
+    }
+    assert!(seen[0] > 0 && seen[1] > 0, "both orders: {seen:?}");
+    for (query, swapped) in asked {
+        let (stored, n_left, n_right, label_swapped): (String, i64, i64, bool) = conn
+            .query_row(
+                "SELECT l.choice, q.n_left, q.n_right, l.swapped FROM labels l
+                 JOIN queries q ON q.id = l.query_id WHERE l.query_id = ?1",
+                [query],
+                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)),
+            )
+            .expect("label");
+        let expected = if swapped { "right" } else { "left" };
+        assert_eq!(stored, expected, "query {query}");
+        assert_eq!((n_left, n_right), if swapped { (0, 1) } else { (1, 0) });
+        assert_eq!(label_swapped, swapped);
+        // A retry is judged as the labeller saw the pair.
+        let retry = book
+            .answer(&conn, 1, query, Choice::Left, UnixMillis(99))
+            .expect("retry");
+        assert_eq!(retry, AnswerOutcome::AlreadyStored { complete: true });
+        let changed = book
+            .answer(&conn, 1, query, Choice::Right, UnixMillis(99))
+            .expect("changed");
+        assert_eq!(
+            changed,
+            AnswerOutcome::DifferentAnswer {
+                stored: Choice::Left
+            }
+        );
+    }
+}
+
+#[test]
+fn without_swap_sides_every_pair_is_shown_as_posted() {
+    let conn = store(1, &vec![(1, 0.0); 32]);
+    let mut book = Book::load(&conn, UnixMillis(0), checks(0)).expect("load");
+    for t in 0..32 {
+        let lease = book
+            .lease_next(&conn, 1, UnixMillis(t), MINUTE)
+            .expect("lease")
+            .expect("a query");
+        assert!(!lease.swapped);
+        answer(&mut book, &conn, 1, lease.query_id);
+    }
 }

@@ -150,6 +150,8 @@ async fn repeat(
 /// The clip JSON was serialised by this server when the query was posted (see
 /// [`QueryDraft`]), so it is passed through without parsing it again: checking it with
 /// `RawValue::from_string` was the most expensive part of serving a lease.
+/// A swapped lease ([`crate::leasing::Lease::swapped`]) shows the query's right clip on the
+/// left.
 fn next_query_body(leased: &LeasedQuery) -> String {
     let LeasedQuery {
         lease,
@@ -157,6 +159,11 @@ fn next_query_body(leased: &LeasedQuery) -> String {
         left,
         right,
     } = leased;
+    let (left, right) = if lease.swapped {
+        (right, left)
+    } else {
+        (left, right)
+    };
     // The time is RFC 3339 (digits, '-', ':', 'T', '.', 'Z'): nothing to escape.
     format!(
         r#"{{"query_id":{},"run_id":{run_id},"left":{left},"right":{right},"lease_expires_at":"{}"}}"#,
@@ -306,6 +313,7 @@ mod tests {
             lease: Lease {
                 query_id: 7,
                 expires_at: UnixMillis(1_765_000_000_123),
+                swapped: false,
             },
             run_id: 3,
             left: left.to_owned(),
@@ -323,5 +331,17 @@ mod tests {
             body.lease_expires_at,
             UnixMillis(1_765_000_000_123).rfc3339()
         );
+
+        // A swapped lease shows the right clip on the left.
+        let swapped = LeasedQuery {
+            lease: Lease {
+                swapped: true,
+                ..leased.lease
+            },
+            ..leased
+        };
+        let body: NextQuery = serde_json::from_str(&next_query_body(&swapped)).expect("JSON");
+        assert_eq!(body.left.actions, vec![vec![-1.5]]);
+        assert_eq!(body.right.actions, vec![vec![2.0]]);
     }
 }

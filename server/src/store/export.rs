@@ -22,7 +22,8 @@ pub fn preferences(
                 q.labels_required, q.duplicate_of IS NOT NULL AND q.swapped AS swapped,
                 c.left_clip, c.right_clip,
                 (SELECT json_group_array(json_array(l.labeller_id, l.choice, l.leased_at,
-                                                    l.answered_at, b.answers_excluded))
+                                                    l.answered_at, b.answers_excluded,
+                                                    l.swapped))
                  FROM (SELECT * FROM labels WHERE query_id = COALESCE(q.duplicate_of, q.id)
                        ORDER BY answered_at, labeller_id) l
                  JOIN labellers b ON b.id = l.labeller_id) AS labels
@@ -52,8 +53,9 @@ struct ExportRow {
     labels: String,
 }
 
-/// A label as the row's JSON array holds it: labeller, choice, leased, answered, excluded.
-type LabelSql = (i64, String, i64, i64, i64);
+/// A label as the row's JSON array holds it: labeller, choice, leased, answered, excluded,
+/// shown swapped.
+type LabelSql = (i64, String, i64, i64, i64, i64);
 
 impl ExportRow {
     fn into_preference(self) -> Result<ExportedPreference> {
@@ -66,7 +68,7 @@ impl ExportRow {
         let rows: Vec<LabelSql> =
             serde_json::from_str(&self.labels).map_err(|e| corrupt("labels", e))?;
         let mut labels = Vec::with_capacity(rows.len());
-        for (labeller_id, choice, leased_at, answered_at, excluded) in rows {
+        for (labeller_id, choice, leased_at, answered_at, excluded, shown_swapped) in rows {
             let choice = Choice::parse(&choice).ok_or_else(|| {
                 Error::Corrupt(format!("query {}: a label says {choice:?}", self.id))
             })?;
@@ -81,6 +83,9 @@ impl ExportRow {
                 answered_at: UnixMillis(answered_at).rfc3339(),
                 answer_seconds: (answered_at - leased_at) as f64 / 1000.0,
                 excluded: excluded != 0,
+                // Shown swapped against this line's left and right (a duplicate's own are
+                // the other way round from the query that was shown).
+                shown_swapped: (shown_swapped != 0) != self.swapped,
             });
         }
         let counts = Counts::from_choices(labels.iter().filter(|l| !l.excluded).map(|l| l.choice));

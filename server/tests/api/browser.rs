@@ -171,7 +171,7 @@ impl Session<'_> {
         }
     }
 
-    async fn press(&self, key: &str) {
+    pub(crate) async fn press(&self, key: &str) {
         self.post(
             "/actions",
             json!({"actions": [{"type": "key", "id": "keyboard", "actions": [
@@ -211,6 +211,13 @@ impl Session<'_> {
         let png = base64_decode(encoded.as_str().expect("base64 text"));
         std::fs::write(path, png).expect("write the screenshot");
         println!("screenshot: {}", path.display());
+    }
+
+    /// Open labeller `token`'s sign-in link and wait until the page has drawn a pair.
+    pub(crate) async fn sign_in_and_wait_for_a_pair(&self, app: &TestApp, token: &str) {
+        self.goto(&app.url(&format!("/label?token={token}"))).await;
+        self.wait_for("both canvases have drawn", CANVASES_DRAWN)
+            .await;
     }
 
     pub(crate) async fn close(self) {
@@ -293,7 +300,7 @@ pub(crate) fn target_dir() -> PathBuf {
     tmp.parent().unwrap_or(tmp).to_path_buf()
 }
 
-async fn stored_choice(app: &TestApp, query_id: i64) -> Option<String> {
+pub(crate) async fn stored_choice(app: &TestApp, query_id: i64) -> Option<String> {
     let pool = app.db().await;
     let choice = sqlx::query_scalar("SELECT choice FROM labels WHERE query_id = ?1")
         .bind(query_id)
@@ -318,7 +325,7 @@ return drawn('left') && drawn('right');
 "#;
 
 /// The answer buttons are enabled: both clips have played through once.
-const ANSWERABLE: &str = r#"
+pub(crate) const ANSWERABLE: &str = r#"
 return [...document.querySelectorAll('[data-choice]')].every((b) => !b.disabled);
 "#;
 

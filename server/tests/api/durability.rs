@@ -24,12 +24,14 @@ async fn answer_all(app_url: &str, client: &reqwest::Client, labeller: &str) -> 
         if response.status() == StatusCode::NO_CONTENT {
             return accepted;
         }
-        let id = response
-            .json::<wire::NextQuery>()
-            .await
-            .expect("query")
-            .query_id;
+        let shown = response.json::<wire::NextQuery>().await.expect("query");
+        let id = shown.query_id;
         let choice = choices[accepted.len() % 4];
+        // `query()`'s left clip is the shorter: a lease that shows it on the right (the
+        // server binary's default, `--swap-sides`) stores "left" as "right".
+        let swapped = shown.left.observations.len() > shown.right.observations.len();
+        let posted = wire::Choice::parse(choice).expect("a choice");
+        let posted = if swapped { posted.mirrored() } else { posted };
         let response = client
             .post(format!("{app_url}/api/v1/queries/{id}/answer"))
             .bearer_auth(labeller)
@@ -38,7 +40,7 @@ async fn answer_all(app_url: &str, client: &reqwest::Client, labeller: &str) -> 
             .await
             .expect("sent");
         assert_eq!(response.status(), StatusCode::CREATED);
-        accepted.push((id, choice.to_owned()));
+        accepted.push((id, posted.as_str().to_owned()));
     }
 }
 

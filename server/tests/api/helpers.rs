@@ -52,9 +52,12 @@ pub fn test_settings(dir: &TempDir) -> Settings {
         request_timeout: Duration::from_secs(30),
         check_every: 10,
         connections: server::serve::ConnectionLimits::default(),
-        // The page sends an answer at once; tests of the undo window set their own.
+        // The page sends an answer at once, and every pair is shown as posted (so that a
+        // test's "left" is the posted left clip); tests of the undo window and of the sides
+        // (sides.rs) set their own.
         answers: AnswerRules {
             undo: Duration::ZERO,
+            swap_sides: false,
             ..AnswerRules::default()
         },
     }

@@ -116,7 +116,11 @@ async fn store_with_queries(dir: &TempDir, queries: usize) -> (Db, Writer) {
         .await
         .expect("clips");
     }
-    let (writer, _task) = Writer::spawn(&db, 0).await.expect("writer");
+    let rules = server::leasing::Rules {
+        check_every: 0,
+        swap_sides: true,
+    };
+    let (writer, _task) = Writer::spawn(&db, rules).await.expect("writer");
     (db, writer)
 }
 
