@@ -302,5 +302,31 @@ fn a_server_that_lost_its_database_gets_the_run_again() {
     );
     assert_eq!(after.len() + before.len(), QUERIES);
     assert!(stderr.contains("no longer has run 2"), "{stderr}");
+
+    // The clips were posted to play for --clip-seconds (1.75 s: 26 frames at 14.9 fps, not
+    // Pendulum's 30), also when posted again; the run folder keeps the trainer's own.
+    let export = reqwest::blocking::Client::new()
+        .get(format!("{}/api/v1/runs/{new_id}/export", second.base))
+        .bearer_auth(ADMIN)
+        .send()
+        .and_then(|r| r.text())
+        .expect("export");
+    let mut exported = 0;
+    for line in export.lines() {
+        let preference: wire::ExportedPreference = serde_json::from_str(line).unwrap();
+        for clip in [&preference.left, &preference.right] {
+            assert_eq!(clip.observations.len(), 26);
+            assert!((clip.fps - 26.0 / 1.75).abs() < 1e-9, "{}", clip.fps);
+        }
+        exported += 1;
+    }
+    assert_eq!(exported, QUERIES - BEFORE);
+    for line in std::fs::read_to_string(out.join("queries.jsonl"))
+        .unwrap()
+        .lines()
+    {
+        let asked: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert_eq!(asked["left"]["fps"], 30.0, "{line}");
+    }
     second.stop();
 }

@@ -97,6 +97,13 @@ pub struct ServerArgs {
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=9))]
     #[serde(default = "one")]
     pub labels_required: u8,
+    /// With --server: a posted clip plays for at least this many seconds on the labelling
+    /// page (slowed down when its steps last less in real time: 25 Pendulum steps, 0.8 s,
+    /// play at 14.9 fps; 25 Hopper steps, 0.2 s, at 14.9 instead of 125). Only the playback
+    /// rate: the segments the reward model learns from are unchanged. 0: real time.
+    #[arg(long, default_value_t = DEFAULT_CLIP_SECONDS, value_parser = parse_clip_seconds)]
+    #[serde(default = "default_clip_seconds")]
+    pub clip_seconds: f64,
     /// With --server: the run's name there (default: the run folder's name).
     #[arg(long)]
     pub run_name: Option<String>,
@@ -112,6 +119,20 @@ pub struct ServerArgs {
 
 fn one() -> u8 {
     1
+}
+
+/// The paper's clips lasted 1–2 s: long enough for a person to see what happens.
+pub const DEFAULT_CLIP_SECONDS: f64 = 1.75;
+
+fn default_clip_seconds() -> f64 {
+    DEFAULT_CLIP_SECONDS
+}
+
+fn parse_clip_seconds(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(seconds) if (0.0..=60.0).contains(&seconds) => Ok(seconds),
+        _ => Err("must be a number of seconds from 0 to 60".to_owned()),
+    }
 }
 
 fn half() -> f64 {

@@ -22,7 +22,7 @@
 
 use super::client::{CallError, ServerClient};
 use super::retry::{Backoff, MAX_BACKOFF};
-use super::server_run::ServerSourceConfig;
+use super::server_run::{ServerSourceConfig, for_people};
 use super::source::{Answered, Query};
 use std::collections::{HashMap, VecDeque};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
@@ -323,8 +323,8 @@ impl Worker {
                     .iter()
                     .map(|q| NewQuery {
                         client_id: client_id(q.id),
-                        left: q.left.clone(),
-                        right: q.right.clone(),
+                        left: for_people(&q.left, self.cfg.clip_seconds),
+                        right: for_people(&q.right, self.cfg.clip_seconds),
                         labels_required: Some(self.cfg.labels_required),
                         priority: None,
                         gold: None,

@@ -86,6 +86,7 @@ pub(super) fn connect(
         run_file: path,
         new_run,
         labels_required: args.server.labels_required,
+        clip_seconds: args.server.clip_seconds,
         poll_interval: std::time::Duration::from_secs_f64(args.server.poll_seconds.max(0.01)),
         journal: out.join("queries.jsonl"),
     };
