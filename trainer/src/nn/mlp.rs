@@ -2,7 +2,8 @@
 //! of the policy, the value function and the reward predictor.
 
 use super::linear::Linear;
-use super::tanh::{tanh, tanh_inplace};
+use super::tanh::{tanh, tanh_backward_inplace, tanh_inplace};
+use multiversion::multiversion;
 use rand::Rng;
 
 /// Outputs [`Mlp::forward_one`] sums at once.
@@ -104,44 +105,7 @@ impl Mlp {
 
     /// [`Mlp::forward_one`] with the ping-pong activations in `a` and `b`.
     fn forward_one_in(&self, x: &[f32], out: &mut [f32], a: &mut [f32], b: &mut [f32]) {
-        let (mut a, mut b) = (a, b);
-        a[..x.len()].copy_from_slice(x);
-        let mut width = x.len();
-        let last = self.layers.len() - 1;
-        for (l, layer) in self.layers.iter().enumerate() {
-            let (o, y) = (layer.out_dim, &mut b[..layer.out_dim]);
-            // TILE outputs at a time, summed in registers over the whole input (a row of 64
-            // sums does not fit in SSE registers and would be stored and reloaded per input).
-            for (j0, yc) in (0..o).step_by(TILE).zip(y.chunks_mut(TILE)) {
-                let mut acc = [0.0f32; TILE];
-                let n = yc.len();
-                acc[..n].copy_from_slice(&layer.bias[j0..j0 + n]);
-                let rows = a[..width].iter().zip(layer.weight.chunks_exact(o));
-                if n == TILE {
-                    for (&xv, wr) in rows {
-                        let wr: &[f32; TILE] = wr[j0..j0 + TILE].try_into().expect("a full tile");
-                        for (s, &wv) in acc.iter_mut().zip(wr) {
-                            *s += xv * wv;
-                        }
-                    }
-                } else {
-                    for (&xv, wr) in rows {
-                        for (s, &wv) in acc.iter_mut().zip(&wr[j0..]) {
-                            *s += xv * wv;
-                        }
-                    }
-                }
-                yc.copy_from_slice(&acc[..n]);
-            }
-            if l != last {
-                for v in y.iter_mut() {
-                    *v = tanh(*v);
-                }
-            }
-            width = layer.out_dim;
-            std::mem::swap(&mut a, &mut b);
-        }
-        out.copy_from_slice(&a[..width]);
+        forward_one_layers(&self.layers, x, out, a, b);
     }
 
     /// Training forward pass: `(B, in) → (B, out)`, remembering activations in `cache`.
@@ -187,10 +151,7 @@ impl Mlp {
             let layer = &self.layers[l];
             if l + 1 != n {
                 // Through tanh: dz = dy · (1 − y²).
-                let y = &cache.acts[l + 1];
-                for (g, &yv) in cache.grads[l].iter_mut().zip(y) {
-                    *g *= 1.0 - yv * yv;
-                }
+                tanh_backward_inplace(&mut cache.grads[l], &cache.acts[l + 1]);
             }
             let (lower, upper) = cache.grads.split_at_mut(l);
             let dz = &upper[0];
@@ -262,4 +223,49 @@ impl Mlp {
             })
             .collect()
     }
+}
+
+/// The body of [`Mlp::forward_one`]: compiled for AVX2 too and picked at run time
+/// (`multiversion`; r̂ runs it once per member on every env step), the same operations in the
+/// same order on every target, so the same bits.
+#[multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
+fn forward_one_layers(layers: &[Linear], x: &[f32], out: &mut [f32], a: &mut [f32], b: &mut [f32]) {
+    let (mut a, mut b) = (a, b);
+    a[..x.len()].copy_from_slice(x);
+    let mut width = x.len();
+    let last = layers.len() - 1;
+    for (l, layer) in layers.iter().enumerate() {
+        let (o, y) = (layer.out_dim, &mut b[..layer.out_dim]);
+        // TILE outputs at a time, summed in registers over the whole input (a row of 64
+        // sums does not fit in SSE registers and would be stored and reloaded per input).
+        for (j0, yc) in (0..o).step_by(TILE).zip(y.chunks_mut(TILE)) {
+            let mut acc = [0.0f32; TILE];
+            let n = yc.len();
+            acc[..n].copy_from_slice(&layer.bias[j0..j0 + n]);
+            let rows = a[..width].iter().zip(layer.weight.chunks_exact(o));
+            if n == TILE {
+                for (&xv, wr) in rows {
+                    let wr: &[f32; TILE] = wr[j0..j0 + TILE].try_into().expect("a full tile");
+                    for (s, &wv) in acc.iter_mut().zip(wr) {
+                        *s += xv * wv;
+                    }
+                }
+            } else {
+                for (&xv, wr) in rows {
+                    for (s, &wv) in acc.iter_mut().zip(&wr[j0..]) {
+                        *s += xv * wv;
+                    }
+                }
+            }
+            yc.copy_from_slice(&acc[..n]);
+        }
+        if l != last {
+            for v in y.iter_mut() {
+                *v = tanh(*v);
+            }
+        }
+        width = layer.out_dim;
+        std::mem::swap(&mut a, &mut b);
+    }
+    out.copy_from_slice(&a[..width]);
 }

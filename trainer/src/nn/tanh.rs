@@ -8,6 +8,8 @@
 //! against `f64::tanh` is checked in the tests below (< 1e-6); it is branch-free, so the
 //! slice version auto-vectorises.
 
+use multiversion::multiversion;
+
 const CLAMP: f32 = 7.905_311;
 const A1: f32 = 4.893_524_6e-3;
 const A3: f32 = 6.372_619_3e-4;
@@ -39,10 +41,22 @@ pub fn tanh(x: f32) -> f32 {
     p / q
 }
 
-/// Applies [`tanh`] to every element.
+/// Applies [`tanh`] to every element. Compiled for AVX2 too and picked at run time
+/// (`multiversion`): eight lanes instead of SSE2's four, the same operations in the same order,
+/// so the same bits.
+#[multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
 pub fn tanh_inplace(xs: &mut [f32]) {
     for x in xs {
         *x = tanh(*x);
+    }
+}
+
+/// The gradient through `tanh`: `g ← g · (1 − y²)`, `y` the `tanh` outputs (dispatched as
+/// [`tanh_inplace`]).
+#[multiversion(targets("x86_64+avx2+fma", "x86_64+avx"))]
+pub fn tanh_backward_inplace(g: &mut [f32], y: &[f32]) {
+    for (g, &yv) in g.iter_mut().zip(y) {
+        *g *= 1.0 - yv * yv;
     }
 }
 
@@ -63,6 +77,22 @@ mod tests {
         assert_eq!(tanh(0.0), 0.0);
         assert_eq!(tanh(-3.0), -tanh(3.0));
         assert!(tanh(1e30).abs() <= 1.0 && tanh(-1e30) >= -1.0);
+    }
+
+    #[test]
+    fn the_dispatched_slice_versions_give_the_scalar_bits() {
+        // On a machine with AVX2 this compares the AVX2 build of the loops against the
+        // baseline build of `tanh`: the same operations, so the same bits (no FMA contraction).
+        let xs: Vec<f32> = (0..4099).map(|i| (i as f32 - 2049.0) * 0.0047).collect();
+        let mut ys = xs.clone();
+        tanh_inplace(&mut ys);
+        for (&x, &y) in xs.iter().zip(&ys) {
+            assert_eq!(y.to_bits(), tanh(x).to_bits(), "tanh({x})");
+        }
+        let mut g: Vec<f32> = xs.iter().map(|x| x.sin()).collect();
+        let want: Vec<f32> = g.iter().zip(&ys).map(|(g, y)| g * (1.0 - y * y)).collect();
+        tanh_backward_inplace(&mut g, &ys);
+        assert_eq!(g, want);
     }
 
     #[test]
