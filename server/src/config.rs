@@ -159,6 +159,11 @@ pub struct ServeArgs {
     /// it, at least one); more get 429 with Retry-After. 0: no cap.
     #[arg(long, env = "RLHF_MAX_ANSWERS_PER_MINUTE", default_value_t = 0)]
     pub max_answers_per_minute: u32,
+    /// The labelling page shows a new labeller the task's instructions and two worked
+    /// example pairs before its first pair (skippable, once per labeller).
+    #[arg(long, env = "RLHF_ONBOARDING", default_value_t = true,
+          action = clap::ArgAction::Set, value_name = "BOOL")]
+    pub onboarding: bool,
     /// Show each labeller a pair in an order drawn at random for its lease (and store the
     /// answer about the pair as posted), so a leaning to one side cancels out. false: every
     /// pair as posted.
@@ -211,6 +216,7 @@ impl ServeArgs {
                 max_per_minute: (self.max_answers_per_minute > 0)
                     .then_some(self.max_answers_per_minute),
                 swap_sides: self.swap_sides,
+                onboarding: self.onboarding,
             },
         }
     }
@@ -245,6 +251,8 @@ pub struct AnswerRules {
     pub max_per_minute: Option<u32>,
     /// Each lease shows its pair in a random order, and its answer is mirrored back.
     pub swap_sides: bool,
+    /// The page shows a new labeller the instructions and worked examples first.
+    pub onboarding: bool,
 }
 
 impl Default for AnswerRules {
@@ -255,6 +263,7 @@ impl Default for AnswerRules {
             undo: Duration::from_secs(2),
             max_per_minute: None,
             swap_sides: true,
+            onboarding: true,
         }
     }
 }

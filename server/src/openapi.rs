@@ -44,6 +44,7 @@ async fn openapi() -> Json<utoipa::openapi::OpenApi> {
         routes::queries::next,
         routes::queries::answer,
         routes::queries::progress,
+        routes::queries::onboarded,
         routes::preferences::list,
         routes::stats::show,
         routes::export::export,

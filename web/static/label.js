@@ -12,6 +12,11 @@
 //
 // Progress is the server's (GET /api/v1/progress): "Answered 12 of 50" for the run being
 // labelled, and once a run's quota is reached and nothing more is leased, its completion code.
+//
+// Onboarding (with `onboarding`, --onboarding): before a labeller's first pair the page shows
+// the task's instruction, what the four answers mean and two worked example pairs
+// (onboarding.js, drawn by the env's renderer), until the labeller starts or skips; the
+// server remembers it for the labeller (POST /api/v1/onboarding), on any device.
 "use strict";
 (function () {
   const POLL_MS = 3000;
@@ -40,6 +45,12 @@
     recordedText: $("recorded-text"),
     undo: $("undo"),
     canvases: [$("left"), $("right")],
+    onboarding: $("onboarding"),
+    onboardingTask: $("onboarding-task"),
+    examples: $("examples"),
+    noExamples: $("no-examples"),
+    onboardingStart: $("onboarding-start"),
+    onboardingSkip: $("onboarding-skip"),
   };
   // How answers are taken, from the server's flags (--watch-first, --undo-seconds).
   const RULES = JSON.parse(el.instruction.dataset.answerRules);
@@ -60,6 +71,8 @@
     watched: false, // both clips have played through once since the pair was shown
     held: null, // {choice, timer}: an answer waiting out its undo window
     done: null, // the RunProgress whose quota this labeller has reached, with its code
+    onboarded: null, // the labeller has been through the onboarding (null: not known yet)
+    exampleRequest: null, // the animation frame of the examples being shown
   };
 
   function showError(message) {
@@ -108,7 +121,9 @@
     try {
       const response = await api("/api/v1/progress");
       if (!response.ok) return;
-      runs = (await response.json()).runs || [];
+      const progress = await response.json();
+      runs = progress.runs || [];
+      state.onboarded = progress.onboarded === true;
     } catch (_) {
       return; // the count waits for the next answer; fetchNext reports a lost server
     }
@@ -180,8 +195,88 @@
       return;
     }
     if (!keepError) clearError();
+    if (RULES.onboarding && state.onboarded !== true) {
+      if (state.onboarded === null) await refreshProgress();
+      if (state.onboarded === false) {
+        showOnboarding(query.left.env);
+        return;
+      }
+    }
     showQuery(query);
     refreshProgress();
+  }
+
+  // The introduction before the first pair: the task, the answers, the env's worked examples.
+  function showOnboarding(env) {
+    el.empty.hidden = true;
+    el.finished.hidden = true;
+    el.done.hidden = true;
+    el.query.hidden = true;
+    el.onboardingTask.textContent = INSTRUCTIONS[env] || GENERIC_INSTRUCTION;
+    const examples = (window.RLHF_EXAMPLES || {})[env] || [];
+    el.examples.replaceChildren();
+    examples.forEach((example, i) => {
+      const figure = document.createElement("figure");
+      figure.className = "example";
+      const clips = document.createElement("div");
+      clips.className = "clips";
+      ["left", "right"].forEach((side) => {
+        const canvas = document.createElement("canvas");
+        canvas.width = 480;
+        canvas.height = 360;
+        canvas.setAttribute("aria-label", "example " + (i + 1) + ", " + side + " clip");
+        canvas.dataset.side = side;
+        clips.append(canvas);
+      });
+      const caption = document.createElement("figcaption");
+      const answer = document.createElement("strong");
+      answer.textContent = "Example " + (i + 1) + ": " + NAMES[example.answer] + ".";
+      caption.append(answer, " Because " + example.why);
+      figure.append(clips, caption);
+      figure.example = example;
+      el.examples.append(figure);
+    });
+    el.noExamples.hidden = examples.length > 0;
+    el.onboarding.hidden = false;
+    window.scrollTo(0, 0);
+    const started = performance.now();
+    const draw = (now) => {
+      el.examples.querySelectorAll("figure").forEach((figure) => {
+        figure.querySelectorAll("canvas").forEach((canvas) => {
+          const clip = figure.example[canvas.dataset.side];
+          // A frame's time can be a little before `started`.
+          const t = Math.floor((Math.max(0, now - started) / 1000) * clip.fps) % frames(clip);
+          const ctx = canvas.getContext("2d");
+          rendererFor(clip.env)(ctx, clip, t, canvas.width, canvas.height);
+          drawClipProgress(ctx, t, frames(clip), canvas.width, canvas.height);
+        });
+      });
+      state.exampleRequest = el.onboarding.hidden ? null : requestAnimationFrame(drawOrSay);
+    };
+    const drawOrSay = (now) => {
+      try {
+        draw(now);
+      } catch (err) {
+        showError("Cannot draw the examples: " + err.message);
+      }
+    };
+    cancelAnimationFrame(state.exampleRequest);
+    state.exampleRequest = requestAnimationFrame(drawOrSay);
+  }
+
+  // Started or skipped: the server remembers it, and the first pair is shown.
+  async function finishOnboarding() {
+    state.onboarded = true;
+    el.onboarding.hidden = true;
+    cancelAnimationFrame(state.exampleRequest);
+    state.exampleRequest = null;
+    try {
+      const response = await api("/api/v1/onboarding", { method: "POST" });
+      if (!response.ok) showError(await describe(response));
+    } catch (err) {
+      showError("Cannot reach the server (" + err.message + "); the introduction may show again.");
+    }
+    await fetchNext();
   }
 
   // Show `which` of the two states without a pair (nothing waiting, or the run finished).
@@ -189,6 +284,7 @@
     stopPlayback();
     state.query = null;
     el.query.hidden = true;
+    el.onboarding.hidden = true;
     el.empty.hidden = which !== el.empty;
     el.finished.hidden = which !== el.finished;
     el.done.hidden = which !== el.done;
@@ -199,6 +295,7 @@
     el.empty.hidden = true;
     el.finished.hidden = true;
     el.done.hidden = true;
+    el.onboarding.hidden = true;
     el.query.hidden = false;
     // A new pair starts at the top of the page (on a phone the last one may be scrolled).
     window.scrollTo(0, 0);
@@ -411,6 +508,8 @@
     button.addEventListener("click", () => choose(button.dataset.choice)),
   );
   el.undo.addEventListener("click", undo);
+  el.onboardingStart.addEventListener("click", finishOnboarding);
+  el.onboardingSkip.addEventListener("click", finishOnboarding);
   el.play.addEventListener("click", togglePlay);
   el.replay.addEventListener("click", replay);
   el.speed.addEventListener("change", () => {

@@ -262,6 +262,10 @@ pub struct NextQuery {
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Progress {
     pub runs: Vec<RunProgress>,
+    /// The labeller has been through the page's onboarding (or skipped it):
+    /// `POST /api/v1/onboarding`. The page shows it before the first pair until then.
+    #[serde(default)]
+    pub onboarded: bool,
 }
 
 /// One run in [`Progress`].

@@ -57,7 +57,7 @@ struct LabelPage {
     renderers: Vec<&'static str>,
     /// `{"instructions": {id: text, …}, "generic": text}`.
     instructions: String,
-    /// `{"watch_first": bool, "undo_ms": n}`: how the page takes answers.
+    /// `{"watch_first": bool, "undo_ms": n, "onboarding": bool}`: how the page takes answers.
     answer_rules: String,
 }
 
@@ -77,6 +77,7 @@ impl LabelPage {
             answer_rules: serde_json::json!({
                 "watch_first": rules.watch_first,
                 "undo_ms": rules.undo.as_millis() as u64,
+                "onboarding": rules.onboarding,
             })
             .to_string(),
         }

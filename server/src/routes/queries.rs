@@ -4,7 +4,8 @@
 //! - `GET /api/v1/queries/next` leases the next query to the calling labeller (or 204).
 //! - `POST /api/v1/queries/{id}/answer` records the labeller's choice.
 //! - `GET /api/v1/progress`: the labeller's answers per run, "12 of 50", and the run's
-//!   completion code once its quota is reached.
+//!   completion code once its quota is reached; whether it has been through the onboarding.
+//! - `POST /api/v1/onboarding`: the labeller has (the page shows it once).
 //!
 //! The rules of leasing and answering live in [`crate::leasing`]; [`crate::writer`] runs them.
 
@@ -34,6 +35,7 @@ pub fn router() -> Router<AppState> {
         .route("/api/v1/queries/next", get(next))
         .route("/api/v1/queries/{id}/answer", post(answer))
         .route("/api/v1/progress", get(progress))
+        .route("/api/v1/onboarding", post(onboarded))
 }
 
 /// Post query pairs to a run. A `client_id` the run already has creates nothing and returns
@@ -289,7 +291,26 @@ async fn progress(
     State(state): State<AppState>,
 ) -> Result<Json<Progress>, ApiError> {
     let runs = store::runs::progress(&state.db.reader, labeller.id).await?;
-    Ok(Json(Progress { runs }))
+    let onboarded = store::runs::onboarded(&state.db.reader, labeller.id).await?;
+    Ok(Json(Progress { runs, onboarded }))
+}
+
+/// The calling labeller has been through the labelling page's onboarding (the task's
+/// instructions and worked examples) or skipped it: the page no longer shows it, on any
+/// device. Again is harmless.
+#[utoipa::path(post, path = "/api/v1/onboarding", tag = "labeller",
+    responses(
+        (status = 204, description = "recorded"),
+        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+    ),
+    security(("labeller_token" = []), ("labeller_cookie" = [])))]
+#[tracing::instrument(skip_all, fields(labeller_id = labeller.id))]
+async fn onboarded(
+    labeller: Labeller,
+    State(state): State<AppState>,
+) -> Result<StatusCode, ApiError> {
+    store::runs::mark_onboarded(&state.db.writer, labeller.id, UnixMillis::now()).await?;
+    Ok(StatusCode::NO_CONTENT)
 }
 
 /// The 409 of an answer or a post to a finished run.

@@ -141,6 +141,27 @@ pub async fn env(pool: &SqlitePool, run_id: i64) -> Result<Option<String>> {
         .await?)
 }
 
+/// Whether labeller `labeller` has been through the labelling page's onboarding.
+pub async fn onboarded(pool: &SqlitePool, labeller: i64) -> Result<bool> {
+    Ok(
+        sqlx::query_scalar("SELECT onboarded_at IS NOT NULL FROM labellers WHERE id = ?1")
+            .bind(labeller)
+            .fetch_optional(pool)
+            .await?
+            .unwrap_or(false),
+    )
+}
+
+/// Labeller `labeller` has been through the onboarding (the first time counts).
+pub async fn mark_onboarded(pool: &SqlitePool, labeller: i64, now: UnixMillis) -> Result<()> {
+    sqlx::query("UPDATE labellers SET onboarded_at = COALESCE(onboarded_at, ?2) WHERE id = ?1")
+        .bind(labeller)
+        .bind(now.0)
+        .execute(pool)
+        .await?;
+    Ok(())
+}
+
 #[derive(sqlx::FromRow)]
 struct ProgressRow {
     run_id: i64,

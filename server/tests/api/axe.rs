@@ -11,8 +11,8 @@ use std::path::PathBuf;
 
 use serde_json::{Value, json};
 
-use crate::browser::{CANVASES_DRAWN, Driver, Session, pendulum};
-use crate::helpers::{ADMIN_TOKEN, spawn_app};
+use crate::browser::{CANVASES_DRAWN, Driver, ONBOARDING_DRAWN, Session, pendulum};
+use crate::helpers::{ADMIN_TOKEN, spawn_app_with};
 
 fn axe_source() -> String {
     let path = std::env::var_os("AXE_CORE_JS")
@@ -50,7 +50,7 @@ async fn violations(session: &Session<'_>, axe: &str) -> Vec<String> {
 #[tokio::test]
 async fn axe_core_finds_no_violations_on_any_page() {
     let axe = axe_source();
-    let app = spawn_app().await;
+    let app = spawn_app_with(|settings| settings.answers.onboarding = true).await;
     let ada = app.create_labeller("ada").await;
     let run = app.create_run("axe").await;
     app.add_queries(
@@ -79,6 +79,11 @@ async fn axe_core_finds_no_violations_on_any_page() {
         .await;
     report.push(("dashboard, operator", violations(&session, &axe).await));
     session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session.wait_for("the onboarding", ONBOARDING_DRAWN).await;
+    report.push(("label, onboarding", violations(&session, &axe).await));
+    session
+        .run("document.getElementById('onboarding-skip').click(); return 1")
+        .await;
     session
         .wait_for("both canvases have drawn", CANVASES_DRAWN)
         .await;

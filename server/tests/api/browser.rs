@@ -213,6 +213,18 @@ impl Session<'_> {
         println!("screenshot: {}", path.display());
     }
 
+    /// Emulate a viewport of `width` × `height` CSS pixels (a phone's is narrower than
+    /// headless Chromium's smallest window).
+    pub(crate) async fn viewport(&self, width: u32, height: u32, mobile: bool) {
+        self.post(
+            "/goog/cdp/execute",
+            json!({"cmd": "Emulation.setDeviceMetricsOverride",
+                   "params": {"width": width, "height": height, "deviceScaleFactor": 1,
+                              "mobile": mobile}}),
+        )
+        .await;
+    }
+
     /// Open labeller `token`'s sign-in link and wait until the page has drawn a pair.
     pub(crate) async fn sign_in_and_wait_for_a_pair(&self, app: &TestApp, token: &str) {
         self.goto(&app.url(&format!("/label?token={token}"))).await;
@@ -322,6 +334,20 @@ const drawn = (id) => {
   return false;
 };
 return drawn('left') && drawn('right');
+"#;
+
+/// The onboarding is shown, the pair is not, and every example canvas has drawn.
+pub(crate) const ONBOARDING_DRAWN: &str = r#"
+const canvases = [...document.querySelectorAll('#examples canvas')];
+const drawn = (c) => {
+  const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+  for (let i = 4; i < d.length; i += 4) {
+    if (d[i] !== d[0] || d[i + 1] !== d[1] || d[i + 2] !== d[2] || d[i + 3] !== d[3]) return true;
+  }
+  return false;
+};
+return !document.getElementById('onboarding').hidden && document.getElementById('query').hidden
+  && canvases.length > 0 && canvases.every(drawn) && canvases.length;
 "#;
 
 /// The answer buttons are enabled: both clips have played through once.

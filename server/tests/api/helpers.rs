@@ -52,12 +52,13 @@ pub fn test_settings(dir: &TempDir) -> Settings {
         request_timeout: Duration::from_secs(30),
         check_every: 10,
         connections: server::serve::ConnectionLimits::default(),
-        // The page sends an answer at once, and every pair is shown as posted (so that a
-        // test's "left" is the posted left clip); tests of the undo window and of the sides
-        // (sides.rs) set their own.
+        // The page sends an answer at once, shows no onboarding, and every pair is shown as
+        // posted (so that a test's "left" is the posted left clip); tests of the undo window,
+        // the onboarding and the sides (sides.rs) set their own.
         answers: AnswerRules {
             undo: Duration::ZERO,
             swap_sides: false,
+            onboarding: false,
             ..AnswerRules::default()
         },
     }

@@ -19,6 +19,7 @@ mod labellers;
 mod leases;
 mod meta;
 mod metrics;
+mod onboarding;
 mod page_answers;
 mod preferences;
 pub mod progress;
