@@ -43,6 +43,7 @@
     watchHint: $("watch-hint"),
     recorded: $("recorded"),
     recordedText: $("recorded-text"),
+    announcer: $("announcer"),
     undo: $("undo"),
     canvases: [$("left"), $("right")],
     onboarding: $("onboarding"),
@@ -73,6 +74,7 @@
     done: null, // the RunProgress whose quota this labeller has reached, with its code
     onboarded: null, // the labeller has been through the onboarding (null: not known yet)
     exampleRequest: null, // the animation frame of the examples being shown
+    announceTimer: null, // the announcement about to be made
   };
 
   function showError(message) {
@@ -394,6 +396,14 @@
     if (!state.playing) togglePlay();
   }
 
+  // Say `text` to screen readers through the page's live region. Cleared first, so that the
+  // same answer twice in a row is announced twice.
+  function announce(text) {
+    el.announcer.textContent = "";
+    clearTimeout(state.announceTimer);
+    state.announceTimer = setTimeout(() => (el.announcer.textContent = text), 100);
+  }
+
   function setAnswerButtonsDisabled(disabled) {
     document.querySelectorAll("[data-choice]").forEach((b) => (b.disabled = disabled));
   }
@@ -403,6 +413,7 @@
     if (!state.query || state.busy || state.held || !state.watched) return;
     setAnswerButtonsDisabled(true);
     el.recordedText.textContent = "Recorded: " + NAMES[choice] + ".";
+    announce(el.recordedText.textContent);
     el.undo.hidden = RULES.undo_ms <= 0;
     el.recorded.hidden = false;
     if (RULES.undo_ms <= 0) {
@@ -426,6 +437,7 @@
     clearTimeout(state.held.timer);
     state.held = null;
     el.recorded.hidden = true;
+    announce("Answer undone.");
     setAnswerButtonsDisabled(false);
   }
 
