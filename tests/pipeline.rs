@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-const ADMIN: &str = "adm_e2e_test_token_0123456789";
+const ADMIN: &str = "adm_e2e_test_token_0123456789abcdef";
 
 /// `target/<profile>/<name>`, building the workspace's binaries if it is not there.
 fn bin(name: &str) -> PathBuf {

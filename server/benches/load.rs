@@ -48,7 +48,7 @@ use tokio::sync::{Barrier, oneshot};
 use wire::{Choice, Clip, NewQueries, NewQuery};
 
 const MIB: f64 = 1024.0 * 1024.0;
-const ADMIN_TOKEN: &str = "adm_load-benchmark-admin-token";
+const ADMIN_TOKEN: &str = "adm_load-benchmark-admin-token-0123456789";
 
 #[derive(Debug, Parser)]
 #[command(about = "Load benchmark of the labelling server (loopback only)")]

@@ -84,16 +84,35 @@ pub fn presented_labeller_token(parts: &Parts) -> Result<Option<&str>, ApiError>
 /// its value, `Sec-Fetch-Site` (if sent) must be `same-origin`, and `Origin` (if sent) must
 /// name this host. Any failure is [`ApiError::CrossSite`] (403).
 pub fn check_same_origin(parts: &Parts) -> Result<(), ApiError> {
-    let header_value = |name: &str| parts.headers.get(name).and_then(|v| v.to_str().ok());
-    if header_value(CSRF_HEADER) != Some(CSRF_HEADER_VALUE) {
+    let csrf = parts.headers.get(CSRF_HEADER).and_then(|v| v.to_str().ok());
+    if csrf != Some(CSRF_HEADER_VALUE) {
         return Err(ApiError::CrossSite);
     }
-    if let Some(site) = header_value("sec-fetch-site")
-        && site != "same-origin"
-    {
+    browser_says_same_origin(&parts.headers).map(|_| ())
+}
+
+/// The CSRF check for the sign-in form (`POST /label`), which cannot add a header: the
+/// browser must say where the form was sent from (`Origin` or `Sec-Fetch-Site`, which every
+/// current browser sends on a form's POST), and that is this origin. Else
+/// [`ApiError::CrossSite`] (403), so no other site can sign a visitor in as its labeller.
+pub fn check_form_origin(headers: &HeaderMap) -> Result<(), ApiError> {
+    if browser_says_same_origin(headers)? {
+        Ok(())
+    } else {
+        Err(ApiError::CrossSite)
+    }
+}
+
+/// `Sec-Fetch-Site` (if sent) must be `same-origin` and `Origin` (if sent) must name this
+/// host (else [`ApiError::CrossSite`]); whether either was sent.
+fn browser_says_same_origin(headers: &HeaderMap) -> Result<bool, ApiError> {
+    let header_value = |name: &str| headers.get(name).and_then(|v| v.to_str().ok());
+    let site = header_value("sec-fetch-site");
+    if site.is_some_and(|site| site != "same-origin") {
         return Err(ApiError::CrossSite);
     }
-    if let Some(origin) = header_value(header::ORIGIN.as_str()) {
+    let origin = header_value(header::ORIGIN.as_str());
+    if let Some(origin) = origin {
         let host = header_value(header::HOST.as_str()).ok_or(ApiError::CrossSite)?;
         let origin_host = origin
             .strip_prefix("http://")
@@ -102,7 +121,7 @@ pub fn check_same_origin(parts: &Parts) -> Result<(), ApiError> {
             return Err(ApiError::CrossSite);
         }
     }
-    Ok(())
+    Ok(site.is_some() || origin.is_some())
 }
 
 /// Proof that the request carries the admin token.
@@ -189,8 +208,9 @@ pub async fn admin_token(
 ) -> anyhow::Result<(TokenHash, Option<Token>)> {
     if let Some(given) = given {
         anyhow::ensure!(
-            given.len() >= 16,
-            "the admin token must be at least 16 characters"
+            given.chars().count() >= crate::config::MIN_ADMIN_TOKEN_CHARS,
+            "the admin token must be at least {} characters",
+            crate::config::MIN_ADMIN_TOKEN_CHARS
         );
         let hash = TokenHash::of(given);
         store::tokens::set_admin_hash(&db.writer, &hash)

@@ -136,9 +136,15 @@ pub struct ServeArgs {
     #[arg(long, env = "RLHF_LEASE_SECONDS", default_value_t = 120,
           value_parser = clap::value_parser!(u64).range(1..=86_400))]
     pub lease_seconds: u64,
-    /// The admin token. Without it the stored one is kept, or one is generated and printed once.
+    /// The admin token (at least 32 characters), replacing the stored one. Without it (or
+    /// `--admin-token-file`) the stored one is kept, or one is generated and printed once.
+    /// On the command line `ps` shows it to every user of the machine: prefer the
+    /// environment variable or `--admin-token-file`.
     #[arg(long, env = "RLHF_ADMIN_TOKEN", hide_env_values = true)]
     pub admin_token: Option<String>,
+    /// A file whose first line is the admin token (as `--admin-token`, which it excludes).
+    #[arg(long, env = "RLHF_ADMIN_TOKEN_FILE", conflicts_with = "admin_token")]
+    pub admin_token_file: Option<PathBuf>,
     /// Larger request bodies get 413.
     #[arg(long, env = "RLHF_MAX_BODY_BYTES", default_value_t = 4 * 1024 * 1024)]
     pub max_body_bytes: usize,
@@ -195,13 +201,51 @@ fn parse_undo_seconds(text: &str) -> Result<f64, String> {
     Ok(seconds)
 }
 
+/// The fewest characters of an admin token chosen by the operator (a generated one has 68).
+pub const MIN_ADMIN_TOKEN_CHARS: usize = 32;
+
+/// A command-line error naming the flag, in clap's format (`error: …`, exit status 2). It never
+/// holds the token itself.
+fn flag_error(message: String) -> clap::Error {
+    clap::Error::raw(clap::error::ErrorKind::InvalidValue, format!("{message}\n"))
+}
+
 impl ServeArgs {
-    pub fn settings(&self) -> Settings {
-        Settings {
+    /// The admin token chosen with `--admin-token`, `RLHF_ADMIN_TOKEN` or `--admin-token-file`,
+    /// checked to be at least [`MIN_ADMIN_TOKEN_CHARS`] long; `None` if none was.
+    pub fn chosen_admin_token(&self) -> Result<Option<String>, clap::Error> {
+        let (token, flag) = match (&self.admin_token, &self.admin_token_file) {
+            (Some(token), _) => (
+                token.trim().to_owned(),
+                "--admin-token (RLHF_ADMIN_TOKEN)".to_owned(),
+            ),
+            (None, Some(file)) => {
+                let flag = format!("--admin-token-file {}", file.display());
+                let text = std::fs::read_to_string(file)
+                    .map_err(|err| flag_error(format!("{flag}: cannot read it: {err}")))?;
+                let first = text.lines().next().unwrap_or_default().trim().to_owned();
+                (first, flag)
+            }
+            (None, None) => return Ok(None),
+        };
+        let chars = token.chars().count();
+        if chars < MIN_ADMIN_TOKEN_CHARS {
+            return Err(flag_error(format!(
+                "{flag}: a chosen admin token must be at least {MIN_ADMIN_TOKEN_CHARS} characters, \
+                 this one has {chars}; e.g. `od -An -N16 -tx1 /dev/urandom | tr -d ' \\n'`, \
+                 or leave it out to have one generated"
+            )));
+        }
+        Ok(Some(token))
+    }
+
+    /// The settings these flags give; an error names the flag at fault.
+    pub fn settings(&self) -> Result<Settings, clap::Error> {
+        Ok(Settings {
             bind: self.bind,
             database: self.database.settings(),
             lease: Duration::from_secs(self.lease_seconds),
-            admin_token: self.admin_token.clone(),
+            admin_token: self.chosen_admin_token()?,
             max_body_bytes: self.max_body_bytes,
             web_dir: self.web_dir.clone(),
             request_timeout: Duration::from_secs(30),
@@ -218,7 +262,7 @@ impl ServeArgs {
                 swap_sides: self.swap_sides,
                 onboarding: self.onboarding,
             },
-        }
+        })
     }
 }
 
@@ -278,7 +322,7 @@ mod tests {
         let Command::Serve(args) = cli.into_command() else {
             panic!("expected serve");
         };
-        let settings = args.settings();
+        let settings = args.settings().expect("valid flags");
         assert_eq!(settings.bind.to_string(), "127.0.0.1:8080");
         assert_eq!(settings.lease, Duration::from_secs(120));
         assert_eq!(settings.max_body_bytes, 4 * 1024 * 1024);
@@ -300,7 +344,7 @@ mod tests {
         let Command::Serve(args) = cli.into_command() else {
             panic!("expected serve");
         };
-        let limits = args.settings().connections;
+        let limits = args.settings().expect("valid flags").connections;
         assert_eq!(limits.header_timeout, Duration::from_secs(5));
         assert_eq!(limits.max_connections, 64);
         for bad in [
@@ -326,7 +370,7 @@ mod tests {
         let Command::Serve(args) = cli.into_command() else {
             panic!("expected serve");
         };
-        let rules = args.settings().answers;
+        let rules = args.settings().expect("valid flags").answers;
         assert!(!rules.watch_first);
         assert_eq!(rules.undo, Duration::from_millis(500));
         assert_eq!(rules.max_per_minute, Some(30));
@@ -380,6 +424,71 @@ mod tests {
         );
         assert!(parse_public_url("label.example.org").is_err());
         assert!(parse_public_url("https://").is_err());
+    }
+
+    fn serve_args(args: &[&str]) -> ServeArgs {
+        let mut argv = vec!["server", "serve"];
+        argv.extend_from_slice(args);
+        match Cli::try_parse_from(argv).expect("parses").into_command() {
+            Command::Serve(args) => args,
+            _ => panic!("expected serve"),
+        }
+    }
+
+    #[test]
+    fn a_chosen_admin_token_has_at_least_32_characters_and_may_come_from_a_file() {
+        let long = "adm_0123456789abcdef0123456789abcdef";
+        let args = serve_args(&["--admin-token", long]);
+        assert_eq!(
+            args.chosen_admin_token().expect("long enough").as_deref(),
+            Some(long)
+        );
+        let err = serve_args(&["--admin-token", "adm_short-secret"])
+            .chosen_admin_token()
+            .expect_err("too short")
+            .to_string();
+        assert!(
+            err.contains("--admin-token") && err.contains("at least 32"),
+            "{err}"
+        );
+        assert!(
+            !err.contains("short-secret"),
+            "the token is not echoed: {err}"
+        );
+
+        let dir = std::env::temp_dir().join(format!("rlhf-config-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("a folder");
+        let file = dir.join("admin-token");
+        std::fs::write(&file, format!("{long}\n")).expect("written");
+        let path = file.to_str().expect("utf-8");
+        let args = serve_args(&["--admin-token-file", path]);
+        assert_eq!(
+            args.chosen_admin_token().expect("read").as_deref(),
+            Some(long)
+        );
+        std::fs::write(&file, "adm_short-secret\n").expect("written");
+        let err = args
+            .chosen_admin_token()
+            .expect_err("too short")
+            .to_string();
+        assert!(
+            err.contains("--admin-token-file") && !err.contains("short-secret"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(&dir).expect("cleaned up");
+        let missing = serve_args(&["--admin-token-file", "/nonexistent/admin-token"]);
+        assert!(missing.chosen_admin_token().is_err());
+        assert!(
+            serve_args(&[])
+                .chosen_admin_token()
+                .expect("none")
+                .is_none()
+        );
+        assert!(
+            Cli::try_parse_from(["server", "--admin-token", long, "--admin-token-file", path])
+                .is_err(),
+            "one or the other"
+        );
     }
 
     #[test]

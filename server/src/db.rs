@@ -81,6 +81,32 @@ pub fn sqlite_file_url(url: &str) -> Result<String, String> {
     Ok(format!("sqlite://{path}"))
 }
 
+/// Create the database file, if it does not exist, readable and writable by its owner alone
+/// (0600; its folders, if new, 0700): it holds every token's hash and every answer. SQLite
+/// gives the `-wal` and `-shm` files the database file's mode. An existing file keeps its mode.
+fn create_private(file: &std::path::Path) -> anyhow::Result<()> {
+    #[cfg(unix)]
+    use std::os::unix::fs::{DirBuilderExt, OpenOptionsExt};
+    if let Some(dir) = file.parent().filter(|d| !d.as_os_str().is_empty()) {
+        let mut folder = std::fs::DirBuilder::new();
+        folder.recursive(true);
+        #[cfg(unix)]
+        folder.mode(0o700);
+        folder
+            .create(dir)
+            .with_context(|| format!("creating the database folder {}", dir.display()))?;
+    }
+    let mut open = std::fs::OpenOptions::new();
+    open.write(true).create_new(true);
+    #[cfg(unix)]
+    open.mode(0o600);
+    match open.open(file) {
+        Ok(_) => Ok(()),
+        Err(err) if err.kind() == std::io::ErrorKind::AlreadyExists => Ok(()),
+        Err(err) => Err(err).with_context(|| format!("creating {}", file.display())),
+    }
+}
+
 /// Where the store lives and how it writes.
 #[derive(Debug, Clone)]
 pub struct DatabaseSettings {
@@ -110,10 +136,7 @@ impl Db {
         let options = SqliteConnectOptions::from_str(&url)
             .with_context(|| format!("parsing database url {url:?}"))?;
         let file = options.get_filename().to_owned();
-        if let Some(dir) = file.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("creating the database folder {}", dir.display()))?;
-        }
+        create_private(&file)?;
         let options = options
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)

@@ -3,10 +3,11 @@
 //! [`ApiJson`] reads a JSON body: a missing JSON content type is 415, a body over the limit 413,
 //! malformed JSON 400, and JSON of the wrong shape 422 with the path of the offending field
 //! (`queries[0].left.fps: invalid type: string "x", expected f64`). [`ApiPath`] and
-//! [`ApiQuery`] do the same for path and query-string parameters.
+//! [`ApiQuery`] do the same for path and query-string parameters, and [`ApiForm`] for an HTML
+//! form's body (the sign-in page's).
 
 use axum::body::Bytes;
-use axum::extract::{FromRequest, FromRequestParts, Path, Query, Request};
+use axum::extract::{Form, FromRequest, FromRequestParts, Path, Query, Request};
 use axum::http::request::Parts;
 use axum::http::{StatusCode, header};
 use serde::de::DeserializeOwned;
@@ -121,6 +122,31 @@ where
             .await
             .map(|Query(value)| ApiQuery(value))
             .map_err(|rejection| ApiError::BadRequest(rejection.body_text()))
+    }
+}
+
+/// An `application/x-www-form-urlencoded` body; anything else, or a malformed one, is a 400.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ApiForm<T>(pub T);
+
+impl<S, T> FromRequest<S> for ApiForm<T>
+where
+    T: DeserializeOwned,
+    S: Send + Sync,
+{
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
+        Form::<T>::from_request(req, state)
+            .await
+            .map(|Form(value)| ApiForm(value))
+            .map_err(|rejection| {
+                if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                    ApiError::PayloadTooLarge
+                } else {
+                    ApiError::BadRequest(rejection.body_text())
+                }
+            })
     }
 }
 

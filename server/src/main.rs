@@ -18,7 +18,9 @@ async fn main() -> anyhow::Result<()> {
     );
     match cli.into_command() {
         Command::Serve(args) => {
-            let app = Application::build(args.settings()).await?;
+            // A bad flag is a usage error (status 2), reported before anything is created.
+            let settings = args.settings().unwrap_or_else(|err| err.exit());
+            let app = Application::build(settings).await?;
             if let Some(token) = app.generated_admin_token() {
                 println!("admin token (shown once, store it now): {}", token.expose());
             }

@@ -2,8 +2,11 @@
 //!
 //! - `GET /`: what this is, the runs with their progress, and each run's live training
 //!   curves (`web/static/runs.js` draws them from `GET /api/v1/runs/{id}/metrics`).
-//! - `GET /label?token=…`: signs a labeller in — checks the token, sets the HttpOnly,
-//!   SameSite=Strict cookie [`LABELLER_COOKIE`] and redirects (303) to the clean `/label`.
+//! - `GET /label?token=…`: the sign-in link. It checks the token and asks "Sign in as NAME?"
+//!   with a form; only that form's `POST /label` (from this origin: [`check_form_origin`])
+//!   sets the HttpOnly, SameSite=Strict cookie [`LABELLER_COOKIE`] and redirects (303) to
+//!   `/label`. So a link from someone else cannot sign a visitor in as their labeller
+//!   unawares (login CSRF), and no other site can post the form.
 //! - `GET /admin?token=…`: signs the operator in with the admin token — sets the HttpOnly,
 //!   SameSite=Strict cookie [`ADMIN_COOKIE`] and redirects (303) to `/`, whose script then
 //!   shows the labellers and each run's labels over time.
@@ -20,9 +23,9 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use serde::Deserialize;
 
-use crate::auth::{ADMIN_COOKIE, LABELLER_COOKIE, cookie, labeller_by_token};
+use crate::auth::{ADMIN_COOKIE, LABELLER_COOKIE, check_form_origin, cookie, labeller_by_token};
 use crate::error::ApiError;
-use crate::extract::ApiQuery;
+use crate::extract::{ApiForm, ApiQuery};
 use crate::state::AppState;
 use crate::store;
 use crate::token::TokenHash;
@@ -30,7 +33,7 @@ use crate::token::TokenHash;
 pub fn router() -> Router<AppState> {
     Router::new()
         .route("/", get(index))
-        .route("/label", get(label))
+        .route("/label", get(label).post(label_sign_in))
         .route("/admin", get(admin_sign_in))
 }
 
@@ -42,9 +45,27 @@ const PAGE_CSP: &str = "default-src 'none'; script-src 'self'; style-src 'self';
      img-src 'self'; connect-src 'self'; base-uri 'none'; form-action 'none'; \
      frame-ancestors 'none'";
 
+/// The sign-in confirmation page's: only its own form may be sent from it.
+const CONFIRM_CSP: &str = "default-src 'none'; script-src 'self'; style-src 'self'; \
+     img-src 'self'; base-uri 'none'; form-action 'self'; frame-ancestors 'none'";
+
 #[derive(Debug, Deserialize)]
 struct SignIn {
     token: Option<String>,
+}
+
+/// The sign-in form's body.
+#[derive(Debug, Deserialize)]
+struct SignInForm {
+    token: String,
+}
+
+/// "Sign in as NAME?": what a valid sign-in link shows, a form that posts the token back.
+#[derive(Template, WebTemplate)]
+#[template(path = "label_confirm.html")]
+struct ConfirmPage {
+    name: String,
+    token: String,
 }
 
 /// The labelling page for a signed-in labeller. What it shows of each environment comes from
@@ -99,12 +120,37 @@ async fn label(
     headers: HeaderMap,
 ) -> Result<Response, ApiError> {
     if let Some(token) = params.token.as_deref().map(str::trim) {
-        if token.is_empty() || labeller_by_token(&state, token).await?.is_none() {
+        let id = match token {
+            "" => None,
+            token => labeller_by_token(&state, token).await?,
+        };
+        let name = match id {
+            Some(id) => store::tokens::labeller_name(&state.db.reader, id).await?,
+            None => None,
+        };
+        let Some(name) = name else {
             return Ok(signed_out(true));
-        }
-        let set_cookie = session_cookie(LABELLER_COOKIE, token, &headers)?;
-        tracing::info!("a labeller signed in");
-        return Ok(signed_in_redirect("/label", set_cookie));
+        };
+        let page = ConfirmPage {
+            name,
+            token: token.to_owned(),
+        };
+        return Ok((
+            [
+                (
+                    header::CONTENT_SECURITY_POLICY,
+                    HeaderValue::from_static(CONFIRM_CSP),
+                ),
+                (header::CACHE_CONTROL, HeaderValue::from_static("no-store")),
+                // Not `no-referrer`: Chromium then sends the form with `Origin: null`.
+                (
+                    header::REFERRER_POLICY,
+                    HeaderValue::from_static("same-origin"),
+                ),
+            ],
+            page,
+        )
+            .into_response());
     }
     let signed_in = match cookie(&headers, LABELLER_COOKIE) {
         Some(token) => labeller_by_token(&state, token).await?.is_some(),
@@ -124,6 +170,24 @@ async fn label(
         LabelPage::new(&state.answers),
     )
         .into_response())
+}
+
+/// `POST /label` (the confirmation page's form): the labeller's token in the cookie, then
+/// the labelling page.
+#[tracing::instrument(skip_all)]
+async fn label_sign_in(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    ApiForm(form): ApiForm<SignInForm>,
+) -> Result<Response, ApiError> {
+    check_form_origin(&headers)?;
+    let token = form.token.trim();
+    if token.is_empty() || labeller_by_token(&state, token).await?.is_none() {
+        return Ok(signed_out(true));
+    }
+    let set_cookie = session_cookie(LABELLER_COOKIE, token, &headers)?;
+    tracing::info!("a labeller signed in");
+    Ok(signed_in_redirect("/label", set_cookie))
 }
 
 /// `GET /admin?token=…`: the admin token in an HttpOnly cookie for the index page's script.

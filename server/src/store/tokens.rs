@@ -29,6 +29,16 @@ pub async fn labeller_by_hash(
     .await?)
 }
 
+/// The name of labeller `id`, if there is one.
+pub async fn labeller_name(reader: &SqlitePool, id: i64) -> Result<Option<String>> {
+    Ok(
+        sqlx::query_scalar("SELECT name FROM labellers WHERE id = ?1")
+            .bind(id)
+            .fetch_optional(reader)
+            .await?,
+    )
+}
+
 /// Store a new labeller; its id.
 pub async fn insert_labeller(
     writer: &SqlitePool,

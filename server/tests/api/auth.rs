@@ -129,16 +129,19 @@ async fn labeller_endpoints_refuse_missing_wrong_and_admin_tokens_without_writin
 async fn a_given_admin_token_replaces_the_stored_one() {
     let app = spawn_app().await;
     let (dir, mut settings) = app.stop().await;
-    settings.admin_token = Some("adm_a-brand-new-admin-token".to_owned());
+    settings.admin_token = Some("adm_a-brand-new-admin-token-0123456789".to_owned());
     let app = crate::helpers::restart_with(dir, settings).await;
     assert_eq!(
         app.get("/api/v1/runs", Some(ADMIN_TOKEN)).await.status(),
         StatusCode::UNAUTHORIZED
     );
     assert_eq!(
-        app.get("/api/v1/runs", Some("adm_a-brand-new-admin-token"))
-            .await
-            .status(),
+        app.get(
+            "/api/v1/runs",
+            Some("adm_a-brand-new-admin-token-0123456789")
+        )
+        .await
+        .status(),
         StatusCode::OK
     );
 }

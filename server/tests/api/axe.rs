@@ -79,6 +79,10 @@ async fn axe_core_finds_no_violations_on_any_page() {
         .await;
     report.push(("dashboard, operator", violations(&session, &axe).await));
     session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    report.push(("sign-in confirmation", violations(&session, &axe).await));
+    session
+        .sign_in(&app.url(&format!("/label?token={ada}")))
+        .await;
     session.wait_for("the onboarding", ONBOARDING_DRAWN).await;
     report.push(("label, onboarding", violations(&session, &axe).await));
     session

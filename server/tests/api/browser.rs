@@ -146,6 +146,34 @@ impl Session<'_> {
         self.post("/url", json!({ "url": url })).await;
     }
 
+    /// Open a sign-in link (`/label?token=…`) and press its "Sign in as NAME" button, which
+    /// lands on the labelling page.
+    pub(crate) async fn sign_in(&self, link: &str) {
+        self.goto(link).await;
+        let button = self
+            .post(
+                "/element",
+                json!({"using": "css selector", "value": "form[action='/label'] button"}),
+            )
+            .await;
+        let id = button
+            .as_object()
+            .and_then(|element| element.values().next())
+            .and_then(Value::as_str)
+            .expect("the sign-in button");
+        self.post(&format!("/element/{id}/click"), json!({})).await;
+        self.wait_for(
+            "a page after signing in",
+            "return document.readyState === 'complete' && location.pathname === '/label' \
+             && !document.querySelector('form[action=\"/label\"]')",
+        )
+        .await;
+        let page = self
+            .run("return document.querySelector('main.label') ? '' : document.body.innerText")
+            .await;
+        assert_eq!(page, "", "signing in did not lead to the labelling page");
+    }
+
     pub(crate) async fn run(&self, script: &str) -> Value {
         self.post("/execute/sync", json!({"script": script, "args": []}))
             .await
@@ -380,7 +408,7 @@ async fn the_page_draws_both_clips_and_the_right_arrow_answers_right() {
     let profile = tempfile::tempdir().expect("profile dir");
     let session = driver.session(profile.path(), "1280,1000").await;
     session
-        .goto(&app.url(&format!("/label?token={token}")))
+        .sign_in(&app.url(&format!("/label?token={token}")))
         .await;
     let location = session
         .run("return location.pathname + location.search")
@@ -473,7 +501,7 @@ async fn at_phone_width_the_clips_stack_and_other_envs_are_drawn() {
     let profile = tempfile::tempdir().expect("profile dir");
     let session = driver.session(profile.path(), "400,1400").await;
     session
-        .goto(&app.url(&format!("/label?token={token}")))
+        .sign_in(&app.url(&format!("/label?token={token}")))
         .await;
     session
         .wait_for("both canvases have drawn", CANVASES_DRAWN)
@@ -537,7 +565,9 @@ async fn an_answer_the_server_refuses_is_shown_and_the_page_moves_on() {
     let driver = Driver::start().await;
     let profile = tempfile::tempdir().expect("profile dir");
     let session = driver.session(profile.path(), "1280,1000").await;
-    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .sign_in(&app.url(&format!("/label?token={ada}")))
+        .await;
     session
         .wait_for("both canvases have drawn", CANVASES_DRAWN)
         .await;
@@ -596,7 +626,9 @@ async fn when_the_run_finishes_the_page_says_so_and_thanks_the_labeller() {
     let driver = Driver::start().await;
     let profile = tempfile::tempdir().expect("profile dir");
     let session = driver.session(profile.path(), "1280,1000").await;
-    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .sign_in(&app.url(&format!("/label?token={ada}")))
+        .await;
     session
         .wait_for("both canvases have drawn", CANVASES_DRAWN)
         .await;
@@ -659,7 +691,9 @@ async fn holding_a_key_answers_one_pair_not_one_per_repeat() {
     let driver = Driver::start().await;
     let profile = tempfile::tempdir().expect("profile dir");
     let session = driver.session(profile.path(), "1280,1000").await;
-    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .sign_in(&app.url(&format!("/label?token={ada}")))
+        .await;
     session
         .wait_for("both canvases have drawn", CANVASES_DRAWN)
         .await;
@@ -703,7 +737,9 @@ async fn no_answer_is_taken_before_both_clips_have_played_through() {
     let driver = Driver::start().await;
     let profile = tempfile::tempdir().expect("profile dir");
     let session = driver.session(profile.path(), "1280,1000").await;
-    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .sign_in(&app.url(&format!("/label?token={ada}")))
+        .await;
     session
         .wait_for("both canvases have drawn", CANVASES_DRAWN)
         .await;
@@ -755,7 +791,9 @@ async fn an_answer_can_be_undone_within_its_window() {
     let driver = Driver::start().await;
     let profile = tempfile::tempdir().expect("profile dir");
     let session = driver.session(profile.path(), "1280,1000").await;
-    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .sign_in(&app.url(&format!("/label?token={ada}")))
+        .await;
     session
         .wait_for("both canvases have drawn", CANVASES_DRAWN)
         .await;
@@ -978,7 +1016,9 @@ async fn the_page_counts_answers_against_the_quota_and_then_shows_the_completion
     let driver = Driver::start().await;
     let profile = tempfile::tempdir().expect("profile dir");
     let session = driver.session(profile.path(), "1280,1000").await;
-    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .sign_in(&app.url(&format!("/label?token={ada}")))
+        .await;
     session
         .wait_for("both canvases have drawn", CANVASES_DRAWN)
         .await;
@@ -1018,7 +1058,9 @@ async fn the_page_counts_answers_against_the_quota_and_then_shows_the_completion
     // On a phone, on a fresh load, the code is shown at once.
     let profile = tempfile::tempdir().expect("profile dir");
     let session = driver.session(profile.path(), "390,844").await;
-    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .sign_in(&app.url(&format!("/label?token={ada}")))
+        .await;
     session
         .wait_for("the completion code is shown on load", DONE_STATE)
         .await;
@@ -1053,7 +1095,9 @@ async fn on_a_phone_both_clips_and_the_answers_are_on_screen_and_a_new_pair_star
                    "params": {"width": 390, "height": 844, "deviceScaleFactor": 1, "mobile": true}}),
         )
         .await;
-    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .sign_in(&app.url(&format!("/label?token={ada}")))
+        .await;
     session
         .wait_for("both canvases have drawn", CANVASES_DRAWN)
         .await;
@@ -1148,7 +1192,9 @@ async fn grey_text_has_at_least_aa_contrast_in_light_and_dark() {
     let driver = Driver::start().await;
     let profile = tempfile::tempdir().expect("profile dir");
     let session = driver.session(profile.path(), "1280,1000").await;
-    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .sign_in(&app.url(&format!("/label?token={ada}")))
+        .await;
     session
         .wait_for("both canvases have drawn", CANVASES_DRAWN)
         .await;
@@ -1189,7 +1235,9 @@ async fn the_error_banner_does_not_move_the_clips_or_the_answers() {
         app.add_queries(run_id, three_pairs(20)).await;
         let profile = tempfile::tempdir().expect("profile dir");
         let session = driver.session(profile.path(), size).await;
-        session.goto(&app.url(&format!("/label?token={ada}"))).await;
+        session
+            .sign_in(&app.url(&format!("/label?token={ada}")))
+            .await;
         session
             .wait_for("both canvases have drawn", CANVASES_DRAWN)
             .await;

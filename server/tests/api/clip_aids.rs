@@ -63,7 +63,7 @@ async fn each_clip_has_its_own_progress_bar_and_the_car_its_start_goal_and_trail
         )
         .await;
     session
-        .goto(&app.url(&format!("/label?token={token}")))
+        .sign_in(&app.url(&format!("/label?token={token}")))
         .await;
     session
         .wait_for("both canvases have drawn", CANVASES_DRAWN)
@@ -182,7 +182,7 @@ async fn each_clip_has_its_own_progress_bar_and_the_car_its_start_goal_and_trail
         )
         .await;
     session
-        .goto(&app.url(&format!("/label?token={token}")))
+        .sign_in(&app.url(&format!("/label?token={token}")))
         .await;
     session
         .wait_for("both canvases have drawn", CANVASES_DRAWN)

@@ -1,6 +1,7 @@
-//! The labelling page's sign-in and its cookie: `/label?token=…` sets an HttpOnly,
-//! SameSite=Strict cookie and redirects; the cookie authenticates the labeller API only from
-//! our own page (the CSRF check); bearer requests are unaffected.
+//! The labelling page's sign-in and its cookie: `/label?token=…` asks "Sign in as NAME?",
+//! and its form's `POST /label` (from our own origin only) sets an HttpOnly, SameSite=Strict
+//! cookie and redirects; the cookie authenticates the labeller API only from our own page
+//! (the CSRF check); bearer requests are unaffected.
 
 use reqwest::StatusCode;
 use reqwest::header::{COOKIE, LOCATION, SET_COOKIE};
@@ -15,13 +16,34 @@ fn no_redirects() -> reqwest::Client {
         .expect("client")
 }
 
-/// Sign in with the link and return the `Cookie` header value the browser would send.
+/// `POST /label` with the sign-in form's body and `headers`, as a browser sends the form.
+async fn post_sign_in_form(
+    app: &TestApp,
+    token: &str,
+    headers: &[(&str, &str)],
+) -> reqwest::Response {
+    let mut request = no_redirects()
+        .post(app.url("/label"))
+        .header("content-type", "application/x-www-form-urlencoded")
+        .body(format!("token={token}"));
+    for (name, value) in headers {
+        request = request.header(*name, *value);
+    }
+    request.send().await.expect("sent")
+}
+
+/// Sign in with the link and its form and return the `Cookie` header value the browser
+/// would send.
 async fn sign_in(app: &TestApp, token: &str) -> String {
     let response = no_redirects()
         .get(app.url(&format!("/label?token={token}")))
         .send()
         .await
         .expect("sent");
+    assert_eq!(response.status(), StatusCode::OK);
+    assert!(!response.headers().contains_key(SET_COOKIE));
+    let origin = app.address.clone();
+    let response = post_sign_in_form(app, token, &[("origin", &origin)]).await;
     assert_eq!(response.status(), StatusCode::SEE_OTHER);
     assert_eq!(response.headers()[LOCATION], "/label");
     let set_cookie = response.headers()[SET_COOKIE].to_str().expect("ascii");
@@ -31,18 +53,79 @@ async fn sign_in(app: &TestApp, token: &str) -> String {
     set_cookie.split(';').next().expect("name=value").to_owned()
 }
 
+/// Following someone's sign-in link signs nobody in by itself (login CSRF): it asks "Sign in
+/// as NAME?", and only the page's own form, posted from this origin, sets the cookie. A form
+/// posted from another site, or by a browser that does not say where from, is 403.
+#[tokio::test]
+async fn the_sign_in_link_asks_first_and_only_our_own_form_signs_in() {
+    let app = spawn_app().await;
+    let token = app.create_labeller("ada <b>").await;
+    let response = no_redirects()
+        .get(app.url(&format!("/label?token={token}")))
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(response.status(), StatusCode::OK);
+    assert!(!response.headers().contains_key(SET_COOKIE));
+    assert_eq!(response.headers()["cache-control"], "no-store");
+    assert_eq!(response.headers()["referrer-policy"], "same-origin");
+    let csp = response.headers()["content-security-policy"]
+        .to_str()
+        .expect("ascii")
+        .to_owned();
+    assert!(csp.contains("form-action 'self'"), "{csp}");
+    assert!(csp.contains("frame-ancestors 'none'"), "{csp}");
+    let html = response.text().await.expect("html");
+    assert!(html.contains("Sign in as ada &#60;b&#62;?"), "{html}");
+    assert!(
+        html.contains(r#"<form method="post" action="/label">"#),
+        "{html}"
+    );
+
+    let origin = app.address.clone();
+    let refused: [&[(&str, &str)]; 5] = [
+        &[("origin", "http://evil.example")],
+        &[("origin", "null")],
+        &[("origin", &origin), ("sec-fetch-site", "cross-site")],
+        &[("sec-fetch-site", "same-site")],
+        &[],
+    ];
+    for headers in refused {
+        let response = post_sign_in_form(&app, &token, headers).await;
+        assert_eq!(response.status(), StatusCode::FORBIDDEN, "{headers:?}");
+        assert!(!response.headers().contains_key(SET_COOKIE), "{headers:?}");
+        assert_eq!(error_code(response).await, "cross_site_request");
+    }
+    let response = post_sign_in_form(&app, "lab_not-a-token", &[("origin", &origin)]).await;
+    assert_eq!(response.status(), StatusCode::UNAUTHORIZED);
+    assert!(!response.headers().contains_key(SET_COOKIE));
+
+    let same_origin = [
+        ("origin", origin.as_str()),
+        ("sec-fetch-site", "same-origin"),
+    ];
+    let response = post_sign_in_form(&app, &token, &same_origin).await;
+    assert_eq!(response.status(), StatusCode::SEE_OTHER);
+    let set_cookie = response.headers()[SET_COOKIE].to_str().expect("ascii");
+    assert!(
+        set_cookie.starts_with(&format!("rlhf_labeller={token};")),
+        "{set_cookie}"
+    );
+}
+
 #[tokio::test]
 async fn the_sign_in_link_sets_the_cookie_and_the_page_then_loads() {
     let app = spawn_app().await;
     let token = app.create_labeller("ada").await;
     let cookie = sign_in(&app, &token).await;
     assert_eq!(cookie, format!("rlhf_labeller={token}"));
-    let behind_tls = no_redirects()
-        .get(app.url(&format!("/label?token={token}")))
-        .header("x-forwarded-proto", "https")
-        .send()
-        .await
-        .expect("sent");
+    let origin = app.address.clone();
+    let behind_tls = post_sign_in_form(
+        &app,
+        &token,
+        &[("origin", &origin), ("x-forwarded-proto", "https")],
+    )
+    .await;
     let set_cookie = behind_tls.headers()[SET_COOKIE].to_str().expect("ascii");
     assert!(set_cookie.ends_with("; Secure"), "{set_cookie}");
     let response = app

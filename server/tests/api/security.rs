@@ -2,8 +2,132 @@
 //! through the real server and fails without its fix; docs/SERVER.md, "Security and
 //! operations", says what each promises.
 
-use std::process::{Command, Stdio};
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
+
+use reqwest::StatusCode;
+
+use crate::helpers::ADMIN_TOKEN;
+
+/// The `server` binary serving a fresh database in a folder of its own, with `RUST_LOG` set
+/// and its stderr in a file (read by [`ServerBinary::stop`]).
+struct ServerBinary {
+    child: Child,
+    address: String,
+    dir: tempfile::TempDir,
+}
+
+impl ServerBinary {
+    /// The binary on a fresh database in a new folder, with `RUST_LOG` and no `RLHF_*`
+    /// variables but `env`; `args` after the bind address and database.
+    fn command(dir: &Path, rust_log: &str, args: &[&str], env: &[(&str, &str)]) -> Command {
+        let mut command = Command::new(env!("CARGO_BIN_EXE_server"));
+        command
+            .args([
+                "--bind",
+                "127.0.0.1:0",
+                "--database-url",
+                "sqlite://rlhf.db",
+            ])
+            .args(args)
+            .current_dir(dir)
+            .env("RUST_LOG", rust_log)
+            .env_remove("RLHF_DATABASE_URL")
+            .env_remove("RLHF_ADMIN_TOKEN")
+            .env_remove("RLHF_ADMIN_TOKEN_FILE")
+            .envs(env.iter().copied());
+        command
+    }
+
+    fn start(rust_log: &str, args: &[&str]) -> ServerBinary {
+        Self::start_with(rust_log, args, &[])
+    }
+
+    fn start_with(rust_log: &str, args: &[&str], env: &[(&str, &str)]) -> ServerBinary {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let stderr = std::fs::File::create(dir.path().join("stderr.log")).expect("a log file");
+        let mut child = Self::command(dir.path(), rust_log, args, env)
+            .stdout(Stdio::piped())
+            .stderr(stderr)
+            .spawn()
+            .expect("the server runs");
+        let stdout = child.stdout.take().expect("piped stdout");
+        let address = BufReader::new(stdout)
+            .lines()
+            .map(|line| line.expect("a line"))
+            .find_map(|line| line.strip_prefix("listening on ").map(str::to_owned));
+        let Some(address) = address else {
+            let _ = child.kill();
+            let _ = child.wait();
+            let log = std::fs::read_to_string(dir.path().join("stderr.log")).unwrap_or_default();
+            panic!("the server did not start: {log}");
+        };
+        ServerBinary {
+            child,
+            address,
+            dir,
+        }
+    }
+
+    /// Kill it and return what it logged.
+    fn stop(mut self) -> String {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        std::fs::read_to_string(self.dir.path().join("stderr.log")).expect("the log")
+    }
+}
+
+impl Drop for ServerBinary {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Tokens in a query string (the sign-in links `/label?token=…` and `/admin?token=…`) never
+/// reach the log, even at `RUST_LOG=debug`, where each request's span is logged: tower-http's
+/// default span recorded the whole URI, `uri=/label?token=lab_…`. The path still is.
+#[tokio::test]
+async fn tokens_in_query_strings_never_reach_the_log() {
+    let server = ServerBinary::start("debug", &["--admin-token", ADMIN_TOKEN]);
+    let client = reqwest::Client::builder()
+        .redirect(reqwest::redirect::Policy::none())
+        .build()
+        .expect("client");
+    let created: wire::CreatedLabeller = client
+        .post(format!("{}/api/v1/labellers", server.address))
+        .bearer_auth(ADMIN_TOKEN)
+        .json(&serde_json::json!({"name": "ada"}))
+        .send()
+        .await
+        .expect("sent")
+        .json()
+        .await
+        .expect("a labeller");
+    for path in [
+        format!("/label?token={}", created.token),
+        format!("/admin?token={ADMIN_TOKEN}"),
+        "/label?token=lab_a-token-nobody-has-0123456789".to_owned(),
+    ] {
+        let response = client
+            .get(format!("{}{path}", server.address))
+            .send()
+            .await
+            .expect("sent");
+        assert_ne!(response.status(), StatusCode::NOT_FOUND, "{path}");
+    }
+    let log = server.stop();
+    assert!(log.contains("/label"), "the path is logged: {log}");
+    for secret in [
+        created.token.as_str(),
+        ADMIN_TOKEN,
+        "lab_a-token-nobody-has-0123456789",
+    ] {
+        assert!(!log.contains(secret), "{secret} in the log: {log}");
+    }
+}
 
 /// A database URL that is not a SQLite file stops the server at once with one clear line,
 /// and creates nothing: `postgres://…` used to start "healthy" on a SQLite file under a new
@@ -51,4 +175,116 @@ fn a_database_url_that_is_not_a_sqlite_file_is_refused_in_one_line() {
             .collect();
         assert!(left.is_empty(), "{url}: it created {left:?}");
     }
+}
+
+/// Run `command` to its end, which must come within 20 s (else it is killed and the test
+/// fails: a server that started instead of refusing its flags).
+fn exit_within_20_s(mut command: Command, what: &str) -> std::process::Output {
+    let mut child = command
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the server runs");
+    let started = Instant::now();
+    while child.try_wait().expect("wait").is_none() {
+        if started.elapsed() > Duration::from_secs(20) {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{what}: the server started and kept running");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    child.wait_with_output().expect("its output")
+}
+
+/// A chosen admin token has at least 32 characters, and it need not be on the command line
+/// (where `ps` shows it to everyone): `RLHF_ADMIN_TOKEN` or `--admin-token-file` give it too.
+/// A short one stops the server with one line naming the flag, without the token, before
+/// anything is created (before, 16 characters were enough and only argv or the variable).
+#[tokio::test]
+async fn a_chosen_admin_token_is_long_and_can_come_from_the_environment_or_a_file() {
+    let short = "adm_sixteen-chars-token";
+    let dir = tempfile::tempdir().expect("temp dir");
+    let file = dir.path().join("admin-token");
+    for (args, env, flag) in [
+        (vec!["--admin-token", short], vec![], "--admin-token"),
+        (vec![], vec![("RLHF_ADMIN_TOKEN", short)], "--admin-token"),
+        (
+            vec!["--admin-token-file", "short-token"],
+            vec![],
+            "--admin-token-file",
+        ),
+    ] {
+        let run_in = tempfile::tempdir().expect("temp dir");
+        std::fs::write(run_in.path().join("short-token"), format!("{short}\n")).expect("written");
+        let output = exit_within_20_s(
+            ServerBinary::command(run_in.path(), "off", &args, &env),
+            &format!("{args:?} {env:?}"),
+        );
+        assert_eq!(
+            output.status.code(),
+            Some(2),
+            "{args:?} {env:?}: a usage error"
+        );
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+        assert_eq!(lines.len(), 1, "{stderr}");
+        assert!(
+            lines[0].contains(flag) && lines[0].contains("at least 32"),
+            "{stderr}"
+        );
+        assert!(!stderr.contains(short), "the token is not echoed: {stderr}");
+        assert!(
+            !run_in.path().join("rlhf.db").exists(),
+            "nothing is created"
+        );
+    }
+
+    let token = "adm_from-a-file-0123456789abcdef0123";
+    std::fs::write(&file, format!("{token}\n")).expect("written");
+    let from_file = ServerBinary::start(
+        "off",
+        &["--admin-token-file", file.to_str().expect("utf-8")],
+    );
+    let from_env = ServerBinary::start_with("off", &[], &[("RLHF_ADMIN_TOKEN", token)]);
+    let client = reqwest::Client::new();
+    for server in [&from_file, &from_env] {
+        for (presented, status) in [(token, StatusCode::OK), (short, StatusCode::UNAUTHORIZED)] {
+            let response = client
+                .get(format!("{}/api/v1/runs", server.address))
+                .bearer_auth(presented)
+                .send()
+                .await
+                .expect("sent");
+            assert_eq!(response.status(), status, "{presented}");
+        }
+    }
+}
+
+/// The database file (every token's hash and every answer) and its WAL are readable and
+/// writable by their owner alone, and a folder the server creates for them is its owner's
+/// alone (before: 0644 and 0755 under the usual umask).
+#[cfg(unix)]
+#[tokio::test]
+async fn the_database_file_is_its_owners_alone() {
+    use std::os::unix::fs::PermissionsExt;
+    let app = crate::helpers::spawn_app_with(|settings| {
+        let url = settings.database.url.replace("test.db", "nested/labels.db");
+        settings.database.url = url;
+    })
+    .await;
+    app.create_labeller("ada").await;
+    let folder = app.dir.path().join("nested");
+    let mode = |path: &Path| {
+        std::fs::metadata(path)
+            .unwrap_or_else(|err| panic!("{}: {err}", path.display()))
+            .permissions()
+            .mode()
+            & 0o777
+    };
+    assert_eq!(mode(&folder), 0o700, "the folder");
+    for file in ["labels.db", "labels.db-wal", "labels.db-shm"] {
+        assert_eq!(mode(&folder.join(file)), 0o600, "{file}");
+    }
+    app.stop().await;
 }

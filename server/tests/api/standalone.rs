@@ -50,8 +50,24 @@ async fn a_copied_binary_serves_the_labelling_page_and_its_scripts_from_an_empty
         .redirect(reqwest::redirect::Policy::none())
         .build()
         .expect("client");
-    let signed_in = client
+    let confirm = client
         .get(format!("{address}/label?token={token}"))
+        .send()
+        .await
+        .expect("the sign-in link");
+    assert_eq!(confirm.status(), StatusCode::OK);
+    assert!(
+        confirm
+            .text()
+            .await
+            .expect("html")
+            .contains("Sign in as ada?")
+    );
+    let signed_in = client
+        .post(format!("{address}/label"))
+        .header("content-type", "application/x-www-form-urlencoded")
+        .header("origin", &address)
+        .body(format!("token={token}"))
         .send()
         .await
         .expect("sign in");

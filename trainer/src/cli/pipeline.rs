@@ -98,7 +98,7 @@ pub fn run(args: &PipelineArgs) -> Result<RlhfSummary> {
         "--admin-token",
         &admin,
     ])?;
-    let server = EmbeddedServer::start(serve.args.settings())?;
+    let server = EmbeddedServer::start(serve.args.settings()?)?;
     let url = format!("http://{}", server.addr);
     tracing::info!(%url, database = %db, "labelling server up");
 
