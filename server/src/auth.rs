@@ -10,7 +10,8 @@
 //! A handler asks for a role by taking the extractor as an argument. A request without a known
 //! token is 401; a known token of the other role is 403. Tokens come from
 //! `Authorization: Bearer <token>` ([`presented_token`]). A labeller may instead present the
-//! HttpOnly, SameSite=Strict cookie [`LABELLER_COOKIE`] that `/label?token=…` sets
+//! HttpOnly, SameSite=Strict cookie [`LABELLER_COOKIE`] that the sign-in form sets
+//! (`/label?token=…` asks, its same-origin `POST /label` sets it: [`check_form_origin`])
 //! ([`presented_labeller_token`]), and the admin the cookie [`ADMIN_COOKIE`] that
 //! `/admin?token=…` sets (for the index page's operator figures); a request authenticated by
 //! either cookie must also pass

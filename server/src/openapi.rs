@@ -77,7 +77,8 @@ impl Modify for BearerTokens {
             "labeller_cookie",
             SecurityScheme::ApiKey(ApiKey::Cookie(ApiKeyValue::with_description(
                 crate::auth::LABELLER_COOKIE,
-                "set by GET /label?token=…; the request must also send X-Requested-With: rlhf \
+                "set by the sign-in form (GET /label?token=… asks, POST /label sets it); the \
+                 request must also send X-Requested-With: rlhf \
                  from the same origin, else 403 cross_site_request",
             ))),
         );

@@ -11,10 +11,10 @@ use std::time::Duration;
 use anyhow::Context;
 use axum::Router;
 use axum::extract::DefaultBodyLimit;
-use axum::http::StatusCode;
+use axum::http::{HeaderValue, Response, StatusCode, header};
 use tokio::net::TcpListener;
 use tower_http::compression::CompressionLayer;
-use tower_http::services::ServeDir;
+use tower_http::set_header::SetResponseHeaderLayer;
 use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::TraceLayer;
 
@@ -33,7 +33,7 @@ use crate::{checkpoint, openapi, routes};
 /// The router with its layers, static files and fallbacks.
 pub fn app(state: AppState, settings: &Settings) -> Router {
     let router = match &settings.web_dir {
-        Some(dir) => routes::router().nest_service("/static", ServeDir::new(dir.join("static"))),
+        Some(dir) => routes::router().merge(routes::assets::from_dir(dir.join("static"))),
         None => routes::router().merge(routes::assets::router()),
     }
     .merge(openapi::router());
@@ -49,7 +49,26 @@ pub fn app(state: AppState, settings: &Settings) -> Router {
             settings.request_timeout,
         ))
         .layer(TraceLayer::new_for_http().make_span_with(request_span))
+        // Outermost, so that every response has them, a timeout's 408 included.
+        .layer(SetResponseHeaderLayer::overriding(
+            header::X_CONTENT_TYPE_OPTIONS,
+            HeaderValue::from_static("nosniff"),
+        ))
+        .layer(SetResponseHeaderLayer::if_not_present(
+            header::CONTENT_SECURITY_POLICY,
+            page_csp,
+        ))
         .with_state(state)
+}
+
+/// [`routes::pages::PAGE_CSP`] for an HTML response that has no policy of its own (the
+/// sign-in page's 401, a page's error): no HTML page of this server can be framed or run
+/// another origin's script.
+fn page_csp<B>(response: &Response<B>) -> Option<HeaderValue> {
+    let content_type = response.headers().get(header::CONTENT_TYPE)?.as_bytes();
+    content_type
+        .starts_with(b"text/html")
+        .then(|| HeaderValue::from_static(routes::pages::PAGE_CSP))
 }
 
 /// The span of one request: its method and path, never its query string, which can hold a

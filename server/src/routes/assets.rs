@@ -1,13 +1,16 @@
 //! `GET /static/{path}`: the pages' scripts, styles and renderers (`web/static/`), built into
 //! the binary, so that a copied or installed server needs no source tree. Each file carries an
 //! `ETag` (its SHA-256), and a matching `If-None-Match` gets 304. `--web-dir DIR` replaces this
-//! with the files of `DIR/static/` (see `startup::app`).
+//! with the files of `DIR/static/` ([`from_dir`]).
+
+use std::path::PathBuf;
 
 use axum::Router;
-use axum::extract::Path;
+use axum::extract::{Path, Request, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
+use tower_http::services::ServeDir;
 
 use crate::error::ApiError;
 use crate::state::AppState;
@@ -44,6 +47,41 @@ async fn file(Path(path): Path<String>, headers: HeaderMap) -> Response {
         file.data,
     )
         .into_response()
+}
+
+/// `--web-dir DIR`: `/static/…` from the folder `dir` through tower-http's `ServeDir`, whose
+/// I/O errors come back in our error shape: a file that is not there, or a name no file can
+/// have (over 255 bytes: `ENAMETOOLONG`, which `ServeDir` answers with 500 and an ERROR
+/// line), is 404; any other error is logged and 500.
+pub fn from_dir(dir: PathBuf) -> Router<AppState> {
+    Router::new().nest_service(
+        "/static",
+        get(file_from_dir).with_state::<()>(ServeDir::new(dir)),
+    )
+}
+
+async fn file_from_dir(State(mut files): State<ServeDir>, request: Request) -> Response {
+    match files.try_call(request).await {
+        Ok(response) => response.into_response(),
+        Err(err) if no_such_file(&err) => ApiError::NotFound("file").into_response(),
+        Err(err) => ApiError::Internal(anyhow::Error::new(err).context("reading a static file"))
+            .into_response(),
+    }
+}
+
+/// Whether reading a file failed because there is no such file (or no file may have that
+/// name), as opposed to a failure of the disk or the server.
+fn no_such_file(err: &std::io::Error) -> bool {
+    use std::io::ErrorKind;
+    matches!(
+        err.kind(),
+        ErrorKind::NotFound
+            | ErrorKind::PermissionDenied
+            | ErrorKind::NotADirectory
+            | ErrorKind::IsADirectory
+            | ErrorKind::InvalidFilename
+            | ErrorKind::InvalidInput
+    )
 }
 
 /// The media type of a file in `web/static/`, by its extension.

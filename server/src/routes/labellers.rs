@@ -8,9 +8,10 @@
 use std::collections::HashMap;
 
 use axum::extract::State;
-use axum::http::StatusCode;
+use axum::http::{HeaderValue, StatusCode, header};
 use axum::routing::{patch, post};
 use axum::{Json, Router};
+use tower_http::set_header::SetResponseHeaderLayer;
 use wire::{CreatedLabeller, ErrorBody, Labeller, LabellerList, LabellerUpdate, NewLabeller};
 
 use crate::auth::Admin;
@@ -29,6 +30,11 @@ pub fn router() -> Router<AppState> {
         .route("/api/v1/labellers", post(create).get(list))
         .route("/api/v1/labellers/{id}", patch(update))
         .route("/api/v1/labellers/{id}/token", post(rotate))
+        // A new labeller's or a rotated token is in the body: no cache may keep it.
+        .layer(SetResponseHeaderLayer::overriding(
+            header::CACHE_CONTROL,
+            HeaderValue::from_static("no-store"),
+        ))
 }
 
 /// Create a labeller; the response holds its token, which is not shown again.

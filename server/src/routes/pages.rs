@@ -40,8 +40,10 @@ pub fn router() -> Router<AppState> {
 /// How long the sign-in cookie lasts: 30 days.
 const COOKIE_MAX_AGE_SECS: u64 = 30 * 24 * 60 * 60;
 
-/// What the pages' scripts may load: only this origin's files, no inline script.
-const PAGE_CSP: &str = "default-src 'none'; script-src 'self'; style-src 'self'; \
+/// What the pages' scripts may load: only this origin's files, no inline script; and no
+/// other site may frame a page. Every HTML response without a policy of its own gets it
+/// (`startup::app`).
+pub const PAGE_CSP: &str = "default-src 'none'; script-src 'self'; style-src 'self'; \
      img-src 'self'; connect-src 'self'; base-uri 'none'; form-action 'none'; \
      frame-ancestors 'none'";
 

@@ -288,3 +288,110 @@ async fn the_database_file_is_its_owners_alone() {
     }
     app.stop().await;
 }
+
+/// Every response says `X-Content-Type-Options: nosniff`; every HTML page, the 401 sign-in
+/// page included (it had no CSP), carries a Content-Security-Policy with
+/// `frame-ancestors 'none'`; and every response that carries a token is `no-store`.
+#[tokio::test]
+async fn security_headers_are_on_every_response() {
+    let app = crate::helpers::spawn_app().await;
+    let created: wire::CreatedLabeller = app
+        .post(
+            "/api/v1/labellers",
+            Some(ADMIN_TOKEN),
+            &serde_json::json!({"name": "ada"}),
+        )
+        .await
+        .json()
+        .await
+        .expect("a labeller");
+    let client = reqwest::Client::builder()
+        .redirect(reqwest::redirect::Policy::none())
+        .build()
+        .expect("client");
+    let cookie = format!("rlhf_labeller={}", created.token);
+    let rotate = format!("/api/v1/labellers/{}/token", created.id);
+    let requests: Vec<(reqwest::RequestBuilder, bool)> = vec![
+        (client.get(app.url("/")), false),
+        (client.get(app.url("/label")), false),
+        (client.get(app.url("/label?token=lab_not-a-token")), false),
+        (
+            client.get(app.url(&format!("/label?token={}", created.token))),
+            true,
+        ),
+        (
+            client.get(app.url("/label")).header("cookie", &cookie),
+            false,
+        ),
+        (
+            client.get(app.url("/admin?token=adm_wrong-token-0123456789")),
+            false,
+        ),
+        (client.get(app.url("/static/label.js")), false),
+        (client.get(app.url("/static/nothing.js")), false),
+        (client.get(app.url("/healthz")), false),
+        (client.get(app.url("/api/v1/openapi.json")), false),
+        (client.get(app.url("/api/v1/runs")), false),
+        (client.get(app.url("/api/v1/nothing")), false),
+        (
+            client
+                .post(app.url("/api/v1/labellers"))
+                .bearer_auth(ADMIN_TOKEN)
+                .json(&serde_json::json!({"name": "bob"})),
+            true,
+        ),
+        (client.post(app.url(&rotate)).bearer_auth(ADMIN_TOKEN), true),
+    ];
+    let mut html_pages = 0;
+    for (request, carries_a_token) in requests {
+        let response = request.send().await.expect("sent");
+        let what = format!("{} {}", response.status(), response.url().path());
+        let headers = response.headers();
+        assert_eq!(headers["x-content-type-options"], "nosniff", "{what}");
+        let is_html = headers
+            .get("content-type")
+            .is_some_and(|v| v.to_str().unwrap_or_default().starts_with("text/html"));
+        if is_html {
+            html_pages += 1;
+            let csp = headers
+                .get("content-security-policy")
+                .unwrap_or_else(|| panic!("{what}: no CSP"))
+                .to_str()
+                .expect("ascii");
+            assert!(csp.contains("frame-ancestors 'none'"), "{what}: {csp}");
+            assert!(csp.contains("default-src 'none'"), "{what}: {csp}");
+        }
+        if carries_a_token {
+            assert_eq!(headers["cache-control"], "no-store", "{what}");
+        }
+    }
+    assert_eq!(
+        html_pages, 5,
+        "/, the 401 page twice, the confirmation, the labelling page"
+    );
+}
+
+/// `/static/` and a name longer than a file name can be (256 bytes) is 404 in our shape,
+/// from the built-in files and from `--web-dir` alike; from the folder it was 500 and an
+/// ERROR line (`ENAMETOOLONG` out of tower-http's ServeDir).
+#[tokio::test]
+async fn a_static_name_too_long_for_a_file_is_404() {
+    let web = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../web");
+    let built_in = crate::helpers::spawn_app().await;
+    let from_dir = crate::helpers::spawn_app_with(|settings| settings.web_dir = Some(web)).await;
+    let long = "a".repeat(256);
+    for app in [&built_in, &from_dir] {
+        for path in [
+            format!("/static/{long}"),
+            format!("/static/{long}.js"),
+            format!("/static/renderers/{long}"),
+            format!("/static/{long}/label.js"),
+        ] {
+            let response = app.get(&path, None).await;
+            assert_eq!(response.status(), StatusCode::NOT_FOUND, "{path}");
+            assert_eq!(crate::helpers::error_code(response).await, "not_found");
+        }
+        let response = app.get("/static/label.js", None).await;
+        assert_eq!(response.status(), StatusCode::OK);
+    }
+}
