@@ -255,7 +255,8 @@ impl Session<'_> {
 
     /// Open labeller `token`'s sign-in link and wait until the page has drawn a pair.
     pub(crate) async fn sign_in_and_wait_for_a_pair(&self, app: &TestApp, token: &str) {
-        self.goto(&app.url(&format!("/label?token={token}"))).await;
+        self.sign_in(&app.url(&format!("/label?token={token}")))
+            .await;
         self.wait_for("both canvases have drawn", CANVASES_DRAWN)
             .await;
     }

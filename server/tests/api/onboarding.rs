@@ -83,7 +83,9 @@ async fn a_new_labeller_sees_the_task_and_two_worked_examples_first_and_only_onc
     let profile = tempfile::tempdir().expect("profile dir");
     let session = driver.session(profile.path(), "1280,800").await;
     session.viewport(1280, 800, false).await;
-    session.goto(&app.url(&format!("/label?token={ada}"))).await;
+    session
+        .sign_in(&app.url(&format!("/label?token={ada}")))
+        .await;
     let drawn = session
         .wait_for("the onboarding's examples", ONBOARDING_DRAWN)
         .await;
@@ -152,7 +154,9 @@ async fn a_new_labeller_sees_the_task_and_two_worked_examples_first_and_only_onc
     .await;
     let profile = tempfile::tempdir().expect("profile dir");
     let session = driver.session(profile.path(), "1280,800").await;
-    session.goto(&app.url(&format!("/label?token={bob}"))).await;
+    session
+        .sign_in(&app.url(&format!("/label?token={bob}")))
+        .await;
     session
         .wait_for("the onboarding's examples", ONBOARDING_DRAWN)
         .await;
