@@ -7,6 +7,7 @@
 use std::fmt;
 
 use sha2::{Digest, Sha256};
+use unicode_properties::{GeneralCategory, UnicodeGeneralCategory};
 use wire::{Choice, Clip, MAX_LABELS_REQUIRED, NewQuery};
 
 /// A field the client sent that we cannot accept; becomes a 422 naming the field.
@@ -34,7 +35,42 @@ impl fmt::Display for Invalid {
     }
 }
 
-/// A trimmed, non-empty name of at most `max` characters without control characters.
+/// How a value the client sent is quoted in an error: cut short if it is long, so a 1 MB
+/// value is not echoed back whole.
+pub fn quoted(value: &str) -> String {
+    const SHOWN: usize = 70;
+    if value.chars().count() <= SHOWN {
+        format!("{value:?}")
+    } else {
+        let head: String = value.chars().take(SHOWN).collect();
+        format!("{head:?}…")
+    }
+}
+
+/// Refuses control characters and Unicode format characters (general category Cf: the bidi
+/// overrides that make "gpj.exe" read as "exe.jpg", zero-width spaces and joiners), which
+/// would let a name look like another one on the dashboard.
+fn printable(field: &str, value: &str) -> Result<(), Invalid> {
+    if value.chars().any(char::is_control) {
+        return Err(Invalid::field(field, "must not contain control characters"));
+    }
+    if let Some(c) = value
+        .chars()
+        .find(|c| c.general_category() == GeneralCategory::Format)
+    {
+        return Err(Invalid::field(
+            field,
+            format!(
+                "must not contain invisible format characters (U+{:04X})",
+                c as u32
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// A trimmed, non-empty name of at most `max` characters without control or format
+/// characters.
 fn parse_name(field: &str, raw: &str, max: usize) -> Result<String, Invalid> {
     let name = raw.trim();
     if name.is_empty() {
@@ -46,9 +82,7 @@ fn parse_name(field: &str, raw: &str, max: usize) -> Result<String, Invalid> {
             format!("must be at most {max} characters"),
         ));
     }
-    if name.chars().any(char::is_control) {
-        return Err(Invalid::field(field, "must not contain control characters"));
-    }
+    printable(field, name)?;
     Ok(name.to_owned())
 }
 
@@ -154,7 +188,8 @@ impl EnvId {
             Err(Invalid::field(
                 "env",
                 format!(
-                    "unknown environment id {raw:?}; known ids are {}",
+                    "unknown environment id {}; known ids are {}",
+                    quoted(raw),
                     wire::KNOWN_ENVS.join(", ")
                 ),
             ))
@@ -180,9 +215,7 @@ impl ClientId {
                 format!("must be 1 to {} characters", Self::MAX_CHARS),
             ));
         }
-        if raw.chars().any(char::is_control) {
-            return Err(Invalid::field(field, "must not contain control characters"));
-        }
+        printable(field, raw)?;
         Ok(ClientId(raw.to_owned()))
     }
 
@@ -283,7 +316,7 @@ impl QueryDraft {
                 return Err(Invalid {
                     code: "invalid_clip",
                     field: format!("{path}.env"),
-                    reason: format!("is {:?} but the run's env is {run_env:?}", clip.env),
+                    reason: format!("is {} but the run's env is {run_env:?}", quoted(&clip.env)),
                 });
             }
             if clip.render.is_none()

@@ -25,6 +25,7 @@ use wire::{
 
 use crate::auth::Admin;
 use crate::domain::Invalid;
+use crate::domain::quoted;
 use crate::error::ApiError;
 use crate::extract::{ApiJson, ApiPath, ApiQuery};
 use crate::state::AppState;
@@ -160,17 +161,6 @@ fn invalid(field: String, reason: impl Into<String>) -> Invalid {
         code: "invalid_field",
         field,
         reason: reason.into(),
-    }
-}
-
-/// How a name the client sent is quoted in an error: cut short if it is long.
-fn quoted(name: &str) -> String {
-    const SHOWN: usize = 70;
-    if name.chars().count() <= SHOWN {
-        format!("{name:?}")
-    } else {
-        let head: String = name.chars().take(SHOWN).collect();
-        format!("{head:?}…")
     }
 }
 

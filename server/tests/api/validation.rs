@@ -252,3 +252,52 @@ async fn a_mujoco_clip_without_render_rows_is_422_naming_the_env() {
         .await;
     assert!(response.status().is_success(), "{}", response.status());
 }
+
+#[tokio::test]
+async fn names_with_invisible_format_characters_are_422_and_long_values_are_not_echoed() {
+    let app = spawn_app().await;
+    // A right-to-left override makes "exe.jpg" of "gpj.exe"; a zero-width space makes two
+    // names that look the same; a byte-order mark inside a run name.
+    for (path, body) in [
+        ("/api/v1/labellers", json!({"name": "ada\u{202E}gpj.exe"})),
+        ("/api/v1/labellers", json!({"name": "a\u{200B}da"})),
+        (
+            "/api/v1/runs",
+            json!({"name": "run\u{FEFF}1", "env": "Pendulum-v1"}),
+        ),
+    ] {
+        let message = unprocessable(
+            app.post(path, Some(ADMIN_TOKEN), &body).await,
+            "invalid_field",
+        )
+        .await;
+        assert!(
+            message.starts_with("name: must not contain invisible format characters (U+"),
+            "{message}"
+        );
+    }
+    let run_id = app.create_run("r").await;
+    let mut q = query("a", 1);
+    q["client_id"] = json!("a\u{2066}b");
+    let message = unprocessable(app.post_queries(run_id, vec![q]).await, "invalid_field").await;
+    assert!(message.contains("U+2066"), "{message}");
+    assert_eq!(app.count("labellers").await, 0);
+    // Ordinary names in any script still pass.
+    app.create_labeller("Zoë 李 علي").await;
+
+    // A 1 MB env id is refused without being echoed back whole.
+    let env = "x".repeat(1 << 20);
+    let response = app
+        .post(
+            "/api/v1/runs",
+            Some(ADMIN_TOKEN),
+            &json!({"name": "big", "env": env}),
+        )
+        .await;
+    let message = unprocessable(response, "invalid_field").await;
+    assert!(
+        message.starts_with("env: unknown environment id \"xxx"),
+        "{message}"
+    );
+    assert!(message.len() < 400, "{} bytes echoed", message.len());
+}
