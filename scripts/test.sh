@@ -3,7 +3,8 @@
 # and chromium-driver for the browser tests, as root or through sudo; MuJoCo 3.17.0's shared
 # library from the PyPI wheel; axe-core's engine, axe.min.js, from npm's registry for the
 # accessibility test, with Debian's npm if there is none), then runs every test, the MuJoCo
-# tasks included.
+# tasks included, and checks the OpenAPI document with openapi-spec-validator,
+# openapi-python-client and schemathesis against the real server (scripts/check_openapi.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -37,3 +38,7 @@ if [ ! -s "$AXE_CORE_JS" ]; then
   rm -rf "$tmp"
 fi
 cargo test --workspace --features trainer/mujoco "$@"
+
+# The OpenAPI document the server serves, checked with the Python ecosystem's tools (PyPI, in a
+# virtualenv under target/; Debian's python3-venv if there is no Python that makes one).
+bash scripts/check_openapi.sh

@@ -47,6 +47,13 @@ pub fn quoted(value: &str) -> String {
     }
 }
 
+/// Whether a name or a `client_id` may not hold `c`: a control character or a Unicode format
+/// character (general category Cc or Cf), as [`printable`] refuses them. The OpenAPI document
+/// builds its patterns from this (`crate::openapi`).
+pub fn refused_in_names(c: char) -> bool {
+    c.is_control() || c.general_category() == GeneralCategory::Format
+}
+
 /// Refuses control characters and Unicode format characters (general category Cf: the bidi
 /// overrides that make "gpj.exe" read as "exe.jpg", zero-width spaces and joiners), which
 /// would let a name look like another one on the dashboard.

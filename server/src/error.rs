@@ -16,6 +16,9 @@ pub enum ApiError {
     /// The body or query string could not be read as JSON / parameters at all.
     #[error("{0}")]
     BadRequest(String),
+    /// A method the path does not have (405, with the `Allow` header the router sets).
+    #[error("this method is not allowed on this path")]
+    MethodNotAllowed,
     /// No token, or a token we do not know.
     #[error("a valid bearer token is required")]
     Unauthorized,
@@ -65,6 +68,7 @@ impl ApiError {
     fn status_and_code(&self) -> (StatusCode, &'static str) {
         match self {
             ApiError::BadRequest(_) => (StatusCode::BAD_REQUEST, "bad_request"),
+            ApiError::MethodNotAllowed => (StatusCode::METHOD_NOT_ALLOWED, "method_not_allowed"),
             ApiError::Unauthorized => (StatusCode::UNAUTHORIZED, "unauthorized"),
             ApiError::Forbidden => (StatusCode::FORBIDDEN, "forbidden"),
             ApiError::CrossSite => (StatusCode::FORBIDDEN, "cross_site_request"),

@@ -73,6 +73,15 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
     if !well_formed {
         return Err(malformed(&inner));
     }
+    // JSON has one kind of number: `2.0` is the integer 2 (JSON Schema says so too, and
+    // clients that write every number as a float send it). Tried only after a shape error,
+    // so a well-formed body is read once.
+    if let Ok(mut value) = serde_json::from_slice::<serde_json::Value>(bytes)
+        && whole_floats_to_integers(&mut value)
+        && let Ok(parsed) = T::deserialize(value)
+    {
+        return Ok(parsed);
+    }
     Err(ApiError::Unprocessable {
         code: "invalid_body",
         message: if path == "." {
@@ -81,6 +90,44 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
             format!("{path}: {inner}")
         },
     })
+}
+
+/// Turns every float with no fraction that an f64 holds exactly (|x| ≤ 2⁵³) into an integer;
+/// whether it changed anything.
+fn whole_floats_to_integers(value: &mut serde_json::Value) -> bool {
+    use serde_json::Value;
+    const EXACT: f64 = 9_007_199_254_740_992.0; // 2^53
+    match value {
+        Value::Number(n) if n.is_f64() => {
+            let x = n.as_f64().unwrap_or(f64::NAN);
+            if x.fract() == 0.0 && x.abs() <= EXACT {
+                #[expect(clippy::cast_possible_truncation, reason = "whole and within 2^53")]
+                let whole = x as i64;
+                *value = Value::from(whole);
+                true
+            } else {
+                false
+            }
+        }
+        // Every element is visited (no short circuit): `count`, not `any`.
+        Value::Array(items) => {
+            items
+                .iter_mut()
+                .map(whole_floats_to_integers)
+                .filter(|&changed| changed)
+                .count()
+                > 0
+        }
+        Value::Object(fields) => {
+            fields
+                .values_mut()
+                .map(whole_floats_to_integers)
+                .filter(|&changed| changed)
+                .count()
+                > 0
+        }
+        _ => false,
+    }
 }
 
 fn malformed(err: &serde_json::Error) -> ApiError {
@@ -168,6 +215,26 @@ mod tests {
     #[test]
     fn good_json_parses() {
         assert!(parse_json::<Body>(br#"{"xs": [1, 2.5]}"#).is_ok());
+    }
+
+    #[test]
+    fn a_whole_float_is_an_integer() {
+        #[derive(Debug, serde::Deserialize)]
+        struct Counts {
+            n: u32,
+            step: u64,
+            fps: f64,
+        }
+        let c: Counts = parse_json(br#"{"n": 2.0, "step": 4096.0, "fps": 30.0}"#).expect("parses");
+        assert_eq!((c.n, c.step, c.fps), (2, 4096, 30.0));
+        for body in [
+            &br#"{"n": 2.5, "step": 1, "fps": 1}"#[..],
+            br#"{"n": -1.0, "step": 1, "fps": 1}"#,
+            br#"{"n": 1, "step": 1e30, "fps": 1}"#,
+        ] {
+            let err = parse_json::<Counts>(body).expect_err("not a u32 / u64");
+            assert!(matches!(err, ApiError::Unprocessable { .. }), "{err:?}");
+        }
     }
 
     #[test]

@@ -39,9 +39,7 @@ pub fn app(state: AppState, settings: &Settings) -> Router {
     .merge(openapi::router());
     router
         .fallback(|| async { ApiError::NotFound("route") })
-        .method_not_allowed_fallback(|| async {
-            ApiError::BadRequest("this method is not allowed on this path".to_owned())
-        })
+        .method_not_allowed_fallback(|| async { ApiError::MethodNotAllowed })
         .layer(DefaultBodyLimit::max(settings.max_body_bytes))
         .layer(CompressionLayer::new())
         .layer(TimeoutLayer::with_status_code(

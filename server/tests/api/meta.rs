@@ -44,6 +44,68 @@ async fn the_openapi_document_describes_the_api() {
     assert!(doc["components"]["securitySchemes"]["labeller_token"].is_object());
 }
 
+/// What tools need of the document (issue 19; `scripts/check_openapi.sh` runs the tools):
+/// every response described, unique operation ids, the statuses the extractors give, and the
+/// limits the server checks. A method a path does not have is 405 with `Allow`.
+#[tokio::test]
+async fn the_openapi_document_is_complete_enough_for_tools() {
+    let app = spawn_app().await;
+    let doc: serde_json::Value = app
+        .get("/api/v1/openapi.json", None)
+        .await
+        .json()
+        .await
+        .expect("JSON");
+    let mut ids = std::collections::BTreeSet::new();
+    for (path, item) in doc["paths"].as_object().expect("paths") {
+        for (method, op) in item.as_object().expect("operations") {
+            let id = op["operationId"].as_str().expect("an operationId");
+            assert!(ids.insert(id.to_owned()), "{id} twice");
+            for (status, response) in op["responses"].as_object().expect("responses") {
+                let described = response["description"]
+                    .as_str()
+                    .is_some_and(|d| !d.is_empty());
+                assert!(described, "{method} {path} {status} has no description");
+            }
+            if op.get("requestBody").is_some() {
+                for status in ["400", "413", "415", "422"] {
+                    assert!(
+                        op["responses"][status].is_object(),
+                        "{method} {path} lacks {status}"
+                    );
+                }
+            }
+        }
+    }
+    let schemas = &doc["components"]["schemas"];
+    assert_eq!(schemas["Clip"]["properties"]["actions"]["maxItems"], 1000);
+    assert_eq!(
+        schemas["Clip"]["properties"]["env"]["enum"][0],
+        "Pendulum-v1"
+    );
+    assert_eq!(
+        schemas["NewQuery"]["properties"]["labels_required"]["maximum"],
+        9
+    );
+    let name = schemas["NewRun"]["properties"]["name"]["pattern"]
+        .as_str()
+        .expect("a pattern");
+    assert!(
+        name.contains("{0,98}") && name.contains("\\u202E"),
+        "{name}"
+    );
+
+    let response = reqwest::Client::new()
+        .request(reqwest::Method::TRACE, app.url("/api/v1/runs"))
+        .send()
+        .await
+        .expect("sent");
+    assert_eq!(response.status(), StatusCode::METHOD_NOT_ALLOWED);
+    assert_eq!(response.headers()["allow"], "POST,GET,HEAD");
+    let body: serde_json::Value = response.json().await.expect("JSON");
+    assert_eq!(body["error"]["code"], "method_not_allowed");
+}
+
 #[tokio::test]
 async fn the_index_lists_runs_escaped() {
     let app = spawn_app().await;
