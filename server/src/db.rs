@@ -117,6 +117,105 @@ pub struct DatabaseSettings {
     pub readers: u32,
 }
 
+/// Why the store cannot take writes now: the 503s of writes and of `/readyz`. Everything else
+/// that fails on our side stays a 500.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum Unwritable {
+    /// `SQLITE_FULL`: the file system holding the database (or its WAL) has no room.
+    #[error("the disk holding the database is full; writes resume when space is freed")]
+    DiskFull,
+    /// `SQLITE_READONLY`: the file, its folder or the mount refuses writes.
+    #[error("the database refuses writes (a read-only file, folder or file system)")]
+    ReadOnly,
+    /// The path no longer names the file the server opened ([`FileIdentity`]).
+    #[error(
+        "the database file was deleted or replaced while the server ran; nothing more is \
+         written to it: restore it or restart the server"
+    )]
+    Replaced,
+    /// The writer thread is gone, or has not answered a probe in time.
+    #[error("the database writer is not answering")]
+    WriterStopped,
+}
+
+impl Unwritable {
+    /// The `code` of the error body.
+    pub fn code(self) -> &'static str {
+        match self {
+            Unwritable::DiskFull => "disk_full",
+            Unwritable::ReadOnly => "database_read_only",
+            Unwritable::Replaced => "database_replaced",
+            Unwritable::WriterStopped => "writer_stopped",
+        }
+    }
+
+    /// What an SQLite (extended) result code means for writes, if it is one of ours.
+    fn from_sqlite_code(code: i32) -> Option<Unwritable> {
+        // Extended codes keep the primary code in their low byte.
+        match code & 0xff {
+            13 => Some(Unwritable::DiskFull), // SQLITE_FULL
+            8 => Some(Unwritable::ReadOnly),  // SQLITE_READONLY and its extended codes
+            _ => None,
+        }
+    }
+
+    /// The first cause in `err`'s chain that says the store cannot be written: one of ours,
+    /// or an SQLite error from `rusqlite` (the writer thread) or `sqlx` (the pools).
+    pub fn find(err: &(dyn std::error::Error + 'static)) -> Option<Unwritable> {
+        let mut cause = Some(err);
+        while let Some(err) = cause {
+            if let Some(unwritable) = err.downcast_ref::<Unwritable>() {
+                return Some(*unwritable);
+            }
+            if let Some(rusqlite::Error::SqliteFailure(failure, _)) =
+                err.downcast_ref::<rusqlite::Error>()
+            {
+                return Unwritable::from_sqlite_code(failure.extended_code);
+            }
+            if let Some(sqlx::Error::Database(db)) = err.downcast_ref::<sqlx::Error>() {
+                return db
+                    .code()
+                    .and_then(|code| code.parse().ok())
+                    .and_then(Unwritable::from_sqlite_code);
+            }
+            cause = err.source();
+        }
+        None
+    }
+}
+
+/// Which file the server opened: its device and inode. SQLite keeps writing to an open file
+/// that was deleted or renamed away (the answers would vanish at the next start), so the
+/// writer compares the path's identity with this one before each batch, and `/readyz` too.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FileIdentity {
+    device: u64,
+    inode: u64,
+}
+
+impl FileIdentity {
+    /// The identity of the file at `path` now.
+    pub fn of(path: &std::path::Path) -> std::io::Result<FileIdentity> {
+        let metadata = std::fs::metadata(path)?;
+        #[cfg(unix)]
+        let (device, inode) = {
+            use std::os::unix::fs::MetadataExt;
+            (metadata.dev(), metadata.ino())
+        };
+        #[cfg(not(unix))]
+        let (device, inode) = (0, u64::from(metadata.is_file()));
+        Ok(FileIdentity { device, inode })
+    }
+
+    /// `Err(Replaced)` unless `path` still names this file (a stat: about a microsecond).
+    pub fn check(&self, path: &std::path::Path) -> Result<(), Unwritable> {
+        match FileIdentity::of(path) {
+            Ok(now) if now == *self => Ok(()),
+            _ => Err(Unwritable::Replaced),
+        }
+    }
+}
+
 /// The two pools over one database file.
 #[derive(Debug, Clone)]
 pub struct Db {
@@ -126,6 +225,8 @@ pub struct Db {
     pub reader: SqlitePool,
     /// The database file.
     pub file: PathBuf,
+    /// The file [`Db::connect`] opened, to notice it being deleted or replaced.
+    pub identity: FileIdentity,
     pub synchronous: Synchronous,
 }
 
@@ -160,10 +261,13 @@ impl Db {
             .connect_with(options)
             .await
             .with_context(|| format!("opening {} for reading", file.display()))?;
+        let identity = FileIdentity::of(&file)
+            .with_context(|| format!("reading the identity of {}", file.display()))?;
         Ok(Db {
             writer,
             reader,
             file,
+            identity,
             synchronous: settings.synchronous,
         })
     }

@@ -8,6 +8,7 @@ use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use wire::{ClipError, ErrorBody, ErrorDetail};
 
+use crate::db::Unwritable;
 use crate::domain::Invalid;
 
 /// What went wrong with a request.
@@ -52,9 +53,30 @@ pub enum ApiError {
     /// Well-formed JSON that does not fit the schema or the domain (`code` says which).
     #[error("{message}")]
     Unprocessable { code: &'static str, message: String },
+    /// The store cannot take writes now (a full disk, a read-only or replaced file, the writer
+    /// gone): 503 with `Retry-After`, the reason in `code`; reads go on.
+    #[error("{0}")]
+    Unavailable(Unwritable),
     /// Anything on our side: logged, never shown.
     #[error(transparent)]
-    Internal(#[from] anyhow::Error),
+    Internal(anyhow::Error),
+}
+
+/// Seconds a client is asked to wait before retrying a write refused with 503.
+const UNAVAILABLE_RETRY_AFTER: u64 = 5;
+
+impl From<anyhow::Error> for ApiError {
+    /// [`ApiError::Unavailable`] when a cause in the chain says the store cannot take writes
+    /// ([`Unwritable::find`]), else [`ApiError::Internal`].
+    fn from(err: anyhow::Error) -> Self {
+        match Unwritable::find(err.as_ref()) {
+            Some(unwritable) => {
+                tracing::warn!(error = %format!("{err:#}"), "a write was refused");
+                ApiError::Unavailable(unwritable)
+            }
+            None => ApiError::Internal(err),
+        }
+    }
 }
 
 impl ApiError {
@@ -81,6 +103,9 @@ impl ApiError {
                 (StatusCode::UNSUPPORTED_MEDIA_TYPE, "unsupported_media_type")
             }
             ApiError::Unprocessable { code, .. } => (StatusCode::UNPROCESSABLE_ENTITY, code),
+            ApiError::Unavailable(unwritable) => {
+                (StatusCode::SERVICE_UNAVAILABLE, unwritable.code())
+            }
             ApiError::Internal(_) => (StatusCode::INTERNAL_SERVER_ERROR, "internal"),
         }
     }
@@ -88,7 +113,7 @@ impl ApiError {
 
 impl From<crate::store::Error> for ApiError {
     fn from(err: crate::store::Error) -> Self {
-        ApiError::Internal(anyhow::Error::new(err).context("database"))
+        ApiError::from(anyhow::Error::new(err).context("database"))
     }
 }
 
@@ -127,10 +152,15 @@ impl IntoResponse for ApiError {
             },
         };
         let mut response = (status, Json(body)).into_response();
-        if let ApiError::TooManyAnswers { retry_after, .. } = &self {
+        let retry_after = match &self {
+            ApiError::TooManyAnswers { retry_after, .. } => Some(*retry_after),
+            ApiError::Unavailable(_) => Some(UNAVAILABLE_RETRY_AFTER),
+            _ => None,
+        };
+        if let Some(retry_after) = retry_after {
             response
                 .headers_mut()
-                .insert(header::RETRY_AFTER, HeaderValue::from(*retry_after));
+                .insert(header::RETRY_AFTER, HeaderValue::from(retry_after));
         }
         if status == StatusCode::UNAUTHORIZED {
             response

@@ -47,6 +47,7 @@ async fn openapi() -> Json<&'static Value> {
     ),
     paths(
         routes::health,
+        routes::ready,
         openapi,
         routes::labellers::create,
         routes::labellers::list,

@@ -10,8 +10,10 @@ use std::time::Duration;
 
 use anyhow::Context;
 use axum::Router;
-use axum::extract::DefaultBodyLimit;
+use axum::extract::{DefaultBodyLimit, Request, State};
 use axum::http::{HeaderValue, Response, StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::IntoResponse;
 use tokio::net::TcpListener;
 use tower_http::compression::CompressionLayer;
 use tower_http::set_header::SetResponseHeaderLayer;
@@ -20,7 +22,7 @@ use tower_http::trace::TraceLayer;
 
 use crate::auth;
 use crate::config::Settings;
-use crate::db::Db;
+use crate::db::{Db, Unwritable};
 use crate::error::ApiError;
 use crate::leasing::Rules;
 use crate::ratecap::AnswerCap;
@@ -40,6 +42,10 @@ pub fn app(state: AppState, settings: &Settings) -> Router {
     router
         .fallback(|| async { ApiError::NotFound("route") })
         .method_not_allowed_fallback(|| async { ApiError::MethodNotAllowed })
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            refuse_writes_to_a_replaced_file,
+        ))
         .layer(DefaultBodyLimit::max(settings.max_body_bytes))
         .layer(CompressionLayer::new())
         .layer(TimeoutLayer::with_status_code(
@@ -57,6 +63,24 @@ pub fn app(state: AppState, settings: &Settings) -> Router {
             page_csp,
         ))
         .with_state(state)
+}
+
+/// A request that may write (any method but GET, HEAD, OPTIONS, TRACE) is 503
+/// `database_replaced` once the database path no longer names the file the server opened:
+/// the pools would go on writing to a deleted file, lost at the next start. (The hot path's
+/// writes, `GET next` included, are checked by the writer thread before each batch.)
+async fn refuse_writes_to_a_replaced_file(
+    State(state): State<AppState>,
+    request: Request,
+    next: Next,
+) -> axum::response::Response {
+    if !request.method().is_safe()
+        && let Err(replaced) = state.db.identity.check(&state.db.file)
+    {
+        tracing::error!(file = %state.db.file.display(), "{replaced}");
+        return ApiError::Unavailable(replaced).into_response();
+    }
+    next.run(request).await
 }
 
 /// [`routes::pages::PAGE_CSP`] for an HTML response that has no policy of its own (the
@@ -106,6 +130,18 @@ impl Application {
             swap_sides: settings.answers.swap_sides,
         };
         let (writer, writer_task) = Writer::spawn(&db, rules).await?;
+        // A store that cannot be written is a start-up error, not a server that answers
+        // `/healthz` while every write fails.
+        if let Err(err) = writer.probe(routes::READY_PATIENCE).await {
+            let why = match Unwritable::find(err.as_ref()) {
+                Some(unwritable) => format!("{unwritable} ({err:#})"),
+                None => format!("{err:#}"),
+            };
+            anyhow::bail!(
+                "the database {} does not take writes: {why}",
+                db.file.display()
+            );
+        }
         let state = AppState::new(Shared {
             db: db.clone(),
             writer: writer.clone(),

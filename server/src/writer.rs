@@ -12,10 +12,15 @@
 //! per statement, and each statement is prepared once and reused.
 //!
 //! If a batch fails to commit, every caller in it gets an error and the book is read again
-//! from the store, which rolled the batch back. Both operations are idempotent (an answer
+//! from the store, which rolled the batch back. A failure that says the store cannot take
+//! writes (a full disk, a read-only file: [`Unwritable`]) reaches the caller as such, and the
+//! route answers 503. Before each batch the thread checks that the database path still names
+//! the file it opened ([`crate::db::FileIdentity`]); if it does not, the batch fails as
+//! [`Unwritable::Replaced`] instead of committing answers to a deleted file. Both operations are idempotent (an answer
 //! retried is a 200, a lease asked again is handed back), so a client that retries after an
 //! error ends up right.
 
+use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::Context;
@@ -25,7 +30,7 @@ use tokio::task::JoinHandle;
 use wire::{Choice, RunStatus};
 
 use crate::clock::UnixMillis;
-use crate::db::Db;
+use crate::db::{Db, FileIdentity, Unwritable};
 use crate::leasing::{AnswerOutcome, Book, Lease, Rules};
 
 /// A lease with what the labeller needs to see: the query's run and its clips, as stored
@@ -101,7 +106,17 @@ enum Job {
         status: RunStatus,
         reply: oneshot::Sender<anyhow::Result<bool>>,
     },
+    /// `/readyz`'s probe: a write committed with the batch ([`PROBE_SQL`]).
+    Probe {
+        now: UnixMillis,
+        reply: oneshot::Sender<anyhow::Result<()>>,
+    },
 }
+
+/// The probe's write: one row of its own table, rewritten, so that a probe goes down the
+/// same path as an answer (the write lock, the WAL, the commit) and leaves nothing behind.
+const PROBE_SQL: &str = "INSERT INTO readiness (id, probed_at) VALUES (1, ?1)
+     ON CONFLICT (id) DO UPDATE SET probed_at = excluded.probed_at";
 
 /// What one job produced, held until the batch commits.
 enum Done {
@@ -117,6 +132,31 @@ enum Done {
         oneshot::Sender<anyhow::Result<bool>>,
         rusqlite::Result<bool>,
     ),
+    Probe(oneshot::Sender<anyhow::Result<()>>, rusqlite::Result<()>),
+}
+
+/// Why a whole batch failed, as each of its callers gets it: the message, and whether it
+/// means that the store cannot take writes.
+#[derive(Debug, Clone)]
+struct Failure {
+    message: String,
+    unwritable: Option<Unwritable>,
+}
+
+impl Failure {
+    fn new(context: &str, err: &(dyn std::error::Error + 'static)) -> Failure {
+        Failure {
+            message: format!("{context}: {err}"),
+            unwritable: Unwritable::find(err),
+        }
+    }
+
+    fn error(&self) -> anyhow::Error {
+        match self.unwritable {
+            Some(unwritable) => anyhow::Error::new(unwritable).context(self.message.clone()),
+            None => anyhow::anyhow!("{}", self.message),
+        }
+    }
 }
 
 impl Writer {
@@ -124,6 +164,8 @@ impl Writer {
     /// `rules`, see [`Book`]) and start the thread. The thread ends when every `Writer`
     /// handle has been dropped and the queue is empty.
     pub async fn spawn(db: &Db, rules: Rules) -> anyhow::Result<(Writer, JoinHandle<()>)> {
+        let file = db.file.clone();
+        let identity = db.identity;
         let db = db.clone();
         let (conn, book) = tokio::task::spawn_blocking(move || -> anyhow::Result<_> {
             let conn = db.open_batch_writer()?;
@@ -139,7 +181,7 @@ impl Writer {
         std::thread::Builder::new()
             .name("rlhf-writer".to_owned())
             .spawn(move || {
-                run(conn, book, queue, rules);
+                run(conn, book, queue, rules, &Opened { file, identity });
                 let _ = finished.send(());
             })
             .context("starting the writer thread")?;
@@ -216,16 +258,49 @@ impl Writer {
         result.await.context("the writer dropped a checkpoint")?
     }
 
+    /// `/readyz`'s probe: a write committed through the thread like an answer. Fails as
+    /// [`Unwritable`] when the store refuses it, and as [`Unwritable::WriterStopped`] when the
+    /// thread is gone or has not committed it within `patience`.
+    pub async fn probe(&self, patience: Duration) -> anyhow::Result<()> {
+        let (reply, result) = oneshot::channel();
+        let probe = async {
+            self.submit(Job::Probe {
+                now: UnixMillis::now(),
+                reply,
+            })
+            .await?;
+            result
+                .await
+                .map_err(|_| anyhow::Error::new(Unwritable::WriterStopped))?
+        };
+        tokio::time::timeout(patience, probe)
+            .await
+            .map_err(|_| anyhow::Error::new(Unwritable::WriterStopped))
+            .context("the probe was not committed in time")?
+    }
+
     async fn submit(&self, job: Job) -> anyhow::Result<()> {
         self.jobs
             .send(job)
             .await
-            .map_err(|_| anyhow::anyhow!("the writer has stopped"))
+            .map_err(|_| anyhow::Error::new(Unwritable::WriterStopped))
     }
 }
 
+/// The database file the thread writes to, and its identity when the server opened it.
+struct Opened {
+    file: PathBuf,
+    identity: FileIdentity,
+}
+
 /// The writer thread: take what has queued up (at least one job), run it as one batch.
-fn run(mut conn: Connection, mut book: Book, mut queue: mpsc::Receiver<Job>, rules: Rules) {
+fn run(
+    mut conn: Connection,
+    mut book: Book,
+    mut queue: mpsc::Receiver<Job>,
+    rules: Rules,
+    opened: &Opened,
+) {
     let mut batch = Vec::with_capacity(MAX_BATCH);
     let mut stale = false;
     while let Some(job) = queue.blocking_recv() {
@@ -236,6 +311,12 @@ fn run(mut conn: Connection, mut book: Book, mut queue: mpsc::Receiver<Job>, rul
                 Err(_) => break,
             }
         }
+        if let Err(replaced) = opened.identity.check(&opened.file) {
+            tracing::error!(file = %opened.file.display(), "{replaced}");
+            let failure = Failure::new("no write", &replaced);
+            batch.drain(..).for_each(|job| job.fail(&failure));
+            continue;
+        }
         if stale {
             match Book::load(&conn, UnixMillis::now(), rules) {
                 Ok(fresh) => {
@@ -244,8 +325,8 @@ fn run(mut conn: Connection, mut book: Book, mut queue: mpsc::Receiver<Job>, rul
                 }
                 Err(err) => {
                     tracing::error!(error = ?err, "cannot read the lease book again");
-                    let message = format!("the lease book cannot be read: {err}");
-                    batch.drain(..).for_each(|job| job.fail(&message));
+                    let failure = Failure::new("the lease book cannot be read", &err);
+                    batch.drain(..).for_each(|job| job.fail(&failure));
                     continue;
                 }
             }
@@ -275,14 +356,14 @@ fn run_batch(
     let tx = match conn.transaction_with_behavior(TransactionBehavior::Immediate) {
         Ok(tx) => tx,
         Err(err) => {
-            let message = format!("cannot start a write transaction: {err}");
-            jobs.for_each(|job| job.fail(&message));
+            let failure = Failure::new("cannot start a write transaction", &err);
+            jobs.for_each(|job| job.fail(&failure));
             return Err(err.into());
         }
     };
     if let Err(err) = book.refresh(&tx, UnixMillis::now()) {
-        let message = format!("cannot read new queries: {err}");
-        jobs.for_each(|job| job.fail(&message));
+        let failure = Failure::new("cannot read new queries", &err);
+        jobs.for_each(|job| job.fail(&failure));
         return Err(err.into());
     }
     let done: Vec<Done> = jobs
@@ -312,24 +393,33 @@ fn run_batch(
                 reply,
                 book.set_run_status(&tx, run, status, UnixMillis::now()),
             )),
+            Job::Probe { now, reply } => Some(Done::Probe(
+                reply,
+                tx.prepare_cached(PROBE_SQL)
+                    .and_then(|mut probe| probe.execute([now.0]))
+                    .map(|_| ()),
+            )),
         })
         .collect();
     let committed = tx.commit();
     let failure = committed
         .as_ref()
         .err()
-        .map(|err| format!("the write batch did not commit: {err}"));
+        .map(|err| Failure::new("the write batch did not commit", err));
     // A caller that went away (client disconnected) is not an error.
     for item in done {
         match item {
             Done::Lease(reply, result) => {
-                let _ = reply.send(outcome(result, failure.as_deref()));
+                let _ = reply.send(outcome(result, failure.as_ref()));
             }
             Done::Answer(reply, result) => {
-                let _ = reply.send(outcome(result, failure.as_deref()));
+                let _ = reply.send(outcome(result, failure.as_ref()));
             }
             Done::RunStatus(reply, result) => {
-                let _ = reply.send(outcome(result, failure.as_deref()));
+                let _ = reply.send(outcome(result, failure.as_ref()));
+            }
+            Done::Probe(reply, result) => {
+                let _ = reply.send(outcome(result, failure.as_ref()));
             }
         }
     }
@@ -356,28 +446,31 @@ fn with_clips(conn: &Connection, lease: Lease) -> rusqlite::Result<LeasedQuery> 
         })
 }
 
-fn outcome<T>(result: rusqlite::Result<T>, failure: Option<&str>) -> anyhow::Result<T> {
+fn outcome<T>(result: rusqlite::Result<T>, failure: Option<&Failure>) -> anyhow::Result<T> {
     match failure {
-        Some(message) => Err(anyhow::anyhow!("{message}")),
+        Some(failure) => Err(failure.error()),
         None => result.context("a write in the batch failed"),
     }
 }
 
 impl Job {
-    fn fail(self, message: &str) {
+    fn fail(self, failure: &Failure) {
         match self {
             Job::Refresh => {}
             Job::Checkpoint { reply } => {
-                let _ = reply.send(Err(anyhow::anyhow!("{message}")));
+                let _ = reply.send(Err(failure.error()));
             }
             Job::Lease { reply, .. } => {
-                let _ = reply.send(Err(anyhow::anyhow!("{message}")));
+                let _ = reply.send(Err(failure.error()));
             }
             Job::Answer { reply, .. } => {
-                let _ = reply.send(Err(anyhow::anyhow!("{message}")));
+                let _ = reply.send(Err(failure.error()));
             }
             Job::RunStatus { reply, .. } => {
-                let _ = reply.send(Err(anyhow::anyhow!("{message}")));
+                let _ = reply.send(Err(failure.error()));
+            }
+            Job::Probe { reply, .. } => {
+                let _ = reply.send(Err(failure.error()));
             }
         }
     }

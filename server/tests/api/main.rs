@@ -13,6 +13,7 @@ mod dashboard;
 mod dashboard_page;
 mod durability;
 mod export;
+mod faults;
 mod helpers;
 mod label_page;
 mod labellers;

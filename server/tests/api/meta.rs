@@ -26,6 +26,7 @@ async fn the_openapi_document_describes_the_api() {
         "/api/v1/queries/{id}/answer",
         "/api/v1/runs/{run_id}/preferences",
         "/api/v1/runs/{run_id}/stats",
+        "/readyz",
     ] {
         assert!(doc["paths"][path].is_object(), "missing {path}");
     }
