@@ -283,6 +283,7 @@ fn published_rewards_are_normalised_on_the_labelled_data() {
         normalize_inputs: true,
         estimate_random_rate: false,
         crop: 0,
+        anneal: 0,
     };
     let mut learner = RewardLearner::new(model, cfg, 1);
     let seg = |rng: &mut ChaCha8Rng| -> Vec<f32> {

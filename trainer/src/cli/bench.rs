@@ -267,6 +267,7 @@ pub fn run_rlhf(run_steps: usize) -> Result<()> {
             normalize_inputs: true,
             estimate_random_rate: false,
             crop: 0,
+            anneal: 0,
         };
         let mut learner = RewardLearner::new(model, cfg, 0);
         let seg = |rng: &mut ChaCha8Rng| -> Vec<f32> {

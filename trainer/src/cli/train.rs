@@ -197,6 +197,7 @@ impl TrainArgs {
                 initial_queries,
                 query_until,
                 reward_tail,
+                reward_tail_anneal,
                 reward_minibatches,
                 ensemble,
                 adaptive_l2,

@@ -1,4 +1,4 @@
-//! The one matrix product the network needs, a safe wrapper around `matrixmultiply::sgemm`.
+//! The one matrix product the network needs, a safe wrapper around the `gemm` crate's kernel.
 //!
 //! All matrices are row-major slices; a transposed operand is expressed through strides, so
 //! no copy is made. This is the only `unsafe` in the crate: the wrapper checks every slice is
@@ -61,23 +61,29 @@ pub fn gemm(alpha: f32, a: MatRef<'_>, b: MatRef<'_>, beta: f32, c: &mut [f32]) 
     // operand; `MatRef::new` checked `rows·cols ≤ len` for the untransposed layout, and a
     // transpose only swaps the strides, so all reads stay inside `a.data` and `b.data`; `c`
     // was checked above and is not aliased (it is a unique borrow).
+    // gemm's own naming: dst = alpha·dst + beta·lhs·rhs, dst read only if asked.
     #[allow(unsafe_code)]
     unsafe {
-        matrixmultiply::sgemm(
+        gemm::gemm(
             m,
-            k,
             n,
-            alpha,
-            a.data.as_ptr(),
-            a.row_stride,
-            a.col_stride,
-            b.data.as_ptr(),
-            b.row_stride,
-            b.col_stride,
-            beta,
+            k,
             c.as_mut_ptr(),
-            n as isize,
             1,
+            n as isize,
+            beta != 0.0,
+            a.data.as_ptr(),
+            a.col_stride,
+            a.row_stride,
+            b.data.as_ptr(),
+            b.col_stride,
+            b.row_stride,
+            beta,
+            alpha,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
         );
     }
 }

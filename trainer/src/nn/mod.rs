@@ -4,10 +4,10 @@
 //! For networks this small, a framework's per-op overhead and `tanh` dominate the cost
 //! (measured on this project's machine: candle 477 µs, burn 562 µs, this module ~70 µs for a
 //! batch-64 train step of a 3→64→64→1 MLP; README, "The neural-net module"), so the layers are written here with manual gradients, on top of the
-//! `matrixmultiply` sgemm kernel. The API keeps candle's shape — a struct with `new(...)` and
+//! `gemm` crate's f32 kernel. The API keeps candle's shape — a struct with `new(...)` and
 //! `forward` — so a framework can replace it if we ever need convolutions or a GPU.
 //!
-//! - [`gemm`]: the safe wrapper around sgemm, the one matrix product.
+//! - [`gemm`]: the safe wrapper around the `gemm` crate's kernel, the one matrix product.
 //! - [`tanh`]: a rational `tanh` approximation (max error < 1e-6), fused into the layers.
 //! - [`linear`]: a dense layer and its backward pass.
 //! - [`mlp`]: tanh MLPs, training forward with a cache, backward.

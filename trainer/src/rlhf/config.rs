@@ -3,7 +3,8 @@
 //! noisy labellers (docs/RLHF.md, "Defaults"): the paper's ensemble of 3 on bootstrap
 //! resamples, adaptive L2 and the 10% random-labeller assumption, 20% of the budget asked about
 //! a random policy before PPO starts, the rest spread over the first half of training, and r̂
-//! frozen 50 updates after the last label, so the second half optimises a fixed reward.
+//! settling over 200 updates after the last label (its rate annealed to 0), so the last 30% of
+//! training optimises a fixed reward.
 //! `--seed-defaults` ([`RlhfConfig::seed`]) gives back the seed's configuration, which
 //! docs/REPLICATION.md's study runs.
 
@@ -133,11 +134,20 @@ pub struct RlhfConfig {
     pub reward_updates_every: usize,
     /// After the last labelled answer so far, at most this many more reward-model updates; then
     /// r̂ stays fixed until new labels arrive, so PPO optimises a stationary reward
-    /// (0 = update on schedule forever; the seed's). 50 updates are 50k env steps at the default
-    /// rate: enough to fit the last labels, too few to drift.
-    #[arg(long, default_value_t = 50)]
+    /// (0 = update on schedule forever; the seed's). 200 updates are 200k env steps at the
+    /// default rate, on the core the policy leaves idle; with --reward-tail-anneal the rate
+    /// falls to 0 over them, so r̂ settles on the labels instead of stopping on a minibatch.
+    #[arg(long, default_value_t = 200)]
     #[serde(default)]
     pub reward_tail: usize,
+    /// Anneal the reward model's learning rate linearly from --reward-lr to 0 over the
+    /// --reward-tail updates after the last new label, so r̂ settles instead of stopping on
+    /// the last minibatch's noise (new labels restore the full rate). On by default (with a
+    /// labeller's mistakes −161.5 against −169.0 for 50 updates at a constant rate, tuning
+    /// seeds, docs/RLHF.md); `=false` to turn off.
+    #[arg(long, default_value_t = true, num_args = 0..=1, require_equals = true, default_missing_value = "true", action = clap::ArgAction::Set)]
+    #[serde(default)]
+    pub reward_tail_anneal: bool,
     /// Adam steps (minibatches) per member in each reward-model update (the seed's 1 leaves the
     /// model undertrained; 4 held up with 300 labels and with a labeller's mistakes, 2 did not).
     #[arg(long, default_value_t = 4)]
@@ -237,7 +247,8 @@ impl Default for RlhfConfig {
             reward_lr: 1e-3,
             reward_batch_size: 64,
             reward_updates_every: 1000,
-            reward_tail: 50,
+            reward_tail: 200,
+            reward_tail_anneal: true,
             reward_minibatches: 4,
             reward_crop: 0,
             ensemble: 3,
@@ -265,6 +276,7 @@ impl RlhfConfig {
             initial_queries: Some(0),
             query_until: 0.0,
             reward_tail: 0,
+            reward_tail_anneal: false,
             reward_minibatches: 1,
             ensemble: 1,
             adaptive_l2: false,

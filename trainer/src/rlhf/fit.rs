@@ -40,6 +40,9 @@ pub struct FitConfig {
     pub estimate_random_rate: bool,
     /// Train on random windows of this many steps of each segment (0: whole segments).
     pub crop: usize,
+    /// Anneal the learning rate linearly to 0 over this many updates after the last new pair
+    /// (`--reward-tail-anneal`: the tail's updates; 0 = a constant rate).
+    pub anneal: usize,
 }
 
 impl FitConfig {
@@ -54,6 +57,11 @@ impl FitConfig {
             normalize_inputs: cfg.reward_input_norm,
             estimate_random_rate: cfg.estimate_random_rate,
             crop: cfg.reward_crop,
+            anneal: if cfg.reward_tail_anneal {
+                cfg.reward_tail
+            } else {
+                0
+            },
         }
     }
 }
@@ -125,6 +133,8 @@ pub struct RewardLearner {
     rng: ChaCha8Rng,
     pub stats: FitStats,
     time: Duration,
+    /// Updates since pairs last arrived (the annealed tail's clock).
+    since_new: usize,
 }
 
 impl RewardLearner {
@@ -168,6 +178,7 @@ impl RewardLearner {
                 ..Default::default()
             },
             time: Duration::ZERO,
+            since_new: 0,
         }
     }
 
@@ -180,6 +191,9 @@ impl RewardLearner {
     /// held-out or training data and resampled per member.
     pub fn add(&mut self, new: Vec<Pair>) {
         let k = self.model.members.len();
+        if !new.is_empty() {
+            self.since_new = 0;
+        }
         for p in new {
             let refs = [&p];
             let mut s = BatchLoss::default();
@@ -238,8 +252,31 @@ impl RewardLearner {
         self.update_members(true);
     }
 
+    /// The learning rate of the next update: the configured one, or with the annealed tail
+    /// that rate × (1 − updates since the last new pair / the tail's length).
+    pub fn lr(&self) -> f32 {
+        if self.cfg.anneal == 0 {
+            return self.cfg.lr;
+        }
+        let left = self.cfg.anneal.saturating_sub(self.since_new);
+        self.cfg.lr * left as f32 / self.cfg.anneal as f32
+    }
+
+    /// An update of the fit before PPO starts ([`RewardLearner::update_parallel`]): at the
+    /// full rate, and it does not count toward the annealed tail.
+    pub fn pretrain_update(&mut self) {
+        let since = self.since_new;
+        self.update_parallel();
+        self.since_new = since;
+    }
+
     fn update_members(&mut self, parallel: bool) {
         let start = Instant::now();
+        let lr = self.lr();
+        for adam in &mut self.adams {
+            adam.lr = lr;
+        }
+        self.since_new += 1;
         // Every member's minibatches (and with --reward-crop each pair's two window starts),
         // drawn in the order a member-by-member loop draws them.
         let d = self.model.in_dim();
@@ -478,6 +515,7 @@ mod tests {
         normalize_inputs: false,
         estimate_random_rate: false,
         crop: 0,
+        anneal: 0,
     };
 
     /// `n` pairs of 8-step segments of 3 features whose preferred segment has the larger sum of
@@ -507,6 +545,38 @@ mod tests {
         );
         let zeros = xs.iter().filter(|&&x| x == 0.0).count() as f64 / xs.len() as f64;
         assert!((zeros - (-1.0f64).exp()).abs() < 0.01, "P(0) = {zeros}");
+    }
+
+    #[test]
+    fn the_annealed_tail_slows_to_a_stop_and_new_pairs_restore_the_rate() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let cfg = FitConfig { anneal: 4, ..BASE };
+        let mut learner = RewardLearner::new(RewardModel::new(2, 1, 8, 2, &mut rng), cfg, 1);
+        learner.add(ranked_pairs(&mut rng, 40, 0.0));
+        // The fit before PPO runs at the full rate and leaves the tail's clock alone.
+        for _ in 0..6 {
+            learner.pretrain_update();
+        }
+        assert_eq!(learner.lr(), BASE.lr);
+        let mut rates = Vec::new();
+        for _ in 0..6 {
+            rates.push(learner.lr());
+            learner.update();
+        }
+        assert_eq!(rates, [1.0, 0.75, 0.5, 0.25, 0.0, 0.0].map(|f| f * BASE.lr));
+        // At rate 0 the members no longer move.
+        let before = learner.model.members[0].net.clone();
+        learner.update();
+        assert_eq!(learner.model.members[0].net, before);
+        // A new label gives the full rate back; without the flag the rate never changes.
+        learner.add(ranked_pairs(&mut rng, 1, 0.0));
+        assert_eq!(learner.lr(), BASE.lr);
+        let mut constant = RewardLearner::new(RewardModel::new(2, 1, 8, 2, &mut rng), BASE, 1);
+        constant.add(ranked_pairs(&mut rng, 40, 0.0));
+        for _ in 0..6 {
+            constant.update();
+        }
+        assert_eq!(constant.lr(), BASE.lr);
     }
 
     #[test]

@@ -200,7 +200,7 @@ impl Refit {
         match self {
             Refit::Sync { learner, snapshot } => {
                 for _ in 0..n {
-                    learner.update_parallel();
+                    learner.pretrain_update();
                 }
                 snapshot.publish(learner);
             }
@@ -254,7 +254,7 @@ fn refit_thread(
             Some(Msg::Update(n)) => due += n,
             Some(Msg::Pretrain(n)) => {
                 for _ in 0..n {
-                    learner.update_parallel();
+                    learner.pretrain_update();
                     snapshot.publish(&learner);
                 }
             }
