@@ -13,6 +13,7 @@
 # python3-venv are installed first when there is no Python that can make one).
 #
 # Usage: bash scripts/check_openapi.sh [MAX_EXAMPLES]   (default 20 per operation)
+#   RLHF_SERVER_BIN: a server binary already built (scripts/test.sh passes it); else built here.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REPO=$PWD
@@ -25,9 +26,12 @@ python_venv "$CARGO_TARGET_DIR/py-tools" \
   openapi-spec-validator==0.9.0 openapi-python-client==0.29.1 schemathesis==4.32.5
 VENV=$CARGO_TARGET_DIR/py-tools
 
-echo "== building the server"
-cargo build -q -p server --bin server
-SERVER=$CARGO_TARGET_DIR/debug/server
+SERVER=${RLHF_SERVER_BIN:-}
+if [[ -z $SERVER ]]; then
+  echo "== building the server"
+  cargo build -q -p server --bin server
+  SERVER=$CARGO_TARGET_DIR/debug/server
+fi
 
 WORK=$(mktemp -d)
 SERVER_PID=""

@@ -3,8 +3,9 @@
 # and chromium-driver for the browser tests, as root or through sudo; MuJoCo 3.17.0's shared
 # library from the PyPI wheel; axe-core's engine, axe.min.js, from npm's registry for the
 # accessibility test, with Debian's npm if there is none), then runs every test, the MuJoCo
-# tasks included, and checks the OpenAPI document with openapi-spec-validator,
-# openapi-python-client and schemathesis against the real server (scripts/check_openapi.sh).
+# tasks included, checks the OpenAPI document with openapi-spec-validator,
+# openapi-python-client and schemathesis against the real server (scripts/check_openapi.sh),
+# and runs the Python client's tests (scripts/test_python.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -39,6 +40,12 @@ if [ ! -s "$AXE_CORE_JS" ]; then
 fi
 cargo test --workspace --features trainer/mujoco "$@"
 
-# The OpenAPI document the server serves, checked with the Python ecosystem's tools (PyPI, in a
-# virtualenv under target/; Debian's python3-venv if there is no Python that makes one).
+# Python: the OpenAPI document the server serves, checked with the ecosystem's tools, and the
+# Python client's tests against the real server and label-bot (packages from PyPI into
+# virtualenvs under target/; Debian's python3-venv if there is no Python that makes one). The
+# binaries are the ones cargo test just built (this build only finds them up to date).
+cargo build -q --workspace --features trainer/mujoco --bins
+export RLHF_SERVER_BIN=${CARGO_TARGET_DIR:-$PWD/target}/debug/server
+export RLHF_LABEL_BOT_BIN=${CARGO_TARGET_DIR:-$PWD/target}/debug/label-bot
 bash scripts/check_openapi.sh
+bash scripts/test_python.sh
