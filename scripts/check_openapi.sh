@@ -73,6 +73,8 @@ t0=$SECONDS
 # Run from the temporary folder: schemathesis keeps a cache in the working directory.
 (cd "$WORK" && "$VENV/bin/schemathesis" --config-file "$REPO/scripts/schemathesis.toml" run "$WORK/openapi.json" \
   --url "$URL" --checks all \
-  --max-examples "$MAX_EXAMPLES" --seed 19 --workers 1 --no-color) \
+  --max-examples "$MAX_EXAMPLES" --seed 19 --workers 1 --no-color \
+  `# generating clips and the names' patterns is slow on a loaded machine: not a finding` \
+  --suppress-health-check too_slow) \
   || { echo "-- server log (last 30 lines):"; tail -n 30 "$WORK/server.log"; exit 1; }
 echo "== OpenAPI document: valid, generated from, and true to the server (schemathesis $((SECONDS - t0)) s)"

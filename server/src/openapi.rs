@@ -123,7 +123,7 @@ pub fn document() -> Value {
                 // The handlers' names (`create`, `list`) repeat across modules; an id must be
                 // unique, so it is the method and the path: `get_runs_preferences`.
                 operation.insert("operationId".into(), json!(operation_id(method, path)));
-                statuses(operation);
+                statuses(operation, method != "get");
             }
         }
     }
@@ -397,8 +397,9 @@ fn operation_id(method: &str, path: &str) -> String {
         .join("_")
 }
 
-/// Adds the statuses the extractors give, and a description to every response.
-fn statuses(operation: &mut Map<String, Value>) {
+/// Adds the statuses the extractors give (and, for a call that writes, the store's 503), and
+/// a description to every response.
+fn statuses(operation: &mut Map<String, Value>, writes: bool) {
     let has_body = operation.contains_key("requestBody");
     let params: Vec<String> = operation
         .get("parameters")
@@ -424,6 +425,9 @@ fn statuses(operation: &mut Map<String, Value>) {
         add.extend(["413", "415", "422"]);
     } else if params.iter().any(|p| p == "query") {
         add.push("422");
+    }
+    if writes {
+        add.push("503");
     }
     let responses = operation
         .entry("responses")
@@ -471,6 +475,10 @@ fn describe(status: &str) -> &'static str {
                   `invalid_field`, `invalid_clip`); the message names the field"
         }
         "429" => "too many requests: `Retry-After` says when to try again",
+        "503" => {
+            "the store cannot take writes now (`disk_full`, `database_read_only`, \
+                  `database_replaced`, `writer_stopped`): `Retry-After` says when to try again"
+        }
         _ => "see the error's code",
     }
 }
