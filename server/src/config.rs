@@ -127,6 +127,9 @@ impl DatabaseArgs {
 
 #[derive(Debug, Clone, Args)]
 pub struct ServeArgs {
+    /// How log lines are written to stderr: text for people, or one JSON object a line.
+    #[arg(long, env = "RLHF_LOG_FORMAT", value_enum, default_value_t = crate::telemetry::LogFormat::Text)]
+    pub log_format: crate::telemetry::LogFormat,
     /// Address to listen on; port 0 picks a free port.
     #[arg(long, env = "RLHF_BIND", default_value = "127.0.0.1:8080")]
     pub bind: SocketAddr,

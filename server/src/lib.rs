@@ -26,6 +26,7 @@
 //! - [`error`]: [`error::ApiError`], the one error type, and its responses.
 //! - [`db`]: the SQLite pools, pragmas and migrations (`migrations/` at the repository root).
 //! - [`openapi`]: the generated OpenAPI document and its route.
+//! - [`prometheus`]: the operator's metrics (`GET /metrics`, Prometheus' text format).
 //! - [`clock`], [`telemetry`]: time and logging.
 //!
 //! The wire format itself is the `wire` crate, shared with the trainer. The layers of this
@@ -41,6 +42,7 @@ pub mod error;
 pub mod extract;
 pub mod leasing;
 pub mod openapi;
+pub mod prometheus;
 pub mod quality;
 pub mod ratecap;
 pub mod routes;

@@ -7,16 +7,22 @@ use server::db::Db;
 use server::domain::LabellerName;
 use server::routes::labellers::create_labeller;
 use server::startup::{Application, shutdown_signal};
+use server::telemetry::LogFormat;
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    let cli = Cli::parse();
-    server::telemetry::init(
+    let command = Cli::parse().into_command();
+    let log_format = match &command {
+        Command::Serve(args) => args.log_format,
+        Command::Labeller { .. } => LogFormat::Text,
+    };
+    server::telemetry::init_as(
+        log_format,
         server::telemetry::SERVER_FILTER,
         std::io::stderr,
         server::telemetry::colour_stderr(),
     );
-    match cli.into_command() {
+    match command {
         Command::Serve(args) => {
             // A bad flag is a usage error (status 2), reported before anything is created.
             let settings = args.settings().unwrap_or_else(|err| err.exit());

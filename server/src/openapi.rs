@@ -48,6 +48,7 @@ async fn openapi() -> Json<&'static Value> {
     paths(
         routes::health,
         routes::ready,
+        routes::metrics_text,
         openapi,
         routes::labellers::create,
         routes::labellers::list,

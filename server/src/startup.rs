@@ -25,6 +25,7 @@ use crate::config::Settings;
 use crate::db::{Db, Unwritable};
 use crate::error::ApiError;
 use crate::leasing::Rules;
+use crate::prometheus::{self, Metrics};
 use crate::ratecap::AnswerCap;
 use crate::serve::{self, ConnectionLimits};
 use crate::state::{AppState, KnownLabellers, Shared};
@@ -51,6 +52,10 @@ pub fn app(state: AppState, settings: &Settings) -> Router {
         .layer(TimeoutLayer::with_status_code(
             StatusCode::REQUEST_TIMEOUT,
             settings.request_timeout,
+        ))
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            prometheus::record_request,
         ))
         .layer(TraceLayer::new_for_http().make_span_with(request_span))
         // Outermost, so that every response has them, a timeout's 408 included.
@@ -129,7 +134,8 @@ impl Application {
             check_every: u64::from(settings.check_every),
             swap_sides: settings.answers.swap_sides,
         };
-        let (writer, writer_task) = Writer::spawn(&db, rules).await?;
+        let metrics = Metrics::new().context("building the metrics recorder")?;
+        let (writer, writer_task) = Writer::spawn(&db, rules, metrics.writer()).await?;
         // A store that cannot be written is a start-up error, not a server that answers
         // `/healthz` while every write fails.
         if let Err(err) = writer.probe(routes::READY_PATIENCE).await {
@@ -150,6 +156,7 @@ impl Application {
             known_labellers: KnownLabellers::load(&db).await?,
             answers: settings.answers,
             answer_cap: settings.answers.max_per_minute.map(AnswerCap::new),
+            metrics,
         });
         Ok(Application {
             listener,

@@ -11,6 +11,7 @@ use anyhow::Context;
 
 use crate::config::AnswerRules;
 use crate::db::Db;
+use crate::prometheus::Metrics;
 use crate::ratecap::AnswerCap;
 use crate::store;
 use crate::token::TokenHash;
@@ -51,6 +52,8 @@ pub struct Shared {
     pub answers: AnswerRules,
     /// The per-labeller answer cap, if any.
     pub answer_cap: Option<AnswerCap>,
+    /// The operator's metrics (`GET /metrics`).
+    pub metrics: Metrics,
 }
 
 /// Labellers by token hash, so that the hot path (`next`, `answer`) does not read the

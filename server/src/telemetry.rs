@@ -1,5 +1,6 @@
 //! Logging: `tracing` to a writer of the caller's choice, filtered by `RUST_LOG`, coloured only
-//! on a terminal (and never under `NO_COLOR`).
+//! on a terminal (and never under `NO_COLOR`); as lines of text, or as one JSON object a line
+//! for log shippers (`--log-format json`).
 
 use tracing_subscriber::EnvFilter;
 use tracing_subscriber::fmt::MakeWriter;
@@ -15,13 +16,34 @@ pub fn init<W>(default_filter: &str, writer: W, ansi: bool)
 where
     W: for<'a> MakeWriter<'a> + Send + Sync + 'static,
 {
+    init_as(LogFormat::Text, default_filter, writer, ansi);
+}
+
+/// How log lines are written (`--log-format`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum LogFormat {
+    /// `2026-12-18T02:29:33Z  INFO server::startup: message key=value`, for people.
+    #[default]
+    Text,
+    /// One JSON object a line (`timestamp`, `level`, `fields.message`, `target`, the spans),
+    /// for log shippers; never coloured.
+    Json,
+}
+
+/// [`init`] in `format`.
+pub fn init_as<W>(format: LogFormat, default_filter: &str, writer: W, ansi: bool)
+where
+    W: for<'a> MakeWriter<'a> + Send + Sync + 'static,
+{
     let filter =
         EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default_filter));
-    let _already_set = tracing_subscriber::fmt()
+    let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_writer(writer)
-        .with_ansi(ansi)
-        .try_init();
+        .with_writer(writer);
+    let _already_set = match format {
+        LogFormat::Text => builder.with_ansi(ansi).try_init(),
+        LogFormat::Json => builder.json().with_ansi(false).try_init(),
+    };
 }
 
 /// Whether log lines on stderr get colours: only when stderr is a terminal (a file or a pipe

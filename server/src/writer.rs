@@ -32,6 +32,7 @@ use wire::{Choice, RunStatus};
 use crate::clock::UnixMillis;
 use crate::db::{Db, FileIdentity, Unwritable};
 use crate::leasing::{AnswerOutcome, Book, Lease, Rules};
+use crate::prometheus::WriterMetrics;
 
 /// A lease with what the labeller needs to see: the query's run and its clips, as stored
 /// (the lease says which to show on the left: [`Lease::swapped`]).
@@ -163,7 +164,11 @@ impl Writer {
     /// Open the writer's connection to `db`'s file, read the book (handing out queries by
     /// `rules`, see [`Book`]) and start the thread. The thread ends when every `Writer`
     /// handle has been dropped and the queue is empty.
-    pub async fn spawn(db: &Db, rules: Rules) -> anyhow::Result<(Writer, JoinHandle<()>)> {
+    pub async fn spawn(
+        db: &Db,
+        rules: Rules,
+        metrics: WriterMetrics,
+    ) -> anyhow::Result<(Writer, JoinHandle<()>)> {
         let file = db.file.clone();
         let identity = db.identity;
         let db = db.clone();
@@ -181,7 +186,14 @@ impl Writer {
         std::thread::Builder::new()
             .name("rlhf-writer".to_owned())
             .spawn(move || {
-                run(conn, book, queue, rules, &Opened { file, identity });
+                run(
+                    conn,
+                    book,
+                    queue,
+                    rules,
+                    &Opened { file, identity },
+                    &metrics,
+                );
                 let _ = finished.send(());
             })
             .context("starting the writer thread")?;
@@ -279,6 +291,11 @@ impl Writer {
             .context("the probe was not committed in time")?
     }
 
+    /// Jobs waiting for the thread.
+    pub fn queue_depth(&self) -> usize {
+        self.jobs.max_capacity() - self.jobs.capacity()
+    }
+
     async fn submit(&self, job: Job) -> anyhow::Result<()> {
         self.jobs
             .send(job)
@@ -300,6 +317,7 @@ fn run(
     mut queue: mpsc::Receiver<Job>,
     rules: Rules,
     opened: &Opened,
+    metrics: &WriterMetrics,
 ) {
     let mut batch = Vec::with_capacity(MAX_BATCH);
     let mut stale = false;
@@ -335,10 +353,22 @@ fn run(
             .drain(..)
             .partition(|job| matches!(job, Job::Checkpoint { .. }));
         let size = jobs.len();
+        let started = std::time::Instant::now();
         if let Err(err) = run_batch(&mut conn, &mut book, jobs.into_iter()) {
             tracing::error!(error = ?err, size, "a write batch failed");
             stale = true;
         }
+        metrics.batch_size.record(size as f64);
+        metrics
+            .batch_seconds
+            .record(started.elapsed().as_secs_f64());
+        let book_size = book.size();
+        metrics.open_queries.set(book_size.open as f64);
+        metrics.parked_entries.set(book_size.parked as f64);
+        metrics.free_queries.set(book_size.free as f64);
+        metrics
+            .full_queries
+            .set(book_size.open.saturating_sub(book_size.free) as f64);
         for job in checkpoints {
             if let Job::Checkpoint { reply } = job {
                 let _ = reply.send(checkpoint(&conn).context("checkpointing the WAL"));

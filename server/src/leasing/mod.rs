@@ -307,7 +307,26 @@ enum Open {
     Never,
 }
 
+/// How big the book is: for `/metrics`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BookSize {
+    /// Open queries (not yet completed).
+    pub open: usize,
+    /// Open queries with a free slot.
+    pub free: usize,
+    /// Entries in the heap of parked queries, stale ones included.
+    pub parked: usize,
+}
+
 impl Book {
+    pub fn size(&self) -> BookSize {
+        BookSize {
+            open: self.open.len(),
+            free: self.free.len(),
+            parked: self.parked.len(),
+        }
+    }
+
     /// Read the open queries with their labels and leases from the store, to hand them
     /// out by `rules`.
     pub fn load(conn: &Connection, now: UnixMillis, rules: Rules) -> rusqlite::Result<Book> {

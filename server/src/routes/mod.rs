@@ -12,7 +12,8 @@
 //! - [`pages`]: the HTML index at `/` and the labelling page at `/label` (sign-in by link).
 //! - [`assets`]: `/static/…`, the pages' scripts and styles built into the binary
 //!   (`--web-dir` serves a folder instead).
-//! - `/healthz` (the process answers) and `/readyz` (the store takes writes) are here;
+//! - `/healthz` (the process answers), `/readyz` (the store takes writes) and `/metrics`
+//!   (the operator's, admin) are here;
 //!   `/api/v1/openapi.json` is [`crate::openapi`]'s.
 
 pub mod assets;
@@ -31,8 +32,11 @@ use axum::extract::State;
 use axum::routing::get;
 use axum::{Json, Router};
 
+use crate::auth::Admin;
 use crate::error::ApiError;
+use crate::prometheus::Scrape;
 use crate::state::AppState;
+use crate::store;
 
 /// How long `/readyz` waits for its probe to be committed (behind the writer's queue, and
 /// SQLite's 5-s busy timeout if another process holds the write lock).
@@ -42,6 +46,7 @@ pub fn router() -> Router<AppState> {
     Router::new()
         .route("/healthz", get(health))
         .route("/readyz", get(ready))
+        .route("/metrics", get(metrics_text))
         .merge(labellers::router())
         .merge(runs::router())
         .merge(queries::router())
@@ -69,4 +74,33 @@ async fn health() -> Json<serde_json::Value> {
 async fn ready(State(state): State<AppState>) -> Result<Json<serde_json::Value>, ApiError> {
     state.writer.probe(READY_PATIENCE).await?;
     Ok(Json(serde_json::json!({ "status": "ready" })))
+}
+
+/// The operator's metrics in Prometheus' text format: requests by route and status, their
+/// latency, the writer's queue and batches, the lease book, the WAL's size and the queries by
+/// state (what each means: `crate::prometheus`). Admin only: a scrape config sends the token
+/// as a bearer token.
+#[utoipa::path(get, path = "/metrics", tag = "admin", security(("admin_token" = [])),
+    responses(
+        (status = 200, description = "Prometheus' text format (version 0.0.4)", content_type = "text/plain"),
+        (status = 401, description = "no valid token", body = wire::ErrorBody),
+        (status = 403, description = "not the admin token", body = wire::ErrorBody),
+    ))]
+async fn metrics_text(
+    _admin: Admin,
+    State(state): State<AppState>,
+) -> Result<impl axum::response::IntoResponse, ApiError> {
+    let wal = std::path::PathBuf::from(format!("{}-wal", state.db.file.display()));
+    let scrape = Scrape {
+        writer_queue_depth: state.writer.queue_depth(),
+        wal_bytes: std::fs::metadata(&wal).map_or(0, |m| m.len()),
+        completed_queries: store::queries::completed(&state.db.reader).await?,
+    };
+    Ok((
+        [(
+            axum::http::header::CONTENT_TYPE,
+            "text/plain; version=0.0.4; charset=utf-8",
+        )],
+        state.metrics.render(scrape),
+    ))
 }

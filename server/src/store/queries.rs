@@ -355,3 +355,13 @@ pub async fn agreement_units(reader: &SqlitePool, run_id: i64) -> Result<Vec<[u6
         .map(|(l, r, e, i)| [count(l), count(r), count(e), count(i)])
         .collect())
 }
+
+/// Queries completed, in every run: `/metrics`' `rlhf_queries{state="completed"}` (a count of
+/// the partial index `queries_completed`, not of the table's rows).
+pub async fn completed(reader: &SqlitePool) -> Result<i64> {
+    Ok(
+        sqlx::query_scalar("SELECT COUNT(*) FROM queries WHERE completed_seq IS NOT NULL")
+            .fetch_one(reader)
+            .await?,
+    )
+}

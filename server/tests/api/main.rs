@@ -21,6 +21,7 @@ mod leases;
 mod meta;
 mod metrics;
 mod onboarding;
+mod operations;
 mod page_answers;
 mod preferences;
 pub mod progress;

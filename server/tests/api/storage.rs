@@ -120,7 +120,9 @@ async fn store_with_queries(dir: &TempDir, queries: usize) -> (Db, Writer) {
         check_every: 0,
         swap_sides: true,
     };
-    let (writer, _task) = Writer::spawn(&db, rules).await.expect("writer");
+    let (writer, _task) = Writer::spawn(&db, rules, server::prometheus::WriterMetrics::none())
+        .await
+        .expect("writer");
     (db, writer)
 }
 
