@@ -370,3 +370,101 @@ fn disagreement_picks_the_pairs_the_members_disagree_on_most() {
     let d = (sums[picked[0].left] - sums[picked[0].right]).abs();
     assert!((d - best).abs() < 1e-9, "picked |d| = {d}, best {best}");
 }
+
+#[test]
+fn entropy_picks_the_pair_the_members_find_closest() {
+    use trainer::rlhf::select::entropy_pairs;
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let model = RewardModel::new(3, 1, 8, 3, &mut rng);
+    let pool: Vec<Vec<f32>> = (0..6)
+        .map(|_| (0..5 * 4).map(|_| rng.random_range(-2.0..2.0)).collect())
+        .collect();
+    let refs: Vec<&[f32]> = pool.iter().map(|s| s.as_slice()).collect();
+    let sums: Vec<Vec<f64>> = (0..3).map(|k| model.raw_sums(k, &refs)).collect();
+    // The pair of distinct segments with the largest mean entropy, found by brute force.
+    let h = |i: usize, j: usize| -> f64 {
+        sums.iter()
+            .map(|s| {
+                let q = 1.0 / (1.0 + (s[j] - s[i]).exp());
+                -(q * q.ln() + (1.0 - q) * (1.0 - q).ln())
+            })
+            .sum::<f64>()
+            / 3.0
+    };
+    let best = (0..6)
+        .flat_map(|i| (0..6).map(move |j| (i, j)))
+        .filter(|(i, j)| i != j)
+        .map(|(i, j)| h(i, j))
+        .fold(0.0, f64::max);
+    let picked = entropy_pairs(&pool, 1, 200, &model, &mut rng);
+    assert_eq!(picked.len(), 1);
+    let got = h(picked[0].left, picked[0].right);
+    assert!(
+        (got - best).abs() < 1e-12,
+        "picked entropy {got}, best {best}"
+    );
+}
+
+/// A segment of 5 steps of 2-wide rows, every row `[x, y]`.
+fn flat_segment(x: f32, y: f32) -> Vec<f32> {
+    (0..5).flat_map(|_| [x, y]).collect()
+}
+
+#[test]
+fn coverage_asks_first_where_no_pair_was_asked_before() {
+    use trainer::rlhf::select::coverage_pairs;
+    // Segments 0–2 sit near the origin, where every earlier pair was asked; 3 and 4 far off.
+    let pool = vec![
+        flat_segment(0.0, 0.0),
+        flat_segment(0.1, 0.0),
+        flat_segment(0.0, 0.1),
+        flat_segment(5.0, 5.0),
+        flat_segment(-5.0, 5.0),
+    ];
+    let asked: Vec<Vec<f32>> = [(0, 1), (1, 2), (0, 2)]
+        .iter()
+        .map(|&(a, b): &(usize, usize)| [pool[a].clone(), pool[b].clone()].concat())
+        .collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let picked = coverage_pairs(&pool, &asked, 2, 2, 100, &mut rng);
+    assert_eq!(picked.len(), 2);
+    // The farthest pair from the asked ones joins the two far segments; the second pick
+    // goes elsewhere than the first (k-center spreads its picks).
+    let far = |i: usize| i >= 3;
+    assert!(far(picked[0].left) && far(picked[0].right), "{picked:?}");
+    let (a, b) = (
+        picked[1].left.min(picked[1].right),
+        picked[1].left.max(picked[1].right),
+    );
+    let first = (
+        picked[0].left.min(picked[0].right),
+        picked[0].left.max(picked[0].right),
+    );
+    assert_ne!((a, b), first, "{picked:?}");
+    assert!(
+        far(a) || far(b),
+        "the second pick stays near the asked pairs: {picked:?}"
+    );
+}
+
+#[test]
+fn coverage_treats_a_pair_and_its_mirror_as_the_same_query() {
+    use trainer::rlhf::select::coverage_pairs;
+    let pool = vec![
+        flat_segment(0.0, 0.0),
+        flat_segment(4.0, 4.0),
+        flat_segment(0.5, 0.5),
+    ];
+    // (1, 0) was asked. Read in order, (0, 1) would be the farthest candidate from it; as its
+    // mirror it is nothing new, and so are (1, 2) and (2, 1) near it: the pick is 0 with 2.
+    let asked = vec![[pool[1].clone(), pool[0].clone()].concat()];
+    for seed in 0..20 {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let picked = coverage_pairs(&pool, &asked, 2, 1, 50, &mut rng);
+        let p = (
+            picked[0].left.min(picked[0].right),
+            picked[0].left.max(picked[0].right),
+        );
+        assert_eq!(p, (0, 2), "seed {seed}: {picked:?}");
+    }
+}

@@ -30,6 +30,12 @@ pub enum QuerySelection {
     Random,
     /// The candidate pairs the ensemble members disagree on most (paper §2.2.4).
     Disagreement,
+    /// The candidate pairs whose P̂ is nearest ½ on average over the members (B-Pref's
+    /// entropy sampling).
+    Entropy,
+    /// k-center greedy over the candidates: each the farthest from every pair asked before
+    /// (B-Pref's coverage sampling); needs no ensemble.
+    Coverage,
 }
 
 impl QuerySelection {
@@ -162,8 +168,10 @@ pub struct RlhfConfig {
     /// mean of the normalised members. 1 = a single predictor, as the seed.
     #[arg(long, default_value_t = 3)]
     pub ensemble: usize,
-    /// Which pairs to ask about: uniformly random ones, or the candidate pairs with the largest
-    /// variance of P̂ across ensemble members (paper §2.2.4; needs --ensemble ≥ 2).
+    /// Which pairs to ask about: uniformly random ones; of --candidates-per-query× as many
+    /// random pairs, those with the largest variance of P̂ across ensemble members (paper
+    /// §2.2.4) or the largest mean entropy of P̂ (B-Pref; both need --ensemble ≥ 2); or, by
+    /// k-center greedy, those farthest from every pair asked before (coverage).
     #[arg(long, value_enum, default_value_t = QuerySelection::Random)]
     #[serde(
         default,
@@ -175,7 +183,8 @@ pub struct RlhfConfig {
     #[arg(long)]
     #[serde(skip)]
     pub disagreement: bool,
-    /// With --query-selection disagreement: candidate pairs sampled per query asked.
+    /// With --query-selection disagreement, entropy or coverage: candidate pairs sampled per
+    /// query asked.
     #[arg(long, default_value_t = 10)]
     pub candidates_per_query: usize,
     /// Exploration bonus where the reward model is unsure (RUNE, Liang et al. 2022): the policy's
@@ -374,8 +383,11 @@ impl RlhfConfig {
             ),
             (self.ensemble >= 1, "--ensemble must be at least 1"),
             (
-                self.selection() != QuerySelection::Disagreement || self.ensemble >= 2,
-                "--disagreement needs --ensemble 2 or more",
+                !matches!(
+                    self.selection(),
+                    QuerySelection::Disagreement | QuerySelection::Entropy
+                ) || self.ensemble >= 2,
+                "--query-selection disagreement and entropy need --ensemble 2 or more",
             ),
             (
                 self.candidates_per_query >= 1,

@@ -25,7 +25,7 @@ use super::refit::{Refit, Snapshot};
 use super::reward_model::{Pair, RewardModel};
 use super::schedule::QuerySchedule;
 use super::segment::{Segment, SegmentCollector, Transition};
-use super::select::{PairIndex, disagreement_pairs, random_pairs};
+use super::select::{PairIndex, coverage_pairs, disagreement_pairs, entropy_pairs, random_pairs};
 use super::wrapper::RewardWrapper;
 use crate::env::{Env, VecEnv, make};
 use crate::labels::source::{Answered, PreferenceSource, Query};
@@ -68,6 +68,9 @@ pub struct Rlhf {
     reward_updates_asked: usize,
     /// Reward-model updates asked since the last labelled answer arrived (for --reward-tail).
     updates_since_label: usize,
+    /// With `--query-selection coverage`: every pair asked so far, as the concatenated input
+    /// rows of its two segments (the k-center greedy's centres).
+    asked_points: Vec<Vec<f32>>,
     /// Per env copy: the running true and predicted returns of the current episode.
     episode_true: Vec<f64>,
     episode_pred: Vec<f64>,
@@ -180,6 +183,7 @@ impl Rlhf {
             queries: QueryTotals::default(),
             reward_updates_asked: 0,
             updates_since_label: 0,
+            asked_points: Vec::new(),
             episode_true: vec![0.0; ppo_cfg.num_envs],
             episode_pred: vec![0.0; ppo_cfg.num_envs],
             predict_nanos,
@@ -405,6 +409,35 @@ impl Rlhf {
                     &model.model,
                     &mut self.rng,
                 )
+            }
+            QuerySelection::Entropy => {
+                let features: Vec<Vec<f32>> = self.pool.iter().map(Segment::features).collect();
+                let model = self.snapshot().load();
+                entropy_pairs(
+                    &features,
+                    n,
+                    self.cfg.candidates_per_query,
+                    &model.model,
+                    &mut self.rng,
+                )
+            }
+            QuerySelection::Coverage => {
+                let features: Vec<Vec<f32>> = self.pool.iter().map(Segment::features).collect();
+                let in_dim = self.pool[0].obs_dim + self.pool[0].act_dim;
+                let picked = coverage_pairs(
+                    &features,
+                    &self.asked_points,
+                    in_dim,
+                    n,
+                    self.cfg.candidates_per_query,
+                    &mut self.rng,
+                );
+                self.asked_points.extend(
+                    picked
+                        .iter()
+                        .map(|p| [features[p.left].clone(), features[p.right].clone()].concat()),
+                );
+                picked
             }
             QuerySelection::Random => random_pairs(self.pool.len(), n, &mut self.rng),
         };
