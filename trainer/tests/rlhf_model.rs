@@ -468,3 +468,25 @@ fn coverage_treats_a_pair_and_its_mirror_as_the_same_query() {
         assert_eq!(p, (0, 2), "seed {seed}: {picked:?}");
     }
 }
+
+#[test]
+fn a_pair_drawn_twice_is_asked_once() {
+    use trainer::rlhf::select::{disagreement_pairs, entropy_pairs};
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let model = RewardModel::new(3, 1, 8, 3, &mut rng);
+    let pool: Vec<Vec<f32>> = (0..3)
+        .map(|_| (0..5 * 4).map(|_| rng.random_range(-2.0..2.0)).collect())
+        .collect();
+    // 30 candidates over 3 distinct pairs: every one is drawn, most several times.
+    for pick in [entropy_pairs, disagreement_pairs] {
+        let picked = pick(&pool, 3, 10, &model, &mut rng);
+        let mut keys: Vec<_> = picked
+            .iter()
+            .map(|p| (p.left.min(p.right), p.left.max(p.right)))
+            .collect();
+        keys.sort();
+        assert_eq!(keys, vec![(0, 1), (0, 2), (1, 2)], "{picked:?}");
+        // Asked for more than there are, the rest repeat.
+        assert_eq!(pick(&pool, 5, 10, &model, &mut rng).len(), 5);
+    }
+}

@@ -203,6 +203,10 @@ impl TrainArgs {
                 adaptive_l2,
                 assume_random_labeller
             );
+            // `--disagreement` is the old name of a --query-selection (folded above).
+            if !explicit("query_selection") && !explicit("disagreement") {
+                r.query_selection = seed.query_selection;
+            }
         }
         if explicit("steps_per_query") && !explicit("query_until") {
             self.rlhf.query_until = 0.0;
@@ -532,10 +536,14 @@ mod tests {
 
     #[test]
     fn disagreement_is_a_query_selection_and_its_old_flag_still_works() {
-        assert_eq!(parse(&[]).rlhf.query_selection, QuerySelection::Random);
+        assert_eq!(parse(&[]).rlhf.query_selection, QuerySelection::Entropy);
+        let seed = parse(&["--seed-defaults"]);
+        assert_eq!(seed.rlhf.query_selection, QuerySelection::Random);
         for flags in [
             &["--disagreement"][..],
             &["--query-selection", "disagreement"],
+            &["--seed-defaults", "--disagreement"],
+            &["--seed-defaults", "--query-selection", "disagreement"],
         ] {
             let args = parse(flags);
             assert_eq!(args.rlhf.query_selection, QuerySelection::Disagreement);
@@ -560,5 +568,13 @@ mod tests {
             let back: super::TrainArgs = serde_json::from_value(json).expect("reads");
             assert_eq!(back.rlhf.selection(), want);
         }
+        // Written before the choice existed: random pairs, what that run asked.
+        let mut json = serde_json::to_value(&args).expect("serialises");
+        json["rlhf"]
+            .as_object_mut()
+            .unwrap()
+            .remove("query_selection");
+        let back: super::TrainArgs = serde_json::from_value(json).expect("reads");
+        assert_eq!(back.rlhf.selection(), QuerySelection::Random);
     }
 }

@@ -25,13 +25,14 @@ pub enum ScheduleKind {
 #[derive(clap::ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum QuerySelection {
-    /// Two distinct segments drawn uniformly from the pool (the seed's).
+    /// Two distinct segments drawn uniformly from the pool (the seed's; what a `config.json`
+    /// written before the choice existed ran with, hence serde's default).
     #[default]
     Random,
     /// The candidate pairs the ensemble members disagree on most (paper §2.2.4).
     Disagreement,
     /// The candidate pairs whose P̂ is nearest ½ on average over the members (B-Pref's
-    /// entropy sampling).
+    /// entropy sampling): the learned-reward default.
     Entropy,
     /// k-center greedy over the candidates: each the farthest from every pair asked before
     /// (B-Pref's coverage sampling); needs no ensemble.
@@ -169,10 +170,12 @@ pub struct RlhfConfig {
     #[arg(long, default_value_t = 3)]
     pub ensemble: usize,
     /// Which pairs to ask about: uniformly random ones; of --candidates-per-query× as many
-    /// random pairs, those with the largest variance of P̂ across ensemble members (paper
-    /// §2.2.4) or the largest mean entropy of P̂ (B-Pref; both need --ensemble ≥ 2); or, by
-    /// k-center greedy, those farthest from every pair asked before (coverage).
-    #[arg(long, value_enum, default_value_t = QuerySelection::Random)]
+    /// random pairs, those with the largest mean entropy of P̂ over the members (B-Pref; the
+    /// default: on Pendulum-v1 at least as good as random pairs with 1000 and 300 labels and
+    /// with noisy labellers, docs/RLHF.md), those with the largest variance of P̂ across
+    /// members (paper §2.2.4; needs --ensemble ≥ 2; worse than random there), or, by k-center
+    /// greedy, those farthest from every pair asked before (coverage; worse than random there).
+    #[arg(long, value_enum, default_value_t = QuerySelection::Entropy)]
     #[serde(
         default,
         alias = "disagreement",
@@ -261,7 +264,7 @@ impl Default for RlhfConfig {
             reward_minibatches: 4,
             reward_crop: 0,
             ensemble: 3,
-            query_selection: QuerySelection::Random,
+            query_selection: QuerySelection::Entropy,
             disagreement: false,
             candidates_per_query: 10,
             explore_coef: 0.0,
@@ -290,6 +293,7 @@ impl RlhfConfig {
             ensemble: 1,
             adaptive_l2: false,
             assume_random_labeller: false,
+            query_selection: QuerySelection::Random,
             seed_defaults: true,
             ..Self::default()
         }
@@ -383,11 +387,8 @@ impl RlhfConfig {
             ),
             (self.ensemble >= 1, "--ensemble must be at least 1"),
             (
-                !matches!(
-                    self.selection(),
-                    QuerySelection::Disagreement | QuerySelection::Entropy
-                ) || self.ensemble >= 2,
-                "--query-selection disagreement and entropy need --ensemble 2 or more",
+                self.selection() != QuerySelection::Disagreement || self.ensemble >= 2,
+                "--disagreement needs --ensemble 2 or more",
             ),
             (
                 self.candidates_per_query >= 1,

@@ -81,11 +81,25 @@ pub fn entropy_pairs<R: Rng + ?Sized>(
     top(scored, n)
 }
 
-/// The `n` highest-scored pairs, best first.
+/// The `n` highest-scored pairs, best first. A pair drawn twice (in either order) scores the
+/// same both times; it is asked once, unless fewer than `n` distinct pairs were drawn.
 fn top(scored: impl Iterator<Item = (f64, PairIndex)>, n: usize) -> Vec<PairIndex> {
     let mut scored: Vec<(f64, PairIndex)> = scored.collect();
     scored.sort_by(|a, b| b.0.total_cmp(&a.0));
-    scored.into_iter().take(n).map(|(_, c)| c).collect()
+    let key = |c: &PairIndex| (c.left.min(c.right), c.left.max(c.right));
+    let mut seen = std::collections::HashSet::new();
+    let (mut picked, mut repeats) = (Vec::with_capacity(n), Vec::new());
+    for (_, c) in scored {
+        if seen.insert(key(&c)) {
+            picked.push(c);
+        } else {
+            repeats.push(c);
+        }
+    }
+    picked.truncate(n);
+    let short = n.saturating_sub(picked.len());
+    picked.extend(repeats.into_iter().take(short));
+    picked
 }
 
 /// Per candidate, each member's P̂[left ≻ right] = sigmoid(S¹ − S²).
