@@ -10,6 +10,10 @@ seeds:
    fragments, one shared env-step budget (--rlhf-steps). Ours: `trainer train --reward learned`
    with docs/RLHF.md's command, its query and refit rates scaled to the budget. Theirs:
    imitation's PreferenceComparisons as its tutorial sets it up (imitation_pref.py).
+   With --rest-gatherer a third side, `rest`: the same imitation set-up with its labels asked
+   through this project's server (clients/python/examples/imitation_pendulum.py: a `server`
+   on a free port, a `label-bot` answering as SyntheticGatherer does, Boltzmann-rational with
+   β = 1, and rlhf_client.RestGatherer), which also reports how long training waited for them.
 
 Each run is its own process, capped by --timeout. Measured per run: wall time of the
 process (start-up, training and the final evaluation), the training time the run reports
@@ -44,6 +48,7 @@ TASKS = {
     "rlhf": "preference-based RL, Pendulum-v1",
 }
 PEERS = {"ppo": "Stable-Baselines3 PPO (rl-zoo)", "rlhf": "imitation PreferenceComparisons"}
+REST_EXAMPLE = REPO / "clients" / "python" / "examples" / "imitation_pendulum.py"
 
 
 def budgets(args) -> dict:
@@ -75,16 +80,20 @@ def ours_command(trainer: str, task: str, seed: int, out: Path, b: dict, seg: in
     ] + common  # fmt: skip
 
 
-def theirs_command(python: str, task: str, seed: int, result: Path, b: dict, args) -> list:
+def theirs_command(python: str, task: str, side: str, seed: int, result: Path, b: dict,
+                   args) -> list:  # fmt: skip
     common = ["--seed", str(seed), "--eval-episodes", str(b["eval_episodes"])]
     common += ["--eval-seed", "10000", "--threads", str(args.threads), "--result", str(result)]
     if task == "ppo":
         return [python, str(HERE / "sb3_ppo.py"), "--total-steps", str(b["ppo_steps"])] + common
-    return [
-        python, str(HERE / "imitation_pref.py"), "--total-steps", str(b["rlhf_steps"]),
-        "--comparisons", str(b["queries"]), "--fragment-len", str(args.segment_len),
-        "--iterations", str(b["iterations"]),
-    ] + common  # fmt: skip
+    budget = ["--total-steps", str(b["rlhf_steps"]), "--comparisons", str(b["queries"]),
+              "--fragment-len", str(args.segment_len), "--iterations", str(b["iterations"])]  # fmt: skip
+    if side == "rest":
+        # The label-bot's seed is the run's, so its Bernoulli draws differ from seed to seed.
+        bot = f"--teacher stochastic --teacher-beta 1 --poll-seconds 0.1 --seed {seed}"
+        return [python, str(REST_EXAMPLE), "--spawn-server", args.server_bin,
+                "--label-bot", args.label_bot_bin, "--bot-args", bot] + budget + common  # fmt: skip
+    return [python, str(HERE / "imitation_pref.py")] + budget + common
 
 
 GNU_TIME = Path("/usr/bin/time")
@@ -209,8 +218,8 @@ def aggregate(runs: list) -> list:
     rows = []
     for task in TASKS:
         ok = {s: [r for r in runs if r["task"] == task and r["side"] == s and r["ok"]]
-              for s in ("ours", "theirs")}  # fmt: skip
-        if not ok["ours"] and not ok["theirs"]:
+              for s in ("ours", "theirs", "rest")}  # fmt: skip
+        if not ok["ours"] and not ok["theirs"] and not ok["rest"]:
             continue
         for key, label in [
             ("wall_seconds", "wall time, whole process (s)"),
@@ -219,13 +228,17 @@ def aggregate(runs: list) -> list:
             ("steps_per_second", "env steps / training second"),
             ("mean_return", "final eval mean return"),
             ("max_rss_mb", "peak memory, max RSS (MiB)"),
+            ("label_wait_seconds", "training waited for labels (s)"),
         ]:
             o = mean(r.get(key) for r in ok["ours"])
             t = mean(r.get(key) for r in ok["theirs"])
+            rest = mean(r.get(key) for r in ok["rest"])
+            if o is None and t is None and rest is None:
+                continue
             ratio = t / o if (o and t is not None and key != "mean_return") else None
             rows.append({"task": task, "metric": key, "label": label, "ours": o, "theirs": t,
-                         "ratio": ratio, "n_ours": len(ok["ours"]),
-                         "n_theirs": len(ok["theirs"])})  # fmt: skip
+                         "rest": rest, "ratio": ratio, "n_ours": len(ok["ours"]),
+                         "n_theirs": len(ok["theirs"]), "n_rest": len(ok["rest"])})  # fmt: skip
     return rows
 
 
@@ -250,16 +263,25 @@ def markdown(report: dict) -> str:
         f"average during the run: mean {fmt(report['load']['mean'])}, "
         f"max {fmt(report['load']['max'])}.",
         "",
-        "| task | metric | ours | theirs | theirs / ours |",
-        "|---|---|---:|---:|---:|",
     ]
+    rest = any(r.get("rest") is not None for r in report["summary"])
+    if rest:
+        lines += [
+            "| task | metric | ours | theirs | theirs / ours | imitation via our server (rest) |",
+            "|---|---|---:|---:|---:|---:|",
+        ]
+    else:
+        lines += ["| task | metric | ours | theirs | theirs / ours |", "|---|---|---:|---:|---:|"]
     for r in report["summary"]:
         if r["metric"] == "mean_return" and r["ours"] is not None and r["theirs"] is not None:
             ratio = f"Δ {r['theirs'] - r['ours']:+.1f}"
         else:
             ratio = "—" if r["ratio"] is None else f"{r['ratio']:.3g}×"
-        lines.append(f"| {r['task']} | {r['label']} | {fmt(r['ours'], r['metric'])} | "
-                     f"{fmt(r['theirs'], r['metric'])} | {ratio} |")  # fmt: skip
+        row = (f"| {r['task']} | {r['label']} | {fmt(r['ours'], r['metric'])} | "
+               f"{fmt(r['theirs'], r['metric'])} | {ratio} |")  # fmt: skip
+        if rest:
+            row += f" {fmt(r.get('rest'), r['metric'])} |"
+        lines.append(row)
     lines += [
         "",
         "Every run (in the order they ran):",
@@ -298,6 +320,11 @@ def main() -> int:
     p.add_argument("--tiny", action="store_true", help="tiny budgets (smoke test)")
     p.add_argument("--out", default=str(HERE / "results"))
     p.add_argument("--render", metavar="RESULTS_JSON", help="only re-print a run's Markdown")
+    p.add_argument("--rest-gatherer", action="store_true",
+                   help="rlhf: also run imitation with its labels through our server "
+                        "(clients/python/examples/imitation_pendulum.py; side `rest`)")  # fmt: skip
+    p.add_argument("--server-bin", help="`server` binary for --rest-gatherer (default: beside --trainer)")
+    p.add_argument("--label-bot-bin", help="`label-bot` binary for --rest-gatherer (default: beside --trainer)")
     args = p.parse_args()
     if args.render:
         print(markdown(json.loads(Path(args.render).read_text())), end="")
@@ -311,6 +338,12 @@ def main() -> int:
         sys.exit(f"--trainer {trainer}: no such file (build it: cargo build --release -p trainer)")
     if args.only != "ours" and not Path(args.python).exists():
         sys.exit(f"--python {args.python}: no such file (bench/peers/run.sh creates the venv)")
+    if args.rest_gatherer:
+        args.server_bin = args.server_bin or str(Path(trainer).parent / "server")
+        args.label_bot_bin = args.label_bot_bin or str(Path(trainer).parent / "label-bot")
+        for flag, path in [("--server-bin", args.server_bin), ("--label-bot-bin", args.label_bot_bin)]:
+            if not Path(path).exists():
+                sys.exit(f"{flag} {path}: no such file (cargo build --release -p server -p trainer)")
     out = Path(args.out)
     work = out / "runs"
     if work.exists():
@@ -319,6 +352,8 @@ def main() -> int:
     b = budgets(args)
     tasks = [t for t in args.tasks.split(",") if t]
     sides = ["ours", "theirs"] if args.only == "both" else [args.only]
+    if args.rest_gatherer and args.only != "ours":
+        sides.append("rest")
 
     sampler = LoadSampler()
     sampler.start()
@@ -328,12 +363,14 @@ def main() -> int:
         seed = args.seed + k
         for task in tasks:
             for side in sides:
+                if side == "rest" and task != "rlhf":
+                    continue
                 name = f"{task}_{side}_s{seed}"
                 folder, result = work / name, work / f"{name}.json"
                 if side == "ours":
                     cmd = ours_command(trainer, task, seed, folder, b, args.segment_len)
                 else:
-                    cmd = theirs_command(args.python, task, seed, result, b, args)
+                    cmd = theirs_command(args.python, task, side, seed, result, b, args)
                 print(f"[{dt.datetime.now(dt.timezone.utc):%H:%M:%S}] {name} ...", flush=True)
                 load_start = os.getloadavg()[0]
                 proc = run_process(cmd, work / f"{name}.log", args.timeout, args.threads)
@@ -343,15 +380,37 @@ def main() -> int:
                 if rec["ok"]:
                     rec.update(parse_ours(folder) if side == "ours" else parse_theirs(result))
                     rec["steps_per_second"] = rec["env_steps"] / rec["train_seconds"]
+                    if "labels" in rec:
+                        rec["label_wait_seconds"] = rec["labels"]["wait_seconds_total"]
                 runs.append(rec)
+                write_report(out, report_of(runs, sampler, started, versions_of(runs), b, args))
                 status = (f"{rec['mean_return']:.1f}" if rec["ok"] else
                           "TIMEOUT" if rec["timed_out"] else f"exit {rec['exit_code']}")  # fmt: skip
                 print(f"    {proc['wall_seconds']:.1f} s, eval {status}, "
                       f"{proc['max_rss_mb']:.0f} MiB", flush=True)  # fmt: skip
     sampler.stop.set()
-    versions = next((r["versions"] for r in runs if r["side"] == "theirs" and r["ok"]), None)
-    samples = sampler.samples or [os.getloadavg()[0]]
-    report = {
+    report = report_of(runs, sampler, started, versions_of(runs), b, args)
+    md = write_report(out, report)
+    print()
+    print(md)
+    return 0 if all(r["ok"] for r in runs) else 1
+
+
+def versions_of(runs: list):
+    return next((r["versions"] for r in runs if r["side"] != "ours" and r["ok"]), None)
+
+
+def write_report(out: Path, report: dict) -> str:
+    """results.json and results.md, rewritten after every run (a cut-short run keeps its part)."""
+    (out / "results.json").write_text(json.dumps(report, indent=2) + "\n")
+    md = markdown(report)
+    (out / "results.md").write_text(md)
+    return md
+
+
+def report_of(runs: list, sampler, started, versions, b: dict, args) -> dict:
+    samples = list(sampler.samples) or [os.getloadavg()[0]]
+    return {
         "started_utc": f"{started:%Y-%m-%d %H:%M:%S} UTC",
         "finished_utc": f"{dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M:%S} UTC",
         "git": git_rev(),
@@ -362,16 +421,11 @@ def main() -> int:
         "peer_versions": versions,
         "settings": {**b, "segment_len": args.segment_len, "threads": args.threads,
                      "repeats": args.repeats, "first_seed": args.seed,
-                     "timeout_seconds": args.timeout, "tiny": args.tiny},  # fmt: skip
+                     "timeout_seconds": args.timeout, "tiny": args.tiny,
+                     "rest_gatherer": args.rest_gatherer},  # fmt: skip
         "summary": aggregate(runs),
         "runs": runs,
     }
-    (out / "results.json").write_text(json.dumps(report, indent=2) + "\n")
-    md = markdown(report)
-    (out / "results.md").write_text(md)
-    print()
-    print(md)
-    return 0 if all(r["ok"] for r in runs) else 1
 
 
 if __name__ == "__main__":

@@ -4,11 +4,14 @@
 #
 #   bash bench/peers/run.sh                 # 2 seeds per task and side, ~30-45 min on 2 cores
 #   bash bench/peers/run.sh --repeats 1     # any other flag goes to bench.py (--help)
+#   bash bench/peers/run.sh --rest-gatherer # rlhf also as imitation with labels through our server
 #
 # 1. creates bench/peers/.venv (python3 -m venv) and pip-installs requirements.txt into it,
 #    once (again when requirements.txt changes);
 # 2. builds the trainer in release (honours CARGO_TARGET_DIR), unless TRAINER=path/to/trainer
-#    names a binary to use instead;
+#    names a binary to use instead; with --rest-gatherer also the server and label-bot (beside
+#    the trainer), and pip-installs clients/python into the venv without dependencies (httpx
+#    and numpy are pinned in requirements.txt);
 # 3. runs bench.py under nice: ours and theirs interleaved, each run its own process;
 #    the table goes to stdout and to bench/peers/results/results.{json,md}.
 set -euo pipefail
@@ -30,11 +33,19 @@ if [[ ! -x "$venv/bin/python" || "$(cat "$stamp" 2>/dev/null)" != "$want" ]]; th
   echo "$want" > "$stamp"
 fi
 
+rest=0
+for arg in "$@"; do [[ "$arg" == --rest-gatherer ]] && rest=1; done
+if [[ $rest == 1 ]]; then
+  "$venv/bin/python" -m pip install --quiet --no-deps --force-reinstall "$repo/clients/python"
+fi
+
 if [[ -n "${TRAINER:-}" ]]; then
   trainer="$TRAINER"   # a trainer binary built elsewhere (e.g. from a clean checkout)
 else
   echo "== building the trainer (release)"
-  (cd "$repo" && cargo build --release --quiet -p trainer)
+  packages=(-p trainer)
+  [[ $rest == 1 ]] && packages+=(-p server)
+  (cd "$repo" && cargo build --release --quiet "${packages[@]}")
   target="${CARGO_TARGET_DIR:-$repo/target}"
   [[ "$target" = /* ]] || target="$repo/$target"
   trainer="$target/release/trainer"
