@@ -310,7 +310,8 @@ def main() -> int:
     p.add_argument("--repeats", type=int, default=2, help="seeds per task and side")
     p.add_argument("--seed", type=int, default=1, help="first seed; run k uses seed + k")
     p.add_argument("--tasks", default="ppo,rlhf")
-    p.add_argument("--only", choices=["both", "ours", "theirs"], default="both")
+    p.add_argument("--only", choices=["both", "ours", "theirs", "rest"], default="both",
+                   help="one side (rest: only imitation through our server, --rest-gatherer implied)")  # fmt: skip
     p.add_argument("--ppo-steps", type=int, default=100_000)
     p.add_argument("--rlhf-steps", type=int, default=249_856, help="shared budget of agent steps (61 × 4096: imitation's 60 iterations + 1 initial round)")
     p.add_argument("--queries", type=int, default=1000)
@@ -326,6 +327,7 @@ def main() -> int:
     p.add_argument("--server-bin", help="`server` binary for --rest-gatherer (default: beside --trainer)")
     p.add_argument("--label-bot-bin", help="`label-bot` binary for --rest-gatherer (default: beside --trainer)")
     args = p.parse_args()
+    args.rest_gatherer = args.rest_gatherer or args.only == "rest"
     if args.render:
         print(markdown(json.loads(Path(args.render).read_text())), end="")
         return 0
@@ -352,7 +354,7 @@ def main() -> int:
     b = budgets(args)
     tasks = [t for t in args.tasks.split(",") if t]
     sides = ["ours", "theirs"] if args.only == "both" else [args.only]
-    if args.rest_gatherer and args.only != "ours":
+    if args.rest_gatherer and args.only in ("both", "theirs"):
         sides.append("rest")
 
     sampler = LoadSampler()

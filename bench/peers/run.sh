@@ -34,7 +34,11 @@ if [[ ! -x "$venv/bin/python" || "$(cat "$stamp" 2>/dev/null)" != "$want" ]]; th
 fi
 
 rest=0
-for arg in "$@"; do [[ "$arg" == --rest-gatherer ]] && rest=1; done
+prev=""
+for arg in "$@"; do
+  [[ "$arg" == --rest-gatherer || "$arg" == --only=rest || "$prev $arg" == "--only rest" ]] && rest=1
+  prev=$arg
+done
 if [[ $rest == 1 ]]; then
   "$venv/bin/python" -m pip install --quiet --no-deps --force-reinstall "$repo/clients/python"
 fi
