@@ -17,7 +17,15 @@
 //! # a backlog that needs 3 labels a query, one labeller far ahead of the others:
 //! cargo bench -p server --bench load -- --queries 100000 --labels-required 3 \
 //!     --fast-labellers 1 --rate 1000 --seconds 30
+//! # one paced labeller while 8 anonymous connections load the public index page:
+//! cargo bench -p server --bench load -- --queries 40000 --labellers 1 --rate 100 \
+//!     --index-readers 8
 //! ```
+//!
+//! With `--index-readers` or `--metrics-readers`, that many anonymous connections ask for
+//! `GET /` or a run's metrics (`--metric-steps` steps of the dashboard's four series, posted
+//! at set-up; each reader asks for one whole series) as fast as they are answered while the
+//! crowd labels; the bench prints their requests/s and latencies beside the labellers'.
 //!
 //! `GET next` p99 is also printed for the first and the last 10% of the crowd phase, for the
 //! `--fast-labellers` (unpaced) and for the rest: a lease pick whose cost grows with what a
@@ -101,6 +109,17 @@ struct Args {
     /// 80,000 queries) still to be copied by the server's checkpointer.
     #[arg(long)]
     no_settle: bool,
+    /// Anonymous connections asking for the index page `GET /` as fast as they are answered
+    /// while the crowd labels (the public page with every run's counts).
+    #[arg(long, default_value_t = 0)]
+    index_readers: usize,
+    /// Anonymous connections asking for a whole metric series of the run as fast as they are
+    /// answered while the crowd labels (what the index page's script loads first).
+    #[arg(long, default_value_t = 0)]
+    metrics_readers: usize,
+    /// Steps of the index page's four metrics posted for the run at set-up.
+    #[arg(long, default_value_t = 0)]
+    metric_steps: u64,
     /// Passed by `cargo bench`; ignored.
     #[arg(long, hide = true)]
     bench: bool,
@@ -168,6 +187,7 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
         .pool_max_idle_per_host(args.labellers + 8)
         .build()?;
     let (run_id, labellers) = set_up(&client, &base, &args).await?;
+    post_metrics(&client, &base, run_id, args.metric_steps).await?;
     let settled = if args.no_settle {
         None
     } else {
@@ -252,11 +272,29 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
             }
         }
     });
+    // Anonymous readers of the public pages, until the crowd is done.
+    let readers_stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let mut readers = tokio::task::JoinSet::new();
+    let metrics_urls = METRIC_NAMES
+        .iter()
+        .map(|name| format!("{base}/api/v1/runs/{run_id}/metrics?names={name}"));
+    let reader_urls = std::iter::repeat_n(("GET /", format!("{base}/")), args.index_readers).chain(
+        metrics_urls
+            .cycle()
+            .take(args.metrics_readers)
+            .map(|url| ("GET metrics", url)),
+    );
+    for (what, url) in reader_urls {
+        let (client, stop) = (client.clone(), readers_stop.clone());
+        readers.spawn(async move { (what, read_until(client, url, stop).await) });
+    }
     barrier.wait().await;
     let cpu_before = cpu_by_thread();
     let started = Instant::now();
     let logs = tasks.join_all().await;
     let elapsed = started.elapsed();
+    readers_stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let readers = readers.join_all().await;
     if let Some(poster) = poster {
         poster.abort();
         if let Ok(Err(err)) = poster.await.map_err(|_| ()) {
@@ -269,6 +307,7 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
     let _ = stop.send(());
     server.await??;
     report(&logs, elapsed);
+    report_readers(&readers, elapsed);
     first_and_last_tenth(&logs, elapsed, &fast);
     let wal_sizes = wal_sizes.lock().unwrap_or_else(|e| e.into_inner()).clone();
     println!(
@@ -494,6 +533,114 @@ async fn post_while_labelling(
         }
     }
     Ok(())
+}
+
+/// The metrics the index page draws (`web/static/runs.js`).
+const METRIC_NAMES: [&str; 4] = [
+    "charts/episodic_return",
+    "eval/mean_return",
+    "reward/spearman",
+    "reward/pearson",
+];
+
+/// Post `steps` steps of [`METRIC_NAMES`] for run `run_id`, 2,500 steps a post.
+async fn post_metrics(
+    client: &reqwest::Client,
+    base: &str,
+    run_id: i64,
+    steps: u64,
+) -> anyhow::Result<()> {
+    if steps == 0 {
+        return Ok(());
+    }
+    let started = Instant::now();
+    for first in (0..steps).step_by(2_500) {
+        let points = (first..(first + 2_500).min(steps))
+            .map(|step| wire::MetricPoint {
+                step: step * 2048,
+                values: METRIC_NAMES
+                    .iter()
+                    .enumerate()
+                    .map(|(i, name)| ((*name).to_owned(), (step as f64 * 1e-3 + i as f64).sin()))
+                    .collect(),
+            })
+            .collect();
+        client
+            .post(format!("{base}/api/v1/runs/{run_id}/metrics"))
+            .bearer_auth(ADMIN_TOKEN)
+            .json(&wire::NewMetrics { points })
+            .send()
+            .await?
+            .error_for_status()?;
+    }
+    println!(
+        "set-up: {steps} steps of {} metrics posted in {:.1} s",
+        METRIC_NAMES.len(),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// What one anonymous reader saw: the latency of each 200, and the other outcomes.
+#[derive(Default)]
+struct ReaderLog {
+    latency: Vec<Duration>,
+    errors: usize,
+}
+
+/// `GET url` without a token, each request as soon as the last one's body has arrived,
+/// until `stop` is set.
+async fn read_until(
+    client: reqwest::Client,
+    url: String,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+) -> ReaderLog {
+    let mut log = ReaderLog::default();
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        let t0 = Instant::now();
+        match client.get(&url).send().await {
+            Ok(response) if response.status() == StatusCode::OK => {
+                if response.bytes().await.is_ok() {
+                    log.latency.push(t0.elapsed());
+                } else {
+                    log.errors += 1;
+                }
+            }
+            _ => log.errors += 1,
+        }
+    }
+    log
+}
+
+/// Requests/s and latencies of the anonymous readers, by what they asked for.
+fn report_readers(readers: &[(&str, ReaderLog)], elapsed: Duration) {
+    let mut kinds: Vec<&str> = readers.iter().map(|(what, _)| *what).collect();
+    kinds.sort_unstable();
+    kinds.dedup();
+    let ms = |d: Duration| d.as_secs_f64() * 1e3;
+    for kind in kinds {
+        let logs: Vec<&ReaderLog> = readers
+            .iter()
+            .filter(|(what, _)| *what == kind)
+            .map(|(_, log)| log)
+            .collect();
+        let mut all: Vec<Duration> = logs
+            .iter()
+            .flat_map(|l| l.latency.iter().copied())
+            .collect();
+        all.sort_unstable();
+        let errors: usize = logs.iter().map(|l| l.errors).sum();
+        println!(
+            "{kind:<12} n={:<7} {:.0} req/s over {} anonymous connections  p50={:.2} ms  \
+             p99={:.2} ms  max={:.2} ms ({errors} errors)",
+            all.len(),
+            all.len() as f64 / elapsed.as_secs_f64(),
+            logs.len(),
+            ms(percentile(&all, 50.0)),
+            ms(percentile(&all, 99.0)),
+            ms(all.last().copied().unwrap_or_default()),
+        );
+    }
 }
 
 /// A Pendulum-v1 clip with realistic (full-precision) numbers.
