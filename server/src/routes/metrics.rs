@@ -5,7 +5,8 @@
 //!   retried post creates nothing twice. → 201 [`wire::MetricsReceipt`].
 //! - `GET /api/v1/runs/{run_id}/metrics?names=a,b&after=<step>` (no token, like the index
 //!   page that shows it): [`wire::MetricSeries`], each series in step order, only steps after
-//!   `after`, thinned evenly to at most [`wire::MAX_SERIES_POINTS`] points.
+//!   `after`, thinned evenly to at most [`wire::MAX_SERIES_POINTS`] points in SQL (a series
+//!   of a million points is not read whole for an anonymous visitor).
 //!
 //! The points are stored by [`crate::store::metrics`].
 
@@ -100,25 +101,25 @@ async fn series(
     store::runs::env(&state.db.reader, run_id)
         .await?
         .ok_or(ApiError::NotFound("run"))?;
+    // Thinned in SQL: a long series is never read whole (issue 18, item 6).
+    let max = i64::try_from(MAX_SERIES_POINTS).map_err(anyhow::Error::from)?;
     let mut series: BTreeMap<String, Vec<[f64; 2]>> = BTreeMap::new();
     match names {
         Some(names) => {
             for name in names {
                 let rows =
-                    store::metrics::series(&state.db.reader, run_id, name.as_str(), after).await?;
+                    store::metrics::series(&state.db.reader, run_id, name.as_str(), after, max)
+                        .await?;
                 let points = rows.into_iter().map(point).collect();
                 series.insert(name.0, points);
             }
         }
         None => {
-            let rows = store::metrics::all_series(&state.db.reader, run_id, after).await?;
+            let rows = store::metrics::all_series(&state.db.reader, run_id, after, max).await?;
             for (name, step, value) in rows {
                 series.entry(name).or_default().push(point((step, value)));
             }
         }
-    }
-    for points in series.values_mut() {
-        downsample(points, MAX_SERIES_POINTS);
     }
     Ok((
         [(header::CACHE_CONTROL, HeaderValue::from_static("no-store"))],
@@ -215,7 +216,8 @@ fn parse_names(raw: &str) -> Result<Vec<MetricName>, Invalid> {
     Ok(names)
 }
 
-/// Thin `points` evenly to at most `max` (≥ 2), keeping the first and the last.
+/// Thin `points` evenly to at most `max` (≥ 2), keeping the first and the last. The metrics'
+/// statements pick the same points in SQL (`store::metrics`, tested against this).
 pub(crate) fn downsample(points: &mut Vec<[f64; 2]>, max: usize) {
     let n = points.len();
     if n <= max || max < 2 {

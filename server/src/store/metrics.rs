@@ -53,43 +53,147 @@ pub async fn upsert(writer: &SqlitePool, run_id: i64, values: &[MetricValue<'_>]
     Ok(())
 }
 
-/// Metric `name` of run `run_id` as (step, value), steps after `after`, in step order.
+// Thinning in SQL: the rows left out never leave SQLite. Within a series of n rows numbered
+// i = 0, 1, … in step order, at most `max` (≥ 2) are kept: all of them when n ≤ max, else
+// the rows ⌊j·(n−1)/(max−1)⌋ for j = 0 … max−1, evenly spaced with the first and the last
+// (the picks of `routes::metrics::downsample`, which a test holds these to). Row i is one of
+// them when the first j whose pick is at or after i, j = ⌈i·(max−1)/(n−1)⌉, picks i.
+
+/// One series of a run after a step, thinned: `?1` run, `?2` name, `?3` after, `?4` max.
+const SERIES_SQL: &str = "SELECT step, value FROM (
+       SELECT step, value, row_number() OVER (ORDER BY step) - 1 AS i, count(*) OVER () AS n
+       FROM metrics WHERE run_id = ?1 AND name = ?2 AND step > ?3)
+     WHERE n <= ?4 OR ((i * (?4 - 1) + n - 2) / (n - 1)) * (n - 1) / (?4 - 1) = i
+     ORDER BY step";
+
+/// Every series of a run after a step, each thinned: `?1` run, `?2` after, `?3` max.
+const ALL_SERIES_SQL: &str = "SELECT name, step, value FROM (
+       SELECT name, step, value,
+              row_number() OVER (PARTITION BY name ORDER BY step) - 1 AS i,
+              count(*) OVER (PARTITION BY name) AS n
+       FROM metrics WHERE run_id = ?1 AND step > ?2)
+     WHERE n <= ?3 OR ((i * (?3 - 1) + n - 2) / (n - 1)) * (n - 1) / (?3 - 1) = i
+     ORDER BY name, step";
+
+/// Metric `name` of run `run_id` as (step, value), steps after `after`, in step order, at
+/// most `max` (≥ 2) of them: more are thinned evenly, keeping the first and the last.
 pub async fn series(
     reader: &SqlitePool,
     run_id: i64,
     name: &str,
     after: i64,
+    max: i64,
 ) -> Result<Vec<(i64, f64)>> {
-    Ok(sqlx::query_as(
-        "SELECT step, value FROM metrics
-         WHERE run_id = ?1 AND name = ?2 AND step > ?3 ORDER BY step",
-    )
-    .bind(run_id)
-    .bind(name)
-    .bind(after)
-    .fetch_all(reader)
-    .await?)
+    Ok(sqlx::query_as(SERIES_SQL)
+        .bind(run_id)
+        .bind(name)
+        .bind(after)
+        .bind(max)
+        .fetch_all(reader)
+        .await?)
 }
 
-/// Every metric of run `run_id` as (name, step, value), steps after `after`, by name and step.
+/// Every metric of run `run_id` as (name, step, value), steps after `after`, by name and step,
+/// each series at most `max` (≥ 2) points as [`series`] thins them.
 pub async fn all_series(
     reader: &SqlitePool,
     run_id: i64,
     after: i64,
+    max: i64,
 ) -> Result<Vec<(String, i64, f64)>> {
-    Ok(sqlx::query_as(
-        "SELECT name, step, value FROM metrics
-         WHERE run_id = ?1 AND step > ?2 ORDER BY name, step",
-    )
-    .bind(run_id)
-    .bind(after)
-    .fetch_all(reader)
-    .await?)
+    Ok(sqlx::query_as(ALL_SERIES_SQL)
+        .bind(run_id)
+        .bind(after)
+        .bind(max)
+        .fetch_all(reader)
+        .await?)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The rows `sql` keeps of one series of `n` steps (0 … n−1, after −1) at most `max`.
+    fn kept(sql: &str, n: i64, max: i64) -> Vec<i64> {
+        let conn = rusqlite::Connection::open_in_memory().expect("in-memory database");
+        conn.execute_batch(
+            "CREATE TABLE metrics (run_id INTEGER NOT NULL, name TEXT NOT NULL,
+               step INTEGER NOT NULL, value REAL NOT NULL, PRIMARY KEY (run_id, name, step))
+               WITHOUT ROWID;",
+        )
+        .expect("table");
+        let mut insert = conn
+            .prepare("INSERT INTO metrics VALUES (1, ?1, ?2, 0.5)")
+            .expect("insert");
+        for name in ["a", "b"] {
+            for step in 0..n {
+                insert.execute(rusqlite::params![name, step]).expect("row");
+            }
+        }
+        let mut statement = conn.prepare(sql).expect("the statement prepares");
+        let steps: Vec<(String, i64)> = if sql == SERIES_SQL {
+            statement
+                .query_map(rusqlite::params![1, "b", -1, max], |r| {
+                    Ok(("b".to_owned(), r.get(0)?))
+                })
+                .expect("query")
+                .collect::<rusqlite::Result<_>>()
+                .expect("rows")
+        } else {
+            statement
+                .query_map(rusqlite::params![1, -1, max], |r| {
+                    Ok((r.get(0)?, r.get(1)?))
+                })
+                .expect("query")
+                .collect::<rusqlite::Result<_>>()
+                .expect("rows")
+        };
+        // Every series is thinned alike: keep one.
+        let b: Vec<i64> = steps
+            .iter()
+            .filter(|(name, _)| name == "b")
+            .map(|(_, s)| *s)
+            .collect();
+        let a: Vec<i64> = steps
+            .iter()
+            .filter(|(name, _)| name == "a")
+            .map(|(_, s)| *s)
+            .collect();
+        assert!(a.is_empty() || a == b, "series a and b thinned differently");
+        b
+    }
+
+    #[test]
+    fn series_are_thinned_in_sql_as_downsample_thins_them() {
+        for (n, max) in [
+            (1, 5_000),
+            (2, 2),
+            (3, 2),
+            (10, 3),
+            (4_999, 5_000),
+            (5_000, 5_000),
+            (5_001, 5_000),
+            (7_919, 5_000),
+            (10_001, 5_000),
+            (12_345, 1_000),
+        ] {
+            #[allow(clippy::cast_precision_loss)]
+            let mut points: Vec<[f64; 2]> = (0..n).map(|s| [s as f64, 0.5]).collect();
+            crate::routes::metrics::downsample(&mut points, usize::try_from(max).expect("max"));
+            #[allow(clippy::cast_possible_truncation)]
+            let want: Vec<i64> = points.iter().map(|p| p[0] as i64).collect();
+            assert_eq!(
+                kept(SERIES_SQL, n, max),
+                want,
+                "one series, n = {n}, max = {max}"
+            );
+            assert_eq!(
+                kept(ALL_SERIES_SQL, n, max),
+                want,
+                "all series, n = {n}, max = {max}"
+            );
+        }
+    }
 
     #[test]
     fn upsert_statements_cover_every_chunk_size() {

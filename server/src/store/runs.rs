@@ -53,28 +53,34 @@ struct RunRow {
     leased: i64,
 }
 
-/// All runs, or only `only`, with their query counts as of now.
+/// Each run with its counts ([`list`]): `?1` now, `?2` one run's id or NULL for all. The
+/// counts the triggers of `migrations/20261218000015_run_counts.sql` keep in `run_counts`,
+/// and the queries with a live lease counted from `leases`, which holds a row per lease not
+/// yet answered (an expired one until its query completes): the work in hand, not the
+/// backlog. So `queries` is read only by key, for the leased rows (a test holds the plan to
+/// that), and `GET /` costs the same at 40 or 40,000 queries.
+const LIST_SQL: &str = "SELECT r.id, r.name, r.env, r.config, r.created_at, r.status, r.quota,
+       r.completion_code, r.budget, c.posted AS total, c.complete, c.discarded,
+       COALESCE(l.leased, 0) AS leased
+     FROM runs r
+     JOIN run_counts c ON c.run_id = r.id
+     LEFT JOIN (
+       -- Check queries (gold pairs, repeats) are no preferences: not counted here.
+       SELECT q.run_id, COUNT(DISTINCT s.query_id) AS leased
+       FROM leases s JOIN queries q ON q.id = s.query_id
+       WHERE s.expires_at > ?1 AND q.completed_seq IS NULL
+         AND q.gold IS NULL AND q.repeat_of IS NULL
+       GROUP BY q.run_id) l ON l.run_id = r.id
+     WHERE ?2 IS NULL OR r.id = ?2
+     ORDER BY r.id";
+
+/// All runs, or only `only`, with their query counts as of now ([`LIST_SQL`]).
 pub async fn list(pool: &SqlitePool, only: Option<i64>) -> Result<Vec<Run>> {
-    let rows: Vec<RunRow> = sqlx::query_as(
-        "SELECT r.id, r.name, r.env, r.config, r.created_at, r.status, r.quota, r.completion_code,
-           r.budget,
-           COUNT(q.id) AS total,
-           COALESCE(SUM(q.completed_seq IS NOT NULL
-                        AND q.n_left + q.n_right + q.n_equal > 0), 0) AS complete,
-           COALESCE(SUM(q.completed_seq IS NOT NULL
-                        AND q.n_left + q.n_right + q.n_equal = 0), 0) AS discarded,
-           COALESCE(SUM(q.completed_seq IS NULL AND EXISTS (
-             SELECT 1 FROM leases s WHERE s.query_id = q.id AND s.expires_at > ?1)), 0) AS leased
-         FROM runs r
-         -- Check queries (gold pairs, repeats) are no preferences: not counted here.
-         LEFT JOIN queries q ON q.run_id = r.id AND q.gold IS NULL AND q.repeat_of IS NULL
-         WHERE ?2 IS NULL OR r.id = ?2
-         GROUP BY r.id ORDER BY r.id",
-    )
-    .bind(UnixMillis::now().0)
-    .bind(only)
-    .fetch_all(pool)
-    .await?;
+    let rows: Vec<RunRow> = sqlx::query_as(LIST_SQL)
+        .bind(UnixMillis::now().0)
+        .bind(only)
+        .fetch_all(pool)
+        .await?;
     rows.into_iter().map(run_from_row).collect()
 }
 
@@ -208,4 +214,42 @@ pub async fn progress(pool: &SqlitePool, labeller: i64) -> Result<Vec<RunProgres
         });
     }
     Ok(runs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn listing_runs_reads_queries_only_by_key() {
+        let conn = rusqlite::Connection::open_in_memory().expect("in-memory database");
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../migrations");
+        let mut files: Vec<_> = std::fs::read_dir(&dir)
+            .expect("the migrations")
+            .map(|entry| entry.expect("an entry").path())
+            .collect();
+        files.sort();
+        for file in files {
+            let sql = std::fs::read_to_string(&file).expect("a migration");
+            conn.execute_batch(&sql).expect("the migration applies");
+        }
+        let mut plan = conn
+            .prepare(&format!("EXPLAIN QUERY PLAN {LIST_SQL}"))
+            .expect("the statement prepares");
+        let steps: Vec<String> = plan
+            .query_map(rusqlite::params![0, Option::<i64>::None], |row| row.get(3))
+            .expect("the plan")
+            .collect::<rusqlite::Result<_>>()
+            .expect("its steps");
+        // Walking a run's queries (the old aggregate: `SEARCH q USING INDEX
+        // queries_by_completion (run_id=?)`) or all of them would show here.
+        let on_queries: Vec<&String> = steps.iter().filter(|s| s.contains(" q ")).collect();
+        assert!(!on_queries.is_empty(), "{steps:?}");
+        for step in on_queries {
+            assert!(
+                step.contains("USING INTEGER PRIMARY KEY"),
+                "{step} in {steps:?}"
+            );
+        }
+    }
 }

@@ -206,3 +206,122 @@ async fn a_run_status_is_set_by_the_admin_only_and_must_be_known() {
     }
     assert_eq!(app.runs().await[0].status, wire::RunStatus::Active);
 }
+
+/// Each run's counts as the old aggregate over every query computed them (issue 18, item 6:
+/// the server now keeps them as they change instead).
+async fn recount(app: &crate::helpers::TestApp) -> Vec<(i64, wire::QueryCounts)> {
+    let rows: Vec<(i64, i64, i64, i64, i64)> = sqlx::query_as(
+        "SELECT r.id, COUNT(q.id),
+           COALESCE(SUM(q.completed_seq IS NOT NULL AND q.n_left + q.n_right + q.n_equal > 0), 0),
+           COALESCE(SUM(q.completed_seq IS NOT NULL AND q.n_left + q.n_right + q.n_equal = 0), 0),
+           COALESCE(SUM(q.completed_seq IS NULL AND EXISTS (
+             SELECT 1 FROM leases s WHERE s.query_id = q.id AND s.expires_at > ?1)), 0)
+         FROM runs r
+         LEFT JOIN queries q ON q.run_id = r.id AND q.gold IS NULL AND q.repeat_of IS NULL
+         GROUP BY r.id ORDER BY r.id",
+    )
+    .bind(server::clock::UnixMillis::now().0)
+    .fetch_all(&app.db().await)
+    .await
+    .expect("recount");
+    let n = |x: i64| u64::try_from(x).expect("a count");
+    rows.into_iter()
+        .map(|(id, total, complete, discarded, leased)| {
+            let counts = wire::QueryCounts {
+                pending: n(total - complete - discarded - leased),
+                leased: n(leased),
+                complete: n(complete),
+                discarded: n(discarded),
+            };
+            (id, counts)
+        })
+        .collect()
+}
+
+#[tokio::test]
+async fn counts_follow_answers_expiries_duplicates_and_checks() {
+    let app = crate::helpers::spawn_app_with(|s| s.lease = std::time::Duration::from_secs(1)).await;
+    let run = app.create_run("counted").await;
+    let other = app.create_run("other").await;
+    let a = query("a", 2);
+    let gold = json!({"client_id": "gold", "left": crate::helpers::clip_marked(8, 2.0),
+                      "right": crate::helpers::clip(8), "gold": "right"});
+    let ids = app
+        .add_queries(
+            run,
+            vec![a.clone(), query("b", 1), query("c", 1), query("d", 1), gold],
+        )
+        .await;
+    // The pair of `a` again, while `a` is open: a duplicate, never leased, completed with `a`.
+    let dup = json!({"client_id": "a-again", "left": a["left"], "right": a["right"],
+                     "labels_required": 2});
+    app.add_queries(run, vec![dup]).await;
+    app.add_queries(other, vec![query("x", 1)]).await;
+    let (ada, bob) = (
+        app.create_labeller("ada").await,
+        app.create_labeller("bob").await,
+    );
+    let counts = |runs: Vec<wire::Run>| -> Vec<(i64, wire::QueryCounts)> {
+        runs.into_iter().map(|r| (r.id, r.counts)).collect()
+    };
+    let c = |pending, leased, complete, discarded| wire::QueryCounts {
+        pending,
+        leased,
+        complete,
+        discarded,
+    };
+    assert_eq!(
+        counts(app.runs().await),
+        vec![(run, c(5, 0, 0, 0)), (other, c(1, 0, 0, 0))]
+    );
+
+    // Ada answers a (one of its two labels) and b (incomparable only: discarded), takes c.
+    assert_eq!(app.next_id(&ada).await, Some(ids[0]));
+    assert_eq!(
+        app.answer(&ada, ids[0], "left").await.status(),
+        StatusCode::CREATED
+    );
+    assert_eq!(app.next_id(&ada).await, Some(ids[1]));
+    assert_eq!(
+        app.answer(&ada, ids[1], "incomparable").await.status(),
+        StatusCode::CREATED
+    );
+    assert_eq!(app.next_id(&ada).await, Some(ids[2]));
+    assert_eq!(
+        counts(app.runs().await),
+        vec![(run, c(3, 1, 0, 1)), (other, c(1, 0, 0, 0))]
+    );
+    // Bob completes a, and with it its duplicate; takes d.
+    assert_eq!(app.next_id(&bob).await, Some(ids[0]));
+    assert_eq!(
+        app.answer(&bob, ids[0], "right").await.status(),
+        StatusCode::CREATED
+    );
+    assert_eq!(app.next_id(&bob).await, Some(ids[3]));
+    assert_eq!(
+        counts(app.runs().await),
+        vec![(run, c(0, 2, 2, 1)), (other, c(1, 0, 0, 0))]
+    );
+    assert_eq!(counts(app.runs().await), recount(&app).await);
+
+    // Both leases expire; Ada takes c again; Bob's d is pending again.
+    tokio::time::sleep(std::time::Duration::from_millis(1100)).await;
+    assert_eq!(
+        counts(app.runs().await),
+        vec![(run, c(2, 0, 2, 1)), (other, c(1, 0, 0, 0))]
+    );
+    assert_eq!(app.next_id(&ada).await, Some(ids[2]));
+    let now = vec![(run, c(1, 1, 2, 1)), (other, c(1, 0, 0, 0))];
+    assert_eq!(counts(app.runs().await), now);
+    assert_eq!(counts(app.runs().await), recount(&app).await);
+    // The public index shows the same figures.
+    let page = app.get("/", None).await.text().await.expect("the page");
+    assert!(page.contains("<dt>Posted</dt><dd>5</dd>"), "{page}");
+    assert!(page.contains("<dt>Discarded</dt><dd>1</dd>"), "{page}");
+
+    // The counts are the store's: a restart reads them back.
+    let app = app.restart().await;
+    let runs = app.runs().await;
+    assert_eq!((runs[0].counts.complete, runs[0].counts.discarded), (2, 1));
+    assert_eq!(counts(runs), recount(&app).await);
+}

@@ -78,6 +78,55 @@ async fn moving_the_clips_to_their_own_table_keeps_every_clip() {
     assert_eq!(app.count("query_clips").await, 1);
 }
 
+#[tokio::test]
+async fn counting_an_existing_store_once_gives_the_old_counts() {
+    let dir = TempDir::new().expect("temp dir");
+    let settings = test_settings(&dir);
+    let file = dir.path().join("test.db");
+    let pool = migrate_up_to(&file, "20261218000015").await;
+    let far = UnixMillis::now().0 + 3_600_000;
+    for statement in [
+        "INSERT INTO runs (id, name, env, created_at) VALUES (1, 'r', 'Pendulum-v1', 0),
+           (2, 'empty', 'Pendulum-v1', 0)",
+        "INSERT INTO labellers (id, name, token_hash, created_at) VALUES (1, 'l', x'00', 0)",
+        // Open; complete; discarded (incomparable only); a gold pair; open and leased.
+        "INSERT INTO queries (id, run_id, client_id, labels_required, created_at, n_left,
+           n_incomparable, completed_seq, gold) VALUES
+           (1, 1, 'open', 1, 0, 0, 0, NULL, NULL), (2, 1, 'complete', 1, 0, 1, 0, 1, NULL),
+           (3, 1, 'discarded', 1, 0, 0, 1, 2, NULL), (4, 1, 'gold', 1, 0, 0, 0, NULL, 'left'),
+           (5, 1, 'leased', 1, 0, 0, 0, NULL, NULL)",
+    ] {
+        sqlx::query(statement).execute(&pool).await.expect("old rows");
+    }
+    for id in 1..=5 {
+        sqlx::query("INSERT INTO query_clips (query_id, left_clip, right_clip) VALUES (?1, ?2, ?2)")
+            .bind(id)
+            .bind(clip(3).to_string())
+            .execute(&pool)
+            .await
+            .expect("clips");
+    }
+    sqlx::query(
+        "INSERT INTO leases (query_id, labeller_id, leased_at, expires_at) VALUES (5, 1, 0, ?1)",
+    )
+    .bind(far)
+    .execute(&pool)
+    .await
+    .expect("a live lease");
+    pool.close().await;
+
+    let app = restart_with(Arc::new(dir), settings).await;
+    let counts: Vec<(i64, wire::QueryCounts)> =
+        app.runs().await.into_iter().map(|r| (r.id, r.counts)).collect();
+    let c = |pending, leased, complete, discarded| wire::QueryCounts {
+        pending,
+        leased,
+        complete,
+        discarded,
+    };
+    assert_eq!(counts, vec![(1, c(1, 1, 1, 1)), (2, c(0, 0, 0, 0))]);
+}
+
 /// A store at `dir` with one run, one labeller (id 1) and `queries` one-label queries of
 /// 25-step clips, and its writer thread.
 async fn store_with_queries(dir: &TempDir, queries: usize) -> (Db, Writer) {
