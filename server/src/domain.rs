@@ -311,6 +311,14 @@ impl QueryDraft {
         let at = format!("queries[{index}]");
         let clip_json = |side: &str, clip: &Clip| -> Result<String, Invalid> {
             let path = format!("{at}.{side}");
+            // The env first: the widths the rows are checked against are the env's.
+            if clip.env != run_env {
+                return Err(Invalid {
+                    code: "invalid_clip",
+                    field: format!("{path}.env"),
+                    reason: format!("is {} but the run's env is {run_env:?}", quoted(&clip.env)),
+                });
+            }
             clip.validate().map_err(|err| {
                 let err = err.within(&path);
                 Invalid {
@@ -319,13 +327,6 @@ impl QueryDraft {
                     reason: err.reason,
                 }
             })?;
-            if clip.env != run_env {
-                return Err(Invalid {
-                    code: "invalid_clip",
-                    field: format!("{path}.env"),
-                    reason: format!("is {} but the run's env is {run_env:?}", quoted(&clip.env)),
-                });
-            }
             if clip.render.is_none()
                 && wire::envs::env_entry(&clip.env).is_some_and(|e| e.needs_render())
             {
@@ -403,12 +404,14 @@ mod tests {
         assert!(Budget::parse(Some(Budget::MAX + 1)).is_err());
     }
 
+    /// A two-step clip of `env` with its widths, without render rows.
     fn clip(env: &str) -> Clip {
+        let entry = wire::envs::env_entry(env).expect("a registered env");
         Clip {
             env: env.into(),
             fps: 30.0,
-            observations: vec![vec![0.0; 3]; 3],
-            actions: vec![vec![0.0]; 2],
+            observations: vec![vec![0.0; entry.obs_width]; 3],
+            actions: vec![vec![0.0; entry.act_width]; 2],
             render: None,
         }
     }
@@ -529,7 +532,7 @@ mod tests {
         assert_eq!(err.field, "queries[1].left.render");
         assert!(err.reason.contains("Hopper-v5"), "{}", err.reason);
         for side in [&mut q.left, &mut q.right] {
-            side.render = Some(vec![vec![0.0; 9]; 3]);
+            side.render = Some(vec![vec![0.0; 24]; 3]);
         }
         assert!(QueryDraft::parse(1, "Hopper-v5", &q).is_ok());
         // Classic control draws from the observations.

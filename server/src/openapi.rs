@@ -10,7 +10,7 @@
 //! parse or malformed JSON, 401/403 with a token, 404 with an id, 413/415/422 with a body);
 //! and the schemas carry the limits of `crate::domain`, `wire::Clip::validate` and the
 //! handlers (names, env ids, clip shapes, ranges), from the same constants. What JSON Schema
-//! cannot say (a clip's T+1 observations for T actions, rows of one width, the run's env) is
+//! cannot say (a clip's T+1 observations for T actions, rows of its env's widths, the run's env) is
 //! in the descriptions. `scripts/check_openapi.sh` checks the served document with
 //! openapi-spec-validator, openapi-python-client and schemathesis against the real server.
 
@@ -240,7 +240,7 @@ fn limits(schemas: &mut Map<String, Value>) {
         schemas,
         "Clip",
         "fps",
-        json!({"exclusiveMinimum": 0, "maximum": wire::MAX_FPS}),
+        json!({"minimum": wire::MIN_FPS, "maximum": wire::MAX_FPS}),
     );
     merge(
         schemas,
@@ -267,10 +267,18 @@ fn limits(schemas: &mut Map<String, Value>) {
         json!({"description": format!(
             "One trajectory segment: T actions, T+1 observations, optional per-frame render \
              state. Checked when posted (422 `invalid_clip` naming the field), beyond what this \
-             schema says: observations has one row more than actions, the rows of each have \
-             one width, render (one row per observation) is required for the MuJoCo tasks \
-             ({}), and env is the run's env.",
-            wire::envs::ENVS.iter().filter(|e| e.needs_render()).map(|e| e.id).collect::<Vec<_>>().join(", ")
+             schema says: env is the run's env, observations has one row more than actions, \
+             each row has the env's width (values per observation / action / render row: {}), \
+             and render (one row per observation) is required for the MuJoCo tasks and refused \
+             for the others.",
+            wire::envs::ENVS
+                .iter()
+                .map(|e| match e.render_width {
+                    Some(r) => format!("{} {} / {} / {r}", e.id, e.obs_width, e.act_width),
+                    None => format!("{} {} / {} / none", e.id, e.obs_width, e.act_width),
+                })
+                .collect::<Vec<_>>()
+                .join(", ")
         )}),
     );
 

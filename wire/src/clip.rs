@@ -11,6 +11,8 @@ use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
+use crate::envs::{EnvEntry, env_entry};
+
 /// The Gymnasium ids a clip may name: the ids of the registry ([`crate::envs::ENVS`]), where
 /// each has its renderer and instruction; the teachers know their reward functions.
 pub const KNOWN_ENVS: &[&str] = &crate::envs::ids::<{ crate::envs::count(None) }>(None);
@@ -19,8 +21,14 @@ pub const KNOWN_ENVS: &[&str] = &crate::envs::ids::<{ crate::envs::count(None) }
 /// a whole Gymnasium episode for most of these tasks.
 pub const MAX_STEPS: usize = 1000;
 
-/// The highest frame rate a clip may ask to be played at.
-pub const MAX_FPS: f64 = 1000.0;
+/// The lowest frame rate a clip may ask to be played at: a second a frame (a 1000-step clip
+/// then lasts under 17 minutes; below that the page would count in hours, or, at `1e-320`,
+/// show "Infinity s").
+pub const MIN_FPS: f64 = 1.0;
+
+/// The highest frame rate a clip may ask to be played at: more than a screen shows (Hopper's
+/// and Walker2d's Gymnasium rate, 125, is the highest of the envs).
+pub const MAX_FPS: f64 = 240.0;
 
 /// Whether `env` is one of [`KNOWN_ENVS`].
 pub fn is_known_env(env: &str) -> bool {
@@ -86,10 +94,12 @@ impl Clip {
         self.actions.len()
     }
 
-    /// Check the clip: a known env id, 0 < fps ≤ [`MAX_FPS`], 1 ≤ T ≤ [`MAX_STEPS`], T+1
-    /// observations, rows of consistent non-zero width, and only finite numbers.
+    /// Check the clip: a known env id, [`MIN_FPS`] ≤ fps ≤ [`MAX_FPS`], 1 ≤ T ≤
+    /// [`MAX_STEPS`], T+1 observations, rows of the env's widths ([`EnvEntry`]: observation,
+    /// action and render widths; render rows only for an env that has them), and only finite
+    /// numbers.
     pub fn validate(&self) -> Result<(), ClipError> {
-        if !is_known_env(&self.env) {
+        let Some(entry) = env_entry(&self.env) else {
             return Err(ClipError::new(
                 "env",
                 format!(
@@ -98,11 +108,11 @@ impl Clip {
                     KNOWN_ENVS.join(", ")
                 ),
             ));
-        }
-        if !(self.fps.is_finite() && self.fps > 0.0 && self.fps <= MAX_FPS) {
+        };
+        if !(MIN_FPS..=MAX_FPS).contains(&self.fps) {
             return Err(ClipError::new(
                 "fps",
-                format!("must be a number in (0, {MAX_FPS}]"),
+                format!("must be a number of frames per second from {MIN_FPS} to {MAX_FPS}"),
             ));
         }
         let steps = self.actions.len();
@@ -122,9 +132,19 @@ impl Clip {
                 ),
             ));
         }
-        check_matrix("observations", &self.observations)?;
-        check_matrix("actions", &self.actions)?;
+        check_matrix(entry, "observations", &self.observations, entry.obs_width)?;
+        check_matrix(entry, "actions", &self.actions, entry.act_width)?;
         if let Some(render) = &self.render {
+            let Some(width) = entry.render_width else {
+                return Err(ClipError::new(
+                    "render",
+                    format!(
+                        "{} clips have no render rows: the labelling page draws them from \
+                         their observations",
+                        entry.id
+                    ),
+                ));
+            };
             if render.len() != self.observations.len() {
                 return Err(ClipError::new(
                     "render",
@@ -135,26 +155,28 @@ impl Clip {
                     ),
                 ));
             }
-            check_matrix("render", render)?;
+            check_matrix(entry, "render", render, width)?;
         }
         Ok(())
     }
 }
 
-/// Rows of equal, non-zero width holding only finite numbers.
-fn check_matrix(name: &str, rows: &[Vec<f64>]) -> Result<(), ClipError> {
-    let width = rows.first().map_or(0, Vec::len);
-    if width == 0 {
-        return Err(ClipError::new(
-            format!("{name}[0]"),
-            "rows must not be empty",
-        ));
-    }
+/// Rows of `width` values each (the widths of `env`'s clips), holding only finite numbers.
+fn check_matrix(
+    env: &EnvEntry,
+    field: &str,
+    rows: &[Vec<f64>],
+    width: usize,
+) -> Result<(), ClipError> {
     for (i, row) in rows.iter().enumerate() {
         if row.len() != width {
             return Err(ClipError::new(
-                format!("{name}[{i}]"),
-                format!("has {} values, but row 0 has {width}", row.len()),
+                format!("{field}[{i}]"),
+                format!(
+                    "has {} values, but each row of a {} clip's {field} has {width}",
+                    row.len(),
+                    env.id
+                ),
             ));
         }
         if let Some(j) = row.iter().position(|x| !x.is_finite()) {
@@ -186,23 +208,27 @@ mod tests {
         clip.validate().expect_err("clip should be refused").field
     }
 
+    /// A valid clip of `env` of `steps` steps, with render rows if it has them.
+    fn of(env: &EnvEntry, steps: usize) -> Clip {
+        Clip {
+            env: env.id.into(),
+            fps: 30.0,
+            observations: vec![vec![0.5; env.obs_width]; steps + 1],
+            actions: vec![vec![0.5; env.act_width]; steps],
+            render: env.render_width.map(|w| vec![vec![0.5; w]; steps + 1]),
+        }
+    }
+
     #[test]
     fn a_well_formed_clip_passes() {
         assert_eq!(pendulum(1).validate(), Ok(()));
         assert_eq!(pendulum(MAX_STEPS).validate(), Ok(()));
-        let mut clip = pendulum(3);
-        clip.render = Some(vec![vec![0.0, 1.0]; 4]);
-        assert_eq!(clip.validate(), Ok(()));
     }
 
     #[test]
     fn every_known_env_is_accepted_and_others_are_not() {
-        for env in KNOWN_ENVS {
-            let clip = Clip {
-                env: (*env).into(),
-                ..pendulum(2)
-            };
-            assert_eq!(clip.validate(), Ok(()), "{env}");
+        for env in crate::envs::ENVS {
+            assert_eq!(of(env, 2).validate(), Ok(()), "{}", env.id);
         }
         for env in ["CartPole-v1", "pendulum-v1", "Hopper-v4", ""] {
             let clip = Clip {
@@ -214,10 +240,23 @@ mod tests {
     }
 
     #[test]
-    fn fps_must_be_positive_and_finite() {
-        for fps in [0.0, -1.0, f64::NAN, f64::INFINITY, MAX_FPS * 2.0] {
+    fn fps_is_from_one_to_240() {
+        for fps in [
+            0.0,
+            1e-320,
+            0.999,
+            -1.0,
+            f64::NAN,
+            f64::INFINITY,
+            240.001,
+            1000.0,
+        ] {
             let clip = Clip { fps, ..pendulum(2) };
             assert_eq!(field_of(&clip), "fps", "{fps}");
+        }
+        for fps in [MIN_FPS, 14.86, 125.0, MAX_FPS] {
+            let clip = Clip { fps, ..pendulum(2) };
+            assert_eq!(clip.validate(), Ok(()), "{fps}");
         }
     }
 
@@ -251,6 +290,55 @@ mod tests {
     }
 
     #[test]
+    fn rows_have_the_widths_of_the_env() {
+        // Consistent, but not Pendulum's: 100,000 values an observation, 2 an action.
+        let mut clip = pendulum(2);
+        clip.observations = vec![vec![0.0; 100_000]; 3];
+        let err = clip.validate().expect_err("too wide");
+        assert_eq!(err.field, "observations[0]");
+        assert_eq!(
+            err.reason,
+            "has 100000 values, but each row of a Pendulum-v1 clip's observations has 3"
+        );
+        let mut clip = pendulum(2);
+        clip.actions = vec![vec![0.0; 2]; 2];
+        assert_eq!(field_of(&clip), "actions[0]");
+        for env in crate::envs::ENVS {
+            let mut clip = of(env, 3);
+            clip.observations[1].push(0.0);
+            assert_eq!(field_of(&clip), "observations[1]", "{}", env.id);
+            let mut clip = of(env, 3);
+            clip.actions[2].pop();
+            assert_eq!(field_of(&clip), "actions[2]", "{}", env.id);
+            if let Some(render) = of(env, 3).render {
+                let mut clip = of(env, 3);
+                let mut wide = render.clone();
+                wide[3].push(0.0);
+                clip.render = Some(wide);
+                assert_eq!(field_of(&clip), "render[3]", "{}", env.id);
+            }
+        }
+    }
+
+    #[test]
+    fn only_an_env_with_render_rows_takes_them() {
+        let mut clip = pendulum(2);
+        clip.render = Some(vec![vec![0.0, 1.0]; 3]);
+        let err = clip.validate().expect_err("Pendulum has no render rows");
+        assert_eq!(err.field, "render");
+        assert!(
+            err.reason
+                .starts_with("Pendulum-v1 clips have no render rows"),
+            "{}",
+            err.reason
+        );
+        let hopper = crate::envs::env_entry("Hopper-v5").expect("registered");
+        let mut clip = of(hopper, 2);
+        clip.render = Some(vec![vec![0.0; 9]; 3]);
+        assert_eq!(field_of(&clip), "render[0]");
+    }
+
+    #[test]
     fn numbers_must_be_finite() {
         let mut clip = pendulum(5);
         clip.observations[2][1] = f64::NAN;
@@ -258,15 +346,19 @@ mod tests {
         let mut clip = pendulum(5);
         clip.actions[0][0] = f64::NEG_INFINITY;
         assert_eq!(field_of(&clip), "actions[0][0]");
-        let mut clip = pendulum(2);
-        clip.render = Some(vec![vec![0.0], vec![f64::INFINITY], vec![0.0]]);
-        assert_eq!(field_of(&clip), "render[1][0]");
+        let ip = crate::envs::env_entry("InvertedPendulum-v5").expect("registered");
+        let mut clip = of(ip, 2);
+        if let Some(render) = clip.render.as_mut() {
+            render[1][4] = f64::INFINITY;
+        }
+        assert_eq!(field_of(&clip), "render[1][4]");
     }
 
     #[test]
     fn render_needs_one_row_per_observation() {
-        let mut clip = pendulum(2);
-        clip.render = Some(vec![vec![0.0]; 2]);
+        let ip = crate::envs::env_entry("InvertedPendulum-v5").expect("registered");
+        let mut clip = of(ip, 2);
+        clip.render = Some(vec![vec![0.0; 17]; 2]);
         assert_eq!(field_of(&clip), "render");
     }
 

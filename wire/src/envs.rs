@@ -18,6 +18,13 @@ pub struct EnvEntry {
     pub renderer: &'static str,
     /// What the labelling page asks a person to prefer.
     pub instruction: &'static str,
+    /// Values in each observation row (the trainer's `EnvSpec::obs_dim`).
+    pub obs_width: usize,
+    /// Values in each action row (`EnvSpec::act_dim`).
+    pub act_width: usize,
+    /// Values in each render row (the length of the trainer's `Env::render_state`, layouts in
+    /// docs/MUJOCO.md: the head, then 5 per geom but the floor); `None`: its clips carry none.
+    pub render_width: Option<usize>,
 }
 
 impl EnvEntry {
@@ -30,82 +37,106 @@ impl EnvEntry {
     }
 }
 
-const fn env(
+/// A classic-control port: drawn from its observations, no render rows.
+const fn classic(
     id: &'static str,
-    mujoco: bool,
     renderer: &'static str,
     instruction: &'static str,
+    (obs_width, act_width): (usize, usize),
 ) -> EnvEntry {
     EnvEntry {
         id,
-        mujoco,
+        mujoco: false,
         renderer,
         instruction,
+        obs_width,
+        act_width,
+        render_width: None,
+    }
+}
+
+/// A MuJoCo task: drawn from its render rows of `render_width` values.
+const fn mujoco(
+    id: &'static str,
+    renderer: &'static str,
+    instruction: &'static str,
+    (obs_width, act_width, render_width): (usize, usize, usize),
+) -> EnvEntry {
+    EnvEntry {
+        id,
+        mujoco: true,
+        renderer,
+        instruction,
+        obs_width,
+        act_width,
+        render_width: Some(render_width),
     }
 }
 
 /// Every environment, the classic-control ports first, then the MuJoCo tasks in the order of
-/// the paper's table.
+/// the paper's table. The widths (observation, action[, render]) are Gymnasium 1.4's spaces
+/// and the trainer's render layouts; the trainer's tests hold them to its envs
+/// (`trainer/src/env/mod.rs`, and `env/mujoco/mod.rs` with its `mujoco` feature).
 pub const ENVS: &[EnvEntry] = &[
-    env(
+    classic(
         "Pendulum-v1",
-        false,
         "pendulum",
         "Prefer the clip where the pendulum is held upright with less effort.",
+        (3, 1),
     ),
-    env(
+    classic(
         "MountainCarContinuous-v0",
-        false,
         "mountain_car",
         "Prefer the clip where the car gets closer to the flag on the right hill.",
+        (2, 1),
     ),
-    env(
+    mujoco(
         "InvertedPendulum-v5",
-        true,
         "mujoco_planar",
         "Prefer the clip where the pole stays upright longer.",
+        (4, 1, 2 + 3 * 5),
     ),
-    env(
+    mujoco(
         "InvertedDoublePendulum-v5",
-        true,
         "mujoco_planar",
         "Prefer the clip where the two-link pole stays upright and tall.",
+        (9, 1, 5 + 4 * 5),
     ),
-    env(
+    mujoco(
         "Reacher-v5",
-        true,
         "mujoco_planar",
         "Prefer the clip where the arm's tip gets closer to the red dot.",
+        (10, 2, 6 + 9 * 5),
     ),
-    env(
+    mujoco(
         "Swimmer-v5",
-        true,
         "mujoco_planar",
         "Prefer the clip where the swimmer moves further to the right.",
+        (8, 2, 2 + 3 * 5),
     ),
-    env(
+    mujoco(
         "HalfCheetah-v5",
-        true,
         "mujoco_planar",
         "Prefer the clip where the cheetah runs further to the right.",
+        (17, 6, 3 + 8 * 5),
     ),
-    env(
+    mujoco(
         "Hopper-v5",
-        true,
         "mujoco_planar",
         "Prefer the clip where the hopper moves further to the right without falling.",
+        (11, 3, 4 + 4 * 5),
     ),
-    env(
+    mujoco(
         "Walker2d-v5",
-        true,
         "mujoco_planar",
         "Prefer the clip where the walker moves further to the right without falling.",
+        (17, 6, 3 + 7 * 5),
     ),
-    env(
+    mujoco(
         "Ant-v5",
-        true,
         "mujoco_ant",
         "Prefer the clip where the ant moves further to the right without flipping over.",
+        (105, 8, 2 + 13 * 7 + 14 * 6),
     ),
 ];
 

@@ -28,5 +28,5 @@ pub use api::{
     NewRun, NextQuery, Preference, PreferencesPage, Progress, QueryCounts, QueryIds, Run, RunList,
     RunProgress, RunStats, RunStatus, RunUpdate,
 };
-pub use clip::{Clip, ClipError, KNOWN_ENVS, MAX_FPS, MAX_STEPS, is_known_env};
+pub use clip::{Clip, ClipError, KNOWN_ENVS, MAX_FPS, MAX_STEPS, MIN_FPS, is_known_env};
 pub use preference::{Choice, Counts};

@@ -21,7 +21,11 @@ def test_a_clip_from_numpy_arrays():
     (np.zeros((1, 3)), np.zeros((0, 1)), {}, "actions"),
     (np.array([[0, 0, 0], [0, np.nan, 0]]), np.zeros((1, 1)), {}, "observations[1][1]"),
     (np.zeros((2, 3)), np.zeros((1, 1)), {"fps": 0}, "fps"),
-    (np.zeros((2, 3)), np.zeros((1, 1)), {"render": np.zeros((1, 2))}, "render"),
+    (np.zeros((2, 3)), np.zeros((1, 1)), {"fps": 1e-320}, "fps"),
+    (np.zeros((2, 3)), np.zeros((1, 1)), {"fps": 241}, "fps"),
+    (np.zeros((2, 3)), np.zeros((1, 1)), {"render": np.zeros((2, 2))}, "render"),
+    (np.zeros((2, 100_000)), np.zeros((1, 1)), {}, "observations[0]"),
+    (np.zeros((2, 3)), np.zeros((1, 2)), {}, "actions[0]"),
 ])
 def test_a_bad_clip_fails_where_it_is_built_naming_the_field(obs, acts, kwargs, field):
     with pytest.raises(ValueError, match=rf"^{field.replace('[', '.').replace(']', '.')}: "):
@@ -33,8 +37,13 @@ def test_a_mujoco_clip_needs_its_render_rows():
         Clip.from_arrays("Hopper-v5", np.zeros((2, 11)), np.zeros((1, 3)))
 
 
+def test_mujoco_render_rows_have_the_tasks_width():
+    with pytest.raises(ValueError, match=r"^render.0.: has 9 values, but each row of a Hopper-v5 clip's render has 24"):
+        Clip.from_arrays("Hopper-v5", np.zeros((2, 11)), np.zeros((1, 3)), render=np.zeros((2, 9)))
+
+
 def test_a_fragment_with_render_rows_in_its_infos():
-    rows = [[float(i)] * 4 for i in range(4)]
+    rows = [[float(i)] * 24 for i in range(4)]  # Hopper: 4 + 4 geoms × 5
     infos = [{INFO_KEY: (rows[i], rows[i + 1])} for i in range(3)]
     fragment = SimpleNamespace(obs=np.zeros((4, 11)), acts=np.zeros((3, 3)), infos=infos)
     clip = Clip.from_fragment("Hopper-v5", fragment, fps=20)

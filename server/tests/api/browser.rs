@@ -307,15 +307,34 @@ pub(crate) fn mountain_car(steps: usize, x0: f64, step: f64, force: f64) -> Valu
 }
 
 /// An InvertedPendulum-v5 clip with its render rows (`mujoco_planar.js`: a head of the cart's
-/// position and the pole's angle, then the pole as one capsule `[ax, ay, bx, by, r]`).
+/// position and the pole's angle, then the model's three geoms, rail, cart and pole, each a
+/// capsule `[ax, ay, bx, by, r]`: the 17 values the server checks a row has).
 fn inverted_pendulum(steps: usize, phase: f64) -> Value {
     let angle = |t: usize| 0.3 * (0.1 * t as f64 + phase).sin();
     let cart = |t: usize| 0.2 * (0.05 * t as f64 + phase).sin();
     let observations: Vec<[f64; 4]> = (0..=steps).map(|t| [cart(t), angle(t), 0.0, 0.0]).collect();
-    let render: Vec<[f64; 7]> = (0..=steps)
+    let render: Vec<[f64; 17]> = (0..=steps)
         .map(|t| {
             let (x, a) = (cart(t), angle(t));
-            [x, a, x, 0.0, x + 0.6 * a.sin(), 0.6 * a.cos(), 0.05]
+            [
+                x,
+                a,
+                -1.0,
+                0.0,
+                1.0,
+                0.0,
+                0.02,
+                x - 0.1,
+                0.0,
+                x + 0.1,
+                0.0,
+                0.1,
+                x,
+                0.0,
+                x + 0.6 * a.sin(),
+                0.6 * a.cos(),
+                0.05,
+            ]
         })
         .collect();
     let actions: Vec<[f64; 1]> = (0..steps).map(|_| [0.0]).collect();

@@ -213,6 +213,105 @@ async fn a_body_that_is_not_declared_json_is_415() {
 }
 
 #[tokio::test]
+async fn rows_wider_than_the_envs_and_absurd_frame_rates_are_422_naming_the_field() {
+    let app = spawn_app().await;
+    let run_id = app.create_run("r").await;
+    type Edit = Box<dyn Fn(&mut serde_json::Value)>;
+    let cases: Vec<(Edit, &str, &str)> = vec![
+        (
+            // Consistent rows of 100,000 numbers, where Pendulum has 3: stored and served
+            // whole before.
+            Box::new(|q| {
+                q["left"] = json!({"env": "Pendulum-v1", "fps": 30,
+                    "observations": vec![vec![0.5; 100_000]; 2], "actions": [[0.0]]});
+            }),
+            "queries[0].left.observations[0]",
+            "has 100000 values, but each row of a Pendulum-v1 clip's observations has 3",
+        ),
+        (
+            Box::new(|q| q["right"]["actions"] = json!(vec![vec![0.5; 2]; 12])),
+            "queries[0].right.actions[0]",
+            "has 2 values, but each row of a Pendulum-v1 clip's actions has 1",
+        ),
+        (
+            Box::new(|q| q["left"]["render"] = json!(vec![vec![0.5; 1000]; 11])),
+            "queries[0].left.render",
+            "Pendulum-v1 clips have no render rows",
+        ),
+        (
+            // The page showed "/ Infinity s".
+            Box::new(|q| q["right"]["fps"] = json!(1e-320)),
+            "queries[0].right.fps",
+            "must be a number of frames per second from 1 to 240",
+        ),
+        (
+            Box::new(|q| q["left"]["fps"] = json!(0.5)),
+            "queries[0].left.fps",
+            "must be a number of frames per second from 1 to 240",
+        ),
+        (
+            Box::new(|q| q["left"]["fps"] = json!(1000)),
+            "queries[0].left.fps",
+            "must be a number of frames per second from 1 to 240",
+        ),
+    ];
+    for (edit, field, reason) in cases {
+        let mut q = query("a", 1);
+        edit(&mut q);
+        let message = unprocessable(app.post_queries(run_id, vec![q]).await, "invalid_clip").await;
+        assert!(
+            message.starts_with(&format!("{field}: {reason}")),
+            "{message}"
+        );
+    }
+    assert_eq!(app.count("queries").await, 0, "nothing stored");
+    // The ends of the range are fine.
+    let mut q = query("a", 1);
+    q["left"]["fps"] = json!(1);
+    q["right"]["fps"] = json!(240);
+    assert_eq!(
+        app.post_queries(run_id, vec![q]).await.status(),
+        StatusCode::CREATED
+    );
+
+    // A MuJoCo task's render rows have its layout's width (Hopper: 4 + 4 geoms × 5).
+    let response = app
+        .post(
+            "/api/v1/runs",
+            Some(ADMIN_TOKEN),
+            &json!({"name": "hopper", "env": "Hopper-v5"}),
+        )
+        .await;
+    let hopper_run = response.json::<wire::Run>().await.expect("a run").id;
+    let hopper = |render_width: usize| {
+        json!({"env": "Hopper-v5", "fps": 125,
+            "observations": vec![vec![0.0; 11]; 4], "actions": vec![vec![0.0; 3]; 3],
+            "render": vec![vec![0.0; render_width]; 4]})
+    };
+    let response = app
+        .post_queries(
+            hopper_run,
+            vec![json!({"client_id": "h", "left": hopper(24), "right": hopper(100_000)})],
+        )
+        .await;
+    let message = unprocessable(response, "invalid_clip").await;
+    assert!(
+        message.starts_with(
+            "queries[0].right.render[0]: has 100000 values, but each row of a Hopper-v5 \
+             clip's render has 24"
+        ),
+        "{message}"
+    );
+    let response = app
+        .post_queries(
+            hopper_run,
+            vec![json!({"client_id": "h", "left": hopper(24), "right": hopper(24)})],
+        )
+        .await;
+    assert_eq!(response.status(), StatusCode::CREATED);
+}
+
+#[tokio::test]
 async fn a_mujoco_clip_without_render_rows_is_422_naming_the_env() {
     let app = spawn_app().await;
     let response = app
@@ -228,7 +327,7 @@ async fn a_mujoco_clip_without_render_rows_is_422_naming_the_env() {
         let mut clip = json!({"env": "Hopper-v5", "fps": 125,
             "observations": vec![vec![0.0; 11]; 4], "actions": vec![vec![0.0; 3]; 3]});
         if render {
-            clip["render"] = json!(vec![vec![0.0; 9]; 4]);
+            clip["render"] = json!(vec![vec![0.0; 24]; 4]);
         }
         clip
     };

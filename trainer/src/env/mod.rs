@@ -317,6 +317,31 @@ mod tests {
     }
 
     #[test]
+    fn the_wires_row_widths_are_the_envs() {
+        // The server checks a clip's rows against wire::envs::ENVS. The MuJoCo tasks are
+        // built, and so checked, only with the `mujoco` feature.
+        for r in REGISTRY {
+            let (Some(build), Some(e)) = (r.build, wire::envs::env_entry(r.id)) else {
+                continue;
+            };
+            let env = build();
+            let spec = env.spec();
+            assert_eq!(
+                (e.obs_width, e.act_width),
+                (spec.obs_dim, spec.act_dim),
+                "{}",
+                r.id
+            );
+            assert_eq!(
+                e.render_width,
+                env.render_state().map(|row| row.len()),
+                "{}",
+                r.id
+            );
+        }
+    }
+
+    #[test]
     fn make_knows_the_ids_and_names_the_unknown() {
         for id in KNOWN_IDS {
             assert_eq!(make(id).unwrap().spec().id, *id);

@@ -32,12 +32,14 @@ pub struct ServerSourceConfig {
 /// `seconds` on the labelling page (`--clip-seconds`), which plays `observations.len()`
 /// frames at `fps`. A clip that lasts that long in real time keeps its own fps, and 0 keeps
 /// every clip's. Only the playback rate changes: the steps, and so what the reward model
-/// learns from, are the trainer's segments as they are.
+/// learns from, are the trainer's segments as they are. The server takes no rate below
+/// [`wire::MIN_FPS`] (a frame a second), so a clip of few frames asked to last longer plays
+/// at that rate, as long as it lasts then.
 pub fn for_people(clip: &wire::Clip, seconds: f64) -> wire::Clip {
     let frames = clip.observations.len() as f64;
     let mut slowed = clip.clone();
     if seconds > 0.0 && frames / clip.fps < seconds {
-        slowed.fps = frames / seconds;
+        slowed.fps = (frames / seconds).max(wire::MIN_FPS);
     }
     slowed
 }
@@ -104,5 +106,13 @@ mod tests {
     fn a_clip_long_enough_in_real_time_and_zero_seconds_keep_their_fps() {
         assert_eq!(for_people(&clip(90, 30.0), 1.75).fps, 30.0);
         assert_eq!(for_people(&clip(25, 30.0), 0.0).fps, 30.0);
+    }
+
+    #[test]
+    fn a_clip_is_never_slowed_below_the_servers_lowest_rate() {
+        // 2 frames for 10 s would be 0.2 fps: the server refuses that; 1 fps, 2 s, it takes.
+        let posted = for_people(&clip(1, 30.0), 10.0);
+        assert_eq!(posted.fps, wire::MIN_FPS);
+        assert_eq!(posted.validate(), Ok(()));
     }
 }

@@ -34,7 +34,22 @@ MUJOCO_ENVS = (
     "Ant-v5",
 )
 MAX_STEPS = 1000
-MAX_FPS = 1000.0
+MIN_FPS = 1.0
+MAX_FPS = 240.0
+#: Values per observation, action and render row of each env (wire::envs::ENVS, which the
+#: server checks clips against; render rows only for the MuJoCo tasks).
+WIDTHS: dict[str, tuple[int, int, Optional[int]]] = {
+    "Pendulum-v1": (3, 1, None),
+    "MountainCarContinuous-v0": (2, 1, None),
+    "InvertedPendulum-v5": (4, 1, 2 + 3 * 5),
+    "InvertedDoublePendulum-v5": (9, 1, 5 + 4 * 5),
+    "Reacher-v5": (10, 2, 6 + 9 * 5),
+    "Swimmer-v5": (8, 2, 2 + 3 * 5),
+    "HalfCheetah-v5": (17, 6, 3 + 8 * 5),
+    "Hopper-v5": (11, 3, 4 + 4 * 5),
+    "Walker2d-v5": (17, 6, 3 + 7 * 5),
+    "Ant-v5": (105, 8, 2 + 13 * 7 + 14 * 6),
+}
 
 #: The `info` key `RenderRows` writes: (row before the step, row after it).
 INFO_KEY = "rlhf_render"
@@ -74,13 +89,21 @@ class Clip:
             raise ValueError(f"actions: must have between 1 and {MAX_STEPS} rows, got {len(acts)}")
         if len(obs) != len(acts) + 1:
             raise ValueError(f"observations: must have one more row than actions ({len(acts) + 1}), got {len(obs)}")
-        if not (math.isfinite(fps) and 0 < fps <= MAX_FPS):
-            raise ValueError(f"fps: must be a number in (0, {MAX_FPS}]")
+        if not (math.isfinite(fps) and MIN_FPS <= fps <= MAX_FPS):
+            raise ValueError(f"fps: must be a number of frames per second from {MIN_FPS:g} to {MAX_FPS:g}")
         rows = None if render is None else _rows("render", render)
+        obs_width, act_width, render_width = WIDTHS.get(env, (None, None, None))
+        if rows is not None and env in WIDTHS and render_width is None:
+            raise ValueError(f"render: {env} clips have no render rows: the labelling page draws them from their observations")
         if rows is not None and len(rows) != len(obs):
             raise ValueError(f"render: must have one row per observation ({len(obs)}), got {len(rows)}")
         if rows is None and env in MUJOCO_ENVS:
             raise ValueError(f"render: is required for {env} (mujoco_render_row, RenderRows)")
+        for field, got, width in (("observations", obs, obs_width), ("actions", acts, act_width),
+                                  ("render", rows, render_width)):
+            bad = next((i for i, row in enumerate(got or []) if width is not None and len(row) != width), None)
+            if bad is not None:
+                raise ValueError(f"{field}[{bad}]: has {len(got[bad])} values, but each row of a {env} clip's {field} has {width}")
         return Clip(env=env, fps=float(fps), observations=obs, actions=acts, render=rows)
 
     @staticmethod
