@@ -181,7 +181,7 @@ fn check_matrix(
         }
         if let Some(j) = row.iter().position(|x| !x.is_finite()) {
             return Err(ClipError::new(
-                format!("{name}[{i}][{j}]"),
+                format!("{field}[{i}][{j}]"),
                 "must be a finite number",
             ));
         }

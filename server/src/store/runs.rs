@@ -65,9 +65,11 @@ const LIST_SQL: &str = "SELECT r.id, r.name, r.env, r.config, r.created_at, r.st
      FROM runs r
      JOIN run_counts c ON c.run_id = r.id
      LEFT JOIN (
-       -- Check queries (gold pairs, repeats) are no preferences: not counted here.
+       -- Check queries (gold pairs, repeats) are no preferences: not counted here. CROSS
+       -- JOIN keeps this order: else SQLite may walk every open query by the index on
+       -- completed_seq (IS NULL) and look its leases up.
        SELECT q.run_id, COUNT(DISTINCT s.query_id) AS leased
-       FROM leases s JOIN queries q ON q.id = s.query_id
+       FROM leases s CROSS JOIN queries q ON q.id = s.query_id
        WHERE s.expires_at > ?1 AND q.completed_seq IS NULL
          AND q.gold IS NULL AND q.repeat_of IS NULL
        GROUP BY q.run_id) l ON l.run_id = r.id

@@ -88,7 +88,7 @@ async fn counting_an_existing_store_once_gives_the_old_counts() {
     for statement in [
         "INSERT INTO runs (id, name, env, created_at) VALUES (1, 'r', 'Pendulum-v1', 0),
            (2, 'empty', 'Pendulum-v1', 0)",
-        "INSERT INTO labellers (id, name, token_hash, created_at) VALUES (1, 'l', x'00', 0)",
+        "INSERT INTO labellers (id, name, token_hash, created_at) VALUES (1, 'l', zeroblob(32), 0)",
         // Open; complete; discarded (incomparable only); a gold pair; open and leased.
         "INSERT INTO queries (id, run_id, client_id, labels_required, created_at, n_left,
            n_incomparable, completed_seq, gold) VALUES
@@ -96,15 +96,20 @@ async fn counting_an_existing_store_once_gives_the_old_counts() {
            (3, 1, 'discarded', 1, 0, 0, 1, 2, NULL), (4, 1, 'gold', 1, 0, 0, 0, NULL, 'left'),
            (5, 1, 'leased', 1, 0, 0, 0, NULL, NULL)",
     ] {
-        sqlx::query(statement).execute(&pool).await.expect("old rows");
-    }
-    for id in 1..=5 {
-        sqlx::query("INSERT INTO query_clips (query_id, left_clip, right_clip) VALUES (?1, ?2, ?2)")
-            .bind(id)
-            .bind(clip(3).to_string())
+        sqlx::query(statement)
             .execute(&pool)
             .await
-            .expect("clips");
+            .expect("old rows");
+    }
+    for id in 1..=5 {
+        sqlx::query(
+            "INSERT INTO query_clips (query_id, left_clip, right_clip) VALUES (?1, ?2, ?2)",
+        )
+        .bind(id)
+        .bind(clip(3).to_string())
+        .execute(&pool)
+        .await
+        .expect("clips");
     }
     sqlx::query(
         "INSERT INTO leases (query_id, labeller_id, leased_at, expires_at) VALUES (5, 1, 0, ?1)",
@@ -116,8 +121,12 @@ async fn counting_an_existing_store_once_gives_the_old_counts() {
     pool.close().await;
 
     let app = restart_with(Arc::new(dir), settings).await;
-    let counts: Vec<(i64, wire::QueryCounts)> =
-        app.runs().await.into_iter().map(|r| (r.id, r.counts)).collect();
+    let counts: Vec<(i64, wire::QueryCounts)> = app
+        .runs()
+        .await
+        .into_iter()
+        .map(|r| (r.id, r.counts))
+        .collect();
     let c = |pending, leased, complete, discarded| wire::QueryCounts {
         pending,
         leased,
@@ -142,7 +151,7 @@ async fn store_with_queries(dir: &TempDir, queries: usize) -> (Db, Writer) {
         .await
         .expect("run");
     sqlx::query(
-        "INSERT INTO labellers (id, name, token_hash, created_at) VALUES (1, 'l', x'00', 0)",
+        "INSERT INTO labellers (id, name, token_hash, created_at) VALUES (1, 'l', zeroblob(32), 0)",
     )
     .execute(&db.writer)
     .await
