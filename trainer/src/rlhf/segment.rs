@@ -288,7 +288,8 @@ mod tests {
             Some(vec![vec![0.0], vec![1.0], vec![2.0], vec![3.0]]),
             "T+1 render rows"
         );
-        assert!(clip.validate().is_ok(), "{:?}", clip.validate());
+        // These toy rows (2 wide) are not a real env's: the widths the server holds clips to
+        // are checked against the envs in env::tests::the_wires_row_widths_are_the_envs.
         assert_eq!(clip.steps(), 3);
         assert_eq!(clip.observations.len(), 4);
         assert_eq!(clip_features(&clip), s.features());
@@ -322,7 +323,12 @@ mod tests {
             Some(vec![vec![4.0], vec![5.0], vec![6.0], vec![6.0], vec![6.0]])
         );
         let clip = s.to_clip("Hopper-v5", 125.0);
-        assert!(clip.validate().is_ok(), "{:?}", clip.validate());
+        assert_eq!((clip.steps(), clip.observations.len()), (4, 5));
+        assert_eq!(
+            clip.render.as_ref().map(Vec::len),
+            Some(5),
+            "a render row per observation"
+        );
         assert_eq!(clip_features(&clip), s.features());
         // The next episode starts a fresh segment.
         out.extend(c.push(&tr(0, 10, false)));

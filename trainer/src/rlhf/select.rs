@@ -45,18 +45,10 @@ pub fn disagreement_pairs<R: Rng + ?Sized>(
     model: &RewardModel,
     rng: &mut R,
 ) -> Vec<PairIndex> {
-    let candidates = random_pairs(features.len(), n * factor, rng);
-    let scored = member_preferences(features, &candidates, model)
-        .into_iter()
-        .zip(candidates)
-        .map(|(p, c)| {
-            let m = p.iter().sum::<f64>() / p.len() as f64;
-            (
-                p.iter().map(|x| (x - m).powi(2)).sum::<f64>() / p.len() as f64,
-                c,
-            )
-        });
-    top(scored, n)
+    best_scored(features, n, factor, model, rng, |p| {
+        let m = p.iter().sum::<f64>() / p.len() as f64;
+        p.iter().map(|x| (x - m).powi(2)).sum::<f64>() / p.len() as f64
+    })
 }
 
 /// The `n` of `n × factor` random pairs with the largest mean entropy of P̂ over the members.
@@ -67,17 +59,30 @@ pub fn entropy_pairs<R: Rng + ?Sized>(
     model: &RewardModel,
     rng: &mut R,
 ) -> Vec<PairIndex> {
+    best_scored(features, n, factor, model, rng, |p| {
+        let h = |q: f64| {
+            let q = q.clamp(1e-12, 1.0 - 1e-12);
+            -(q * q.ln() + (1.0 - q) * (1.0 - q).ln())
+        };
+        p.iter().map(|&q| h(q)).sum::<f64>() / p.len() as f64
+    })
+}
+
+/// Draws `n × factor` random candidate pairs and keeps the `n` whose members' P̂ (one per
+/// member) `score` highest.
+fn best_scored<R: Rng + ?Sized>(
+    features: &[Vec<f32>],
+    n: usize,
+    factor: usize,
+    model: &RewardModel,
+    rng: &mut R,
+    score: impl Fn(&[f64]) -> f64,
+) -> Vec<PairIndex> {
     let candidates = random_pairs(features.len(), n * factor, rng);
     let scored = member_preferences(features, &candidates, model)
         .into_iter()
         .zip(candidates)
-        .map(|(p, c)| {
-            let h = |q: f64| {
-                let q = q.clamp(1e-12, 1.0 - 1e-12);
-                -(q * q.ln() + (1.0 - q) * (1.0 - q).ln())
-            };
-            (p.iter().map(|&q| h(q)).sum::<f64>() / p.len() as f64, c)
-        });
+        .map(|(p, c)| (score(&p), c));
     top(scored, n)
 }
 
