@@ -46,6 +46,7 @@ pub mod prometheus;
 pub mod quality;
 pub mod ratecap;
 pub mod routes;
+pub mod series_cache;
 pub mod serve;
 pub mod startup;
 pub mod state;

@@ -16,6 +16,8 @@
 //!   set by the writer after each batch; `rlhf_queries{state="completed"}`, counted at the scrape
 //!   (an index-only count).
 //! - `rlhf_wal_bytes`: the WAL file's size at the scrape.
+//! - `rlhf_metric_series_reads_total{cache="hit"|"miss"}`: reads of a run's metric series,
+//!   served from [`crate::series_cache`] or read from the store.
 
 use std::time::Instant;
 
@@ -27,6 +29,7 @@ use metrics_exporter_prometheus::{
     Matcher, PrometheusBuilder, PrometheusHandle, PrometheusRecorder,
 };
 
+use crate::series_cache::SeriesCache;
 use crate::state::AppState;
 
 /// Request latency buckets, seconds: from a lease on an idle server (~0.2 ms) to the 30-s
@@ -92,6 +95,18 @@ impl Metrics {
             free_queries: self.gauge("rlhf_queries", vec![Label::new("state", "free")]),
             full_queries: self.gauge("rlhf_queries", vec![Label::new("state", "full")]),
         }
+    }
+
+    /// The cache of run-metric answers, counting its reads into
+    /// `rlhf_metric_series_reads_total{cache="hit"|"miss"}`.
+    pub fn series_cache(&self) -> SeriesCache {
+        let reads = |cache| {
+            self.counter(
+                "rlhf_metric_series_reads_total",
+                vec![Label::new("cache", cache)],
+            )
+        };
+        SeriesCache::new(reads("hit"), reads("miss"))
     }
 
     /// The text of a scrape, with what is read at the scrape set first.

@@ -156,6 +156,7 @@ impl Application {
             known_labellers: KnownLabellers::load(&db).await?,
             answers: settings.answers,
             answer_cap: settings.answers.max_per_minute.map(AnswerCap::new),
+            series: metrics.series_cache(),
             metrics,
         });
         Ok(Application {

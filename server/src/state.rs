@@ -13,6 +13,7 @@ use crate::config::AnswerRules;
 use crate::db::Db;
 use crate::prometheus::Metrics;
 use crate::ratecap::AnswerCap;
+use crate::series_cache::SeriesCache;
 use crate::store;
 use crate::token::TokenHash;
 use crate::writer::Writer;
@@ -54,6 +55,8 @@ pub struct Shared {
     pub answer_cap: Option<AnswerCap>,
     /// The operator's metrics (`GET /metrics`).
     pub metrics: Metrics,
+    /// The run-metric answers kept for anonymous readers.
+    pub series: SeriesCache,
 }
 
 /// Labellers by token hash, so that the hot path (`next`, `answer`) does not read the

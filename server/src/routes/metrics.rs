@@ -6,12 +6,14 @@
 //! - `GET /api/v1/runs/{run_id}/metrics?names=a,b&after=<step>` (no token, like the index
 //!   page that shows it): [`wire::MetricSeries`], each series in step order, only steps after
 //!   `after`, thinned evenly to at most [`wire::MAX_SERIES_POINTS`] points in SQL (a series
-//!   of a million points is not read whole for an anonymous visitor).
+//!   of a million points is not read whole for an anonymous visitor), each answer kept while
+//!   nothing new was posted, for at most a second ([`crate::series_cache`]).
 //!
 //! The points are stored by [`crate::store::metrics`].
 
 use std::collections::BTreeMap;
 
+use axum::body::Bytes;
 use axum::extract::State;
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::IntoResponse;
@@ -62,6 +64,7 @@ async fn create(
         .ok_or(ApiError::NotFound("run"))?;
     let values = parse_points(&body)?;
     store::metrics::upsert(&state.db.writer, run_id, &values).await?;
+    state.series.posted(run_id);
     tracing::debug!(run_id, stored = values.len(), "metrics stored");
     let stored = u64::try_from(values.len()).map_err(anyhow::Error::from)?;
     Ok((StatusCode::CREATED, Json(MetricsReceipt { stored })))
@@ -101,7 +104,38 @@ async fn series(
     store::runs::env(&state.db.reader, run_id)
         .await?
         .ok_or(ApiError::NotFound("run"))?;
-    // Thinned in SQL: a long series is never read whole (issue 18, item 6).
+    // Kept while fresh, read one at a time (crate::series_cache), thinned in SQL: a long
+    // series is never read whole, nor again for every visitor (issue 18, item 6).
+    let key = (
+        run_id,
+        names
+            .as_ref()
+            .map(|names| names.iter().map(|name| name.0.clone()).collect()),
+        after,
+    );
+    let json = state
+        .series
+        .get(key, || read_series(&state, run_id, names, after))
+        .await?;
+    Ok((
+        [
+            (header::CACHE_CONTROL, HeaderValue::from_static("no-store")),
+            (
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("application/json"),
+            ),
+        ],
+        json,
+    ))
+}
+
+/// The series `names` (all of the run's: `None`) after `after`, thinned, as JSON.
+async fn read_series(
+    state: &AppState,
+    run_id: i64,
+    names: Option<Vec<MetricName>>,
+    after: i64,
+) -> Result<Bytes, ApiError> {
     let max = i64::try_from(MAX_SERIES_POINTS).map_err(anyhow::Error::from)?;
     let mut series: BTreeMap<String, Vec<[f64; 2]>> = BTreeMap::new();
     match names {
@@ -121,10 +155,8 @@ async fn series(
             }
         }
     }
-    Ok((
-        [(header::CACHE_CONTROL, HeaderValue::from_static("no-store"))],
-        Json(MetricSeries { series }),
-    ))
+    let json = serde_json::to_vec(&MetricSeries { series }).map_err(anyhow::Error::from)?;
+    Ok(Bytes::from(json))
 }
 
 /// A stored row as a `[step, value]` pair. Steps up to 2⁵³ are exact in an f64.

@@ -341,3 +341,58 @@ async fn the_openapi_document_describes_both_calls() {
     assert!(path["get"]["responses"]["200"].is_object(), "{path}");
     assert!(doc["components"]["schemas"]["MetricPoint"].is_object());
 }
+
+/// `rlhf_metric_series_reads_total{cache="…"}` in the admin's `/metrics`.
+async fn series_reads(app: &TestApp, cache: &str) -> f64 {
+    let text = app
+        .get("/metrics", Some(ADMIN_TOKEN))
+        .await
+        .text()
+        .await
+        .expect("metrics text");
+    let series = format!("rlhf_metric_series_reads_total{{cache=\"{cache}\"}} ");
+    text.lines()
+        .find_map(|line| line.strip_prefix(series.as_str()))
+        .map_or(0.0, |value| value.parse().expect("a number"))
+}
+
+/// Visitors asking for the same series are served one reading of it while nothing new is
+/// posted (issue 18, item 6: each of them read the whole series again), and a post shows on
+/// the next read at once.
+#[tokio::test]
+async fn repeated_reads_share_one_reading_and_a_post_shows_at_once() {
+    let app = spawn_app().await;
+    let run_id = app.create_run("cached").await;
+    let other = app.create_run("other").await;
+    push(&app, run_id, json!([{"step": 1, "values": {RETURN: 1.0}}])).await;
+    let query = format!("names={RETURN}");
+    for _ in 0..20 {
+        assert_eq!(
+            series(&app, run_id, &query).await.series[RETURN],
+            vec![[1.0, 1.0]]
+        );
+    }
+    let (hits, misses) = (
+        series_reads(&app, "hit").await,
+        series_reads(&app, "miss").await,
+    );
+    assert_eq!(hits + misses, 20.0);
+    // A reading is kept for a second: on the slowest machine a few more may be read again.
+    assert!(hits >= 15.0, "{hits} hits, {misses} misses");
+
+    // Another run's points leave this run's answer as it was; this run's show at once.
+    push(&app, other, json!([{"step": 5, "values": {RETURN: 5.0}}])).await;
+    push(&app, run_id, json!([{"step": 2, "values": {RETURN: 2.0}}])).await;
+    assert_eq!(
+        series(&app, run_id, &query).await.series[RETURN],
+        vec![[1.0, 1.0], [2.0, 2.0]]
+    );
+    assert_eq!(
+        series(&app, run_id, "").await.series[RETURN],
+        vec![[1.0, 1.0], [2.0, 2.0]]
+    );
+    assert_eq!(
+        series(&app, other, &query).await.series[RETURN],
+        vec![[5.0, 5.0]]
+    );
+}
