@@ -1,4 +1,6 @@
-//! The SQLite store: connection pools, pragmas and migrations.
+//! The store's backends and migrations: SQLite's connection pools and pragmas (what the
+//! server serves from), and PostgreSQL's migrations (`server migrate`; serving from it is in
+//! progress, docs/SERVER.md "PostgreSQL").
 //!
 //! SQLite allows one writer at a time, so writes go through a pool of exactly one connection:
 //! writers queue in the pool (asynchronously, in order) instead of spinning on `SQLITE_BUSY`.
@@ -24,6 +26,182 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 /// The store's migrations (`migrations/`), embedded at build time and run at start-up.
 pub static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../migrations");
 
+/// The PostgreSQL store's migrations (`migrations/postgres/`): the same schema, in
+/// PostgreSQL's dialect, applied by `server migrate` ([`migrate`]).
+pub static POSTGRES_MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../migrations/postgres");
+
+/// Which database a `--database-url` names.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Backend {
+    /// A SQLite file, as the `sqlite://FILE` URL [`sqlite_file_url`] gives.
+    Sqlite(String),
+    /// A PostgreSQL database, `postgres://…` or `postgresql://…` as given.
+    Postgres(String),
+}
+
+impl Backend {
+    /// The backend `url` names: `postgres://…` and `postgresql://…` are PostgreSQL, anything
+    /// else must be a SQLite file ([`sqlite_file_url`]).
+    pub fn parse(url: &str) -> Result<Backend, String> {
+        if is_postgres(url) {
+            Ok(Backend::Postgres(url.to_owned()))
+        } else {
+            sqlite_file_url(url).map(Backend::Sqlite)
+        }
+    }
+
+    /// `"SQLite"` or `"PostgreSQL"`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Backend::Sqlite(_) => "SQLite",
+            Backend::Postgres(_) => "PostgreSQL",
+        }
+    }
+}
+
+fn is_postgres(url: &str) -> bool {
+    ["postgres://", "postgresql://"].iter().any(|scheme| {
+        url.get(..scheme.len())
+            .is_some_and(|head| head.eq_ignore_ascii_case(scheme))
+    })
+}
+
+/// A PostgreSQL URL fit for an error message or a log line: its password, if any, replaced
+/// by `***` (`postgres://rlhf:***@db/rlhf`).
+pub fn redacted(url: &str) -> String {
+    let Some((scheme, rest)) = url.split_once("://") else {
+        return url.to_owned();
+    };
+    let authority_end = rest.find(['/', '?']).unwrap_or(rest.len());
+    let (authority, tail) = rest.split_at(authority_end);
+    match authority.rsplit_once('@') {
+        Some((userinfo, host)) => match userinfo.split_once(':') {
+            Some((user, _password)) => format!("{scheme}://{user}:***@{host}{tail}"),
+            None => url.to_owned(),
+        },
+        None => url.to_owned(),
+    }
+}
+
+/// The one line with which `serve` (and `labeller add`) refuse a PostgreSQL URL until serving
+/// from PostgreSQL is built (docs/SERVER.md, "PostgreSQL").
+fn postgres_not_served(url: &str) -> String {
+    format!(
+        "database URL {:?}: the server does not serve from PostgreSQL yet (only `server \
+         migrate` works with it); serve from a SQLite file (sqlite://FILE)",
+        redacted(url)
+    )
+}
+
+/// What `server migrate` did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Migrated {
+    /// `"SQLite"` or `"PostgreSQL"`.
+    pub backend: &'static str,
+    /// The versions of the migrations applied now, in order (none: the store was current).
+    pub applied: Vec<i64>,
+    /// The store's latest migration, after.
+    pub version: i64,
+}
+
+/// Apply the migrations the store at `settings.url` lacks (`server migrate`): SQLite's
+/// (`migrations/`, creating the file as the server would) or PostgreSQL's
+/// (`migrations/postgres/`, in a database that must exist). sqlx runs each migration in a
+/// transaction of its own; on PostgreSQL under an advisory lock, so replicas migrating at
+/// once apply each migration once.
+pub async fn migrate(settings: &DatabaseSettings) -> anyhow::Result<Migrated> {
+    let backend = Backend::parse(&settings.url).map_err(|err| anyhow::anyhow!("{err}"))?;
+    let name = backend.name();
+    let (before, after) = match backend {
+        Backend::Sqlite(url) => {
+            // Opening the store migrates it; what it held before is read without creating it.
+            let before = sqlite_applied(&url).await?;
+            let db = Db::connect(settings).await?;
+            let after = applied_versions_sqlite(&db.writer).await;
+            db.close().await;
+            (before, after?)
+        }
+        Backend::Postgres(url) => {
+            let pool = sqlx::postgres::PgPoolOptions::new()
+                .max_connections(1)
+                .acquire_timeout(Duration::from_secs(30))
+                .connect(&url)
+                .await
+                .with_context(|| format!("connecting to PostgreSQL at {}", redacted(&url)))?;
+            let migrated = async {
+                let before = applied_versions_postgres(&pool).await?;
+                POSTGRES_MIGRATOR
+                    .run(&pool)
+                    .await
+                    .context("running the PostgreSQL migrations")?;
+                let after = applied_versions_postgres(&pool).await?;
+                anyhow::Ok((before, after))
+            }
+            .await;
+            pool.close().await;
+            migrated?
+        }
+    };
+    Ok(Migrated {
+        backend: name,
+        applied: after
+            .iter()
+            .copied()
+            .filter(|version| !before.contains(version))
+            .collect(),
+        version: after.iter().copied().max().unwrap_or(0),
+    })
+}
+
+/// The migrations recorded in a SQLite file that may not exist yet (none then).
+async fn sqlite_applied(url: &str) -> anyhow::Result<Vec<i64>> {
+    let options = SqliteConnectOptions::from_str(url)
+        .with_context(|| format!("parsing database url {url:?}"))?;
+    if !options.get_filename().exists() {
+        return Ok(Vec::new());
+    }
+    let pool = SqlitePoolOptions::new()
+        .max_connections(1)
+        .connect_with(options)
+        .await
+        .context("opening the database")?;
+    let versions = applied_versions_sqlite(&pool).await;
+    pool.close().await;
+    versions
+}
+
+/// The versions sqlx recorded in `_sqlx_migrations` as applied (none before the first).
+async fn applied_versions_sqlite(pool: &SqlitePool) -> anyhow::Result<Vec<i64>> {
+    let exists: bool = sqlx::query_scalar(
+        "SELECT COUNT(*) > 0 FROM sqlite_schema WHERE type = 'table' AND name = '_sqlx_migrations'",
+    )
+    .fetch_one(pool)
+    .await
+    .context("looking for the migrations table")?;
+    if !exists {
+        return Ok(Vec::new());
+    }
+    sqlx::query_scalar("SELECT version FROM _sqlx_migrations WHERE success ORDER BY version")
+        .fetch_all(pool)
+        .await
+        .context("reading the applied migrations")
+}
+
+/// As [`applied_versions_sqlite`], in PostgreSQL (the table in the connection's schema).
+async fn applied_versions_postgres(pool: &sqlx::PgPool) -> anyhow::Result<Vec<i64>> {
+    let exists: bool = sqlx::query_scalar("SELECT to_regclass('_sqlx_migrations') IS NOT NULL")
+        .fetch_one(pool)
+        .await
+        .context("looking for the migrations table")?;
+    if !exists {
+        return Ok(Vec::new());
+    }
+    sqlx::query_scalar("SELECT version FROM _sqlx_migrations WHERE success ORDER BY version")
+        .fetch_all(pool)
+        .await
+        .context("reading the applied migrations")
+}
+
 /// How SQLite flushes commits; see the module doc.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Synchronous {
@@ -34,10 +212,10 @@ pub enum Synchronous {
 }
 
 /// `url` as the `sqlite://FILE` URL the store opens: `sqlite://FILE`, `sqlite:FILE` or a bare
-/// path. Any other scheme is refused (there is no other backend yet; a `postgres://…` used to
-/// become a SQLite file under a folder `postgres:`), and so is an in-memory database, which
-/// the read and write pools and the writer thread could not share (each connection would get
-/// an empty database of its own).
+/// path. Any other scheme is refused (PostgreSQL's are [`Backend::parse`]'s; a `postgres://…`
+/// used to become a SQLite file under a folder `postgres:`), and so is an in-memory database,
+/// which the read and write pools and the writer thread could not share (each connection would
+/// get an empty database of its own).
 pub fn sqlite_file_url(url: &str) -> Result<String, String> {
     let path = match url
         .strip_prefix("sqlite://")
@@ -55,8 +233,8 @@ pub fn sqlite_file_url(url: &str) -> Result<String, String> {
             });
             if let Some(scheme) = scheme {
                 return Err(format!(
-                    "database URL {url:?}: unknown scheme {scheme:?}; the server stores in SQLite \
-                     only: give sqlite://FILE or a path"
+                    "database URL {url:?}: unknown scheme {scheme:?}; give sqlite://FILE, a path \
+                     or postgres://…"
                 ));
             }
             url
@@ -233,7 +411,10 @@ pub struct Db {
 impl Db {
     /// Open (creating the file and its folder if needed), configure and migrate the store.
     pub async fn connect(settings: &DatabaseSettings) -> anyhow::Result<Db> {
-        let url = sqlite_file_url(&settings.url).map_err(|err| anyhow::anyhow!("{err}"))?;
+        let url = match Backend::parse(&settings.url).map_err(|err| anyhow::anyhow!("{err}"))? {
+            Backend::Sqlite(url) => url,
+            Backend::Postgres(url) => anyhow::bail!("{}", postgres_not_served(&url)),
+        };
         let options = SqliteConnectOptions::from_str(&url)
             .with_context(|| format!("parsing database url {url:?}"))?;
         let file = options.get_filename().to_owned();
