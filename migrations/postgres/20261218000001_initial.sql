@@ -1,25 +1,33 @@
--- The labelling service's store on PostgreSQL (docs/SERVER.md, "PostgreSQL"): the schema the
--- SQLite migrations in `migrations/` arrive at, as of 20261218000015_run_counts.sql, in one
--- file. Applied by `server migrate` or at start-up (`sqlx::migrate!("../migrations/postgres")`);
--- never edit it once applied anywhere: add a new file to this folder instead, and a change to
--- the schema is a file in both folders.
+-- The labelling service's store on PostgreSQL (docs/SERVER.md, "PostgreSQL"): the schema that
+-- the fifteen SQLite migrations in `migrations/` arrive at, as of 20261218000015_run_counts.sql,
+-- in one file, in PostgreSQL's dialect. Applied by `server migrate`
+-- (`sqlx::migrate!("../migrations/postgres")`, server/src/db.rs); the server does not serve
+-- from PostgreSQL yet.
+--
+-- Keeping the two folders in step: never edit a migration once it has been applied anywhere.
+-- A change to the schema is a new file in `migrations/` and one in `migrations/postgres/`
+-- making the same change; server/tests/api/postgres.rs migrates a SQLite file and a
+-- PostgreSQL schema and fails unless they have the same tables, columns (type family,
+-- nullability, whether there is a default), indexes and triggers, and unless the triggers
+-- keep the same counts on both.
 --
 -- Differences from the SQLite schema, each for a reason:
--- - Types: times are BIGINT unix milliseconds, ids BIGINT identities, hashes BYTEA, flags
---   BOOLEAN; SQLite's STRICT INTEGER columns hold the same values.
--- - `queries.available_at` is left out: nothing has read it since 20261213000004.
--- - Leases are decided here, not in one process's memory (any replica may lease): the
---   partial index `queries_open` serves the lease statement's walk in lease order, and
---   `leases_by_labeller`, `labels_by_labeller` its "held by me", "answered by me" and quota
---   lookups (SQLite dropped them in 20261213000006, when leasing moved into memory).
--- - Completions are numbered from the one row of `completions`, locked until the completing
---   transaction commits: transactions then commit in the order of their numbers, so a reader
---   of the preferences cursor (`completed_seq > after`) never sees number n + 1 before n.
---   (`MAX(completed_seq) + 1`, as SQLite does, is safe only with one writer at a time.)
+-- - Types: times are BIGINT unix milliseconds, ids BIGINT identities (SQLite's INTEGER
+--   PRIMARY KEY: explicit ids may still be given), hashes BYTEA, reals DOUBLE PRECISION, and
+--   the 0/1 flags BOOLEAN, which the server already binds and reads as `bool`. Everything
+--   else SQLite's STRICT INTEGER holds is BIGINT, as the server binds `i64`.
+-- - No backfill of `run_counts` (SQLite's 20261218000015 counts the queries already there):
+--   a PostgreSQL store starts empty.
+-- - Completions are numbered from the one row of `completions` (not in SQLite), locked by
+--   the completing transaction until it commits: transactions then commit in the order of
+--   their numbers, so a reader of the preferences cursor (`completed_seq > after`) never sees
+--   number n + 1 before n. SQLite's `MAX(completed_seq) + 1` is right only with one writer at
+--   a time; with several it hands two transactions the same number. A statement that numbers
+--   a completion itself (SQLite's settling of a duplicate) calls `next_completion()`.
 
 -- The admin token's SHA-256 (one row). The token itself is never stored.
 CREATE TABLE admin_token (
-    id INTEGER PRIMARY KEY CHECK (id = 1),
+    id BIGINT PRIMARY KEY CHECK (id = 1),
     token_hash BYTEA NOT NULL,
     created_at BIGINT NOT NULL
 );
@@ -63,6 +71,9 @@ CREATE TABLE queries (
     n_right BIGINT NOT NULL DEFAULT 0,
     n_equal BIGINT NOT NULL DEFAULT 0,
     n_incomparable BIGINT NOT NULL DEFAULT 0,
+    -- Unread since SQLite's 20261213000004 (leases are decided in memory), kept so that the
+    -- two schemas have the same columns.
+    available_at BIGINT NOT NULL DEFAULT 0,
     completed_seq BIGINT UNIQUE,
     completed_at BIGINT,
     gold TEXT CHECK (gold IN ('left', 'right', 'equal', 'incomparable')),
@@ -73,10 +84,9 @@ CREATE TABLE queries (
     UNIQUE (run_id, client_id)
 );
 
+-- The preferences cursor (a run's completions in order), and finding duplicates.
 CREATE INDEX queries_by_completion ON queries (run_id, completed_seq);
 CREATE INDEX queries_by_pair ON queries (run_id, pair_key);
--- The lease statement's walk: open queries, highest priority first, then oldest.
-CREATE INDEX queries_open ON queries (priority DESC, id) WHERE completed_seq IS NULL;
 
 CREATE TABLE query_clips (
     query_id BIGINT PRIMARY KEY REFERENCES queries (id),
@@ -96,8 +106,6 @@ CREATE TABLE leases (
     PRIMARY KEY (query_id, labeller_id)
 );
 
-CREATE INDEX leases_by_labeller ON leases (labeller_id, expires_at);
-
 -- Accepted answers, at most one per (query, labeller); `completes`: it was its query's last
 -- missing label (set by the answering statement).
 CREATE TABLE labels (
@@ -111,8 +119,6 @@ CREATE TABLE labels (
     PRIMARY KEY (query_id, labeller_id)
 );
 
-CREATE INDEX labels_by_labeller ON labels (labeller_id);
-
 -- The trainer's metrics: one row per (run, metric name, step).
 CREATE TABLE metrics (
     run_id BIGINT NOT NULL REFERENCES runs (id),
@@ -124,7 +130,7 @@ CREATE TABLE metrics (
 
 -- The write-path probe of /readyz and of start-up: one row, rewritten by each probe.
 CREATE TABLE readiness (
-    id INTEGER PRIMARY KEY CHECK (id = 1),
+    id BIGINT PRIMARY KEY CHECK (id = 1),
     probed_at BIGINT NOT NULL
 );
 
@@ -138,7 +144,7 @@ CREATE TABLE run_counts (
 
 -- The last completion number handed out (see the head of this file).
 CREATE TABLE completions (
-    id INTEGER PRIMARY KEY CHECK (id = 1),
+    id BIGINT PRIMARY KEY CHECK (id = 1),
     last_seq BIGINT NOT NULL
 );
 INSERT INTO completions (id, last_seq) VALUES (1, 0);
