@@ -1,4 +1,5 @@
-//! Command line and environment: `server [serve] [flags]` and `server labeller add NAME`.
+//! Command line and environment: `server [serve] [flags]`, `server labeller add NAME` and
+//! `server migrate`.
 //!
 //! Every flag of `serve` can also come from an `RLHF_*` environment variable. The parsed flags
 //! become a [`Settings`], which is all that [`crate::startup::Application::build`] needs (tests
@@ -39,6 +40,13 @@ pub enum Command {
     Labeller {
         #[command(subcommand)]
         command: LabellerCommand,
+    },
+    /// Apply the store's migrations it lacks and print them and its version: a SQLite file's
+    /// (as `serve` does at start-up), or a PostgreSQL database's (`--database-url
+    /// postgres://…`; the database must exist).
+    Migrate {
+        #[command(flatten)]
+        database: DatabaseArgs,
     },
 }
 
@@ -103,7 +111,8 @@ fn parse_public_url(text: &str) -> Result<String, String> {
 
 #[derive(Debug, Clone, Args)]
 pub struct DatabaseArgs {
-    /// SQLite database file, created (with its folder) on first start.
+    /// SQLite database file, created (with its folder) on first start; `migrate` also takes
+    /// a PostgreSQL database, `postgres://USER:PASSWORD@HOST/DB`.
     #[arg(
         long,
         env = "RLHF_DATABASE_URL",
@@ -392,6 +401,21 @@ mod tests {
             panic!("expected labeller add");
         };
         assert_eq!(name, "ada");
+    }
+
+    #[test]
+    fn migrate_takes_a_database_url() {
+        let cli = Cli::try_parse_from([
+            "server",
+            "migrate",
+            "--database-url",
+            "postgres://rlhf@db/rlhf",
+        ])
+        .expect("parses");
+        let Command::Migrate { database } = cli.into_command() else {
+            panic!("expected migrate");
+        };
+        assert_eq!(database.settings().url, "postgres://rlhf@db/rlhf");
     }
 
     fn address(args: &[&str]) -> AddressArgs {

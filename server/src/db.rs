@@ -67,20 +67,36 @@ fn is_postgres(url: &str) -> bool {
 }
 
 /// A PostgreSQL URL fit for an error message or a log line: its password, if any, replaced
-/// by `***` (`postgres://rlhf:***@db/rlhf`).
+/// by `***`, in the user part (`postgres://rlhf:***@db/rlhf`) or as a `password=` parameter.
 pub fn redacted(url: &str) -> String {
     let Some((scheme, rest)) = url.split_once("://") else {
         return url.to_owned();
     };
     let authority_end = rest.find(['/', '?']).unwrap_or(rest.len());
     let (authority, tail) = rest.split_at(authority_end);
-    match authority.rsplit_once('@') {
+    let authority = match authority.rsplit_once('@') {
         Some((userinfo, host)) => match userinfo.split_once(':') {
-            Some((user, _password)) => format!("{scheme}://{user}:***@{host}{tail}"),
-            None => url.to_owned(),
+            Some((user, _password)) => format!("{user}:***@{host}"),
+            None => authority.to_owned(),
         },
-        None => url.to_owned(),
-    }
+        None => authority.to_owned(),
+    };
+    let tail = match tail.split_once('?') {
+        Some((path, query)) => {
+            let params: Vec<String> = query
+                .split('&')
+                .map(|param| match param.split_once('=') {
+                    Some((name, _)) if name.eq_ignore_ascii_case("password") => {
+                        format!("{name}=***")
+                    }
+                    _ => param.to_owned(),
+                })
+                .collect();
+            format!("{path}?{}", params.join("&"))
+        }
+        None => tail.to_owned(),
+    };
+    format!("{scheme}://{authority}{tail}")
 }
 
 /// The one line with which `serve` (and `labeller add`) refuse a PostgreSQL URL until serving
@@ -93,15 +109,27 @@ fn postgres_not_served(url: &str) -> String {
     )
 }
 
+/// How long `server migrate` waits for PostgreSQL to answer a connection.
+const POSTGRES_CONNECT_TIMEOUT: Duration = Duration::from_secs(30);
+
 /// What `server migrate` did.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Migrated {
     /// `"SQLite"` or `"PostgreSQL"`.
     pub backend: &'static str,
-    /// The versions of the migrations applied now, in order (none: the store was current).
-    pub applied: Vec<i64>,
+    /// The migrations applied now, in order (none: the store was up to date).
+    pub applied: Vec<AppliedMigration>,
     /// The store's latest migration, after.
     pub version: i64,
+}
+
+/// One migration [`migrate`] applied.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AppliedMigration {
+    /// Its file's number, `20261218000015`.
+    pub version: i64,
+    /// The rest of its file's name, `run counts`.
+    pub description: String,
 }
 
 /// Apply the migrations the store at `settings.url` lacks (`server migrate`): SQLite's
@@ -112,6 +140,10 @@ pub struct Migrated {
 pub async fn migrate(settings: &DatabaseSettings) -> anyhow::Result<Migrated> {
     let backend = Backend::parse(&settings.url).map_err(|err| anyhow::anyhow!("{err}"))?;
     let name = backend.name();
+    let migrator = match backend {
+        Backend::Sqlite(_) => &MIGRATOR,
+        Backend::Postgres(_) => &POSTGRES_MIGRATOR,
+    };
     let (before, after) = match backend {
         Backend::Sqlite(url) => {
             // Opening the store migrates it; what it held before is read without creating it.
@@ -122,23 +154,32 @@ pub async fn migrate(settings: &DatabaseSettings) -> anyhow::Result<Migrated> {
             (before, after?)
         }
         Backend::Postgres(url) => {
-            let pool = sqlx::postgres::PgPoolOptions::new()
-                .max_connections(1)
-                .acquire_timeout(Duration::from_secs(30))
-                .connect(&url)
-                .await
-                .with_context(|| format!("connecting to PostgreSQL at {}", redacted(&url)))?;
+            use sqlx::Connection as _;
+            let where_ = || format!("connecting to PostgreSQL at {}", redacted(&url));
+            // A host that drops packets would otherwise hold `migrate` for minutes.
+            let mut conn = tokio::time::timeout(
+                POSTGRES_CONNECT_TIMEOUT,
+                sqlx::PgConnection::connect(&url),
+            )
+            .await
+            .map_err(|_| {
+                anyhow::anyhow!("no answer in {}s", POSTGRES_CONNECT_TIMEOUT.as_secs())
+            })
+            .with_context(where_)?
+            .with_context(where_)?;
             let migrated = async {
-                let before = applied_versions_postgres(&pool).await?;
+                let before = applied_versions_postgres(&mut conn).await?;
                 POSTGRES_MIGRATOR
-                    .run(&pool)
+                    .run(&mut conn)
                     .await
                     .context("running the PostgreSQL migrations")?;
-                let after = applied_versions_postgres(&pool).await?;
+                let after = applied_versions_postgres(&mut conn).await?;
                 anyhow::Ok((before, after))
             }
-            .await;
-            pool.close().await;
+            .await
+            .with_context(|| format!("migrating PostgreSQL at {}", redacted(&url)));
+            // Closing only says goodbye to the server; a failure there changes nothing.
+            let _ = conn.close().await;
             migrated?
         }
     };
@@ -146,8 +187,15 @@ pub async fn migrate(settings: &DatabaseSettings) -> anyhow::Result<Migrated> {
         backend: name,
         applied: after
             .iter()
-            .copied()
             .filter(|version| !before.contains(version))
+            .map(|&version| AppliedMigration {
+                version,
+                description: migrator
+                    .iter()
+                    .find(|migration| migration.version == version)
+                    .map(|migration| migration.description.to_string())
+                    .unwrap_or_default(),
+            })
             .collect(),
         version: after.iter().copied().max().unwrap_or(0),
     })
@@ -187,17 +235,18 @@ async fn applied_versions_sqlite(pool: &SqlitePool) -> anyhow::Result<Vec<i64>> 
         .context("reading the applied migrations")
 }
 
-/// As [`applied_versions_sqlite`], in PostgreSQL (the table in the connection's schema).
-async fn applied_versions_postgres(pool: &sqlx::PgPool) -> anyhow::Result<Vec<i64>> {
+/// As [`applied_versions_sqlite`], in PostgreSQL (the table on the connection's
+/// `search_path`, where sqlx creates it).
+async fn applied_versions_postgres(conn: &mut sqlx::PgConnection) -> anyhow::Result<Vec<i64>> {
     let exists: bool = sqlx::query_scalar("SELECT to_regclass('_sqlx_migrations') IS NOT NULL")
-        .fetch_one(pool)
+        .fetch_one(&mut *conn)
         .await
         .context("looking for the migrations table")?;
     if !exists {
         return Ok(Vec::new());
     }
     sqlx::query_scalar("SELECT version FROM _sqlx_migrations WHERE success ORDER BY version")
-        .fetch_all(pool)
+        .fetch_all(&mut *conn)
         .await
         .context("reading the applied migrations")
 }
@@ -518,5 +567,53 @@ mod tests {
             assert!(err.contains(says), "{given}: {err}");
             assert!(!err.contains('\n'), "{given}: one line");
         }
+    }
+
+    #[test]
+    fn postgres_urls_are_postgres_and_anything_else_is_a_sqlite_file() {
+        for url in [
+            "postgres://rlhf@db/rlhf",
+            "postgresql://db/rlhf",
+            "POSTGRES://db/rlhf",
+        ] {
+            assert_eq!(Backend::parse(url), Ok(Backend::Postgres(url.to_owned())));
+        }
+        assert_eq!(
+            Backend::parse("data/rlhf.db"),
+            Ok(Backend::Sqlite("sqlite://data/rlhf.db".to_owned()))
+        );
+        assert!(Backend::parse("mysql://db/rlhf").is_err());
+    }
+
+    #[test]
+    fn a_redacted_url_keeps_everything_but_the_password() {
+        for (url, shown) in [
+            (
+                "postgres://rlhf:s3cret@db:5432/rlhf",
+                "postgres://rlhf:***@db:5432/rlhf",
+            ),
+            ("postgres://rlhf@db/rlhf", "postgres://rlhf@db/rlhf"),
+            ("postgres://db/rlhf", "postgres://db/rlhf"),
+            (
+                "postgres://rlhf:p@ss@db/rlhf?sslmode=require",
+                "postgres://rlhf:***@db/rlhf?sslmode=require",
+            ),
+            (
+                "postgres://rlhf@db/rlhf?sslmode=require&password=s3cret",
+                "postgres://rlhf@db/rlhf?sslmode=require&password=***",
+            ),
+            ("postgres://rlhf:s3cret@db", "postgres://rlhf:***@db"),
+            ("sqlite://data/rlhf.db", "sqlite://data/rlhf.db"),
+        ] {
+            assert_eq!(redacted(url), shown, "{url}");
+        }
+    }
+
+    #[test]
+    fn the_store_refuses_a_postgres_url_naming_it_without_its_password() {
+        let err = postgres_not_served("postgres://rlhf:s3cret@db/rlhf");
+        assert!(err.contains("postgres://rlhf:***@db/rlhf"), "{err}");
+        assert!(err.contains("server migrate"), "{err}");
+        assert!(!err.contains("s3cret"), "{err}");
     }
 }

@@ -1,9 +1,10 @@
-//! `server`: run the labelling service, or manage its labellers. See `docs/SERVER.md`.
+//! `server`: run the labelling service, manage its labellers, or migrate its store. See
+//! `docs/SERVER.md`.
 
 use anyhow::Context;
 use clap::Parser;
 use server::config::{Cli, Command, LabellerCommand};
-use server::db::Db;
+use server::db::{Db, redacted};
 use server::domain::LabellerName;
 use server::routes::labellers::create_labeller;
 use server::startup::{Application, shutdown_signal};
@@ -14,7 +15,7 @@ async fn main() -> anyhow::Result<()> {
     let command = Cli::parse().into_command();
     let log_format = match &command {
         Command::Serve(args) => args.log_format,
-        Command::Labeller { .. } => LogFormat::Text,
+        Command::Labeller { .. } | Command::Migrate { .. } => LogFormat::Text,
     };
     server::telemetry::init_as(
         log_format,
@@ -54,6 +55,19 @@ async fn main() -> anyhow::Result<()> {
                 name.as_str(),
                 address.sign_in_link(token.expose())
             );
+            Ok(())
+        }
+        Command::Migrate { database } => {
+            let settings = database.settings();
+            let migrated = server::db::migrate(&settings).await?;
+            let store = format!("{} store {}", migrated.backend, redacted(&settings.url));
+            if migrated.applied.is_empty() {
+                println!("{store}: up to date, nothing to apply");
+            }
+            for migration in &migrated.applied {
+                println!("applied {} {}", migration.version, migration.description);
+            }
+            println!("{store}: at version {}", migrated.version);
             Ok(())
         }
     }

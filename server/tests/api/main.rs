@@ -23,6 +23,7 @@ mod metrics;
 mod onboarding;
 mod operations;
 mod page_answers;
+mod postgres;
 mod preferences;
 pub mod progress;
 mod quality;

@@ -131,11 +131,15 @@ async fn tokens_in_query_strings_never_reach_the_log() {
 
 /// A database URL that is not a SQLite file stops the server at once with one clear line,
 /// and creates nothing: `postgres://…` used to start "healthy" on a SQLite file under a new
-/// folder `postgres:`, and `sqlite::memory:` to fail later with "no such table".
+/// folder `postgres:`, and `sqlite::memory:` to fail later with "no such table". PostgreSQL
+/// is not served from yet (only `server migrate` takes it); the line hides its password.
 #[test]
 fn a_database_url_that_is_not_a_sqlite_file_is_refused_in_one_line() {
     for (url, says) in [
-        ("postgres://host/db", "unknown scheme \"postgres\""),
+        (
+            "postgres://rlhf:s3cret@host/db",
+            "\"postgres://rlhf:***@host/db\": the server does not serve from PostgreSQL yet",
+        ),
         ("mysql://host/db", "unknown scheme \"mysql\""),
         ("sqlite::memory:", "in-memory"),
         ("sqlite://:memory:", "in-memory"),
@@ -169,6 +173,7 @@ fn a_database_url_that_is_not_a_sqlite_file_is_refused_in_one_line() {
         let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
         assert_eq!(lines.len(), 1, "{url}: {stderr}");
         assert!(lines[0].contains(says), "{url}: {stderr}");
+        assert!(!stderr.contains("s3cret"), "{url}: {stderr}");
         let left: Vec<_> = std::fs::read_dir(dir.path())
             .expect("read the folder")
             .map(|entry| entry.expect("an entry").file_name())

@@ -1,0 +1,750 @@
+//! The PostgreSQL store's migrations (`migrations/postgres/`, `server migrate`) held to
+//! SQLite's (`migrations/`): both apply every migration once, they arrive at the same tables,
+//! columns, keys, indexes and triggers, and the triggers keep the same counts.
+//!
+//! The PostgreSQL half runs against the cluster `RLHF_TEST_POSTGRES_URL` names, each test in a
+//! schema of its own (so they run in parallel): `eval "$(bash scripts/start_postgres.sh)"`
+//! starts a throwaway one and sets it (scripts/test.sh does). Without it those tests pass as
+//! skipped, saying so, except in CI (`CI=true`), where they fail.
+
+use std::collections::BTreeSet;
+use std::process::{Command, Stdio};
+
+use server::db::{DatabaseSettings, MIGRATOR, POSTGRES_MIGRATOR, Synchronous, migrate};
+use sqlx::postgres::PgPoolOptions;
+use sqlx::{PgPool, SqlitePool};
+use tempfile::TempDir;
+
+/// The PostgreSQL cluster to test against, if there is one.
+fn postgres_url() -> Option<String> {
+    match std::env::var("RLHF_TEST_POSTGRES_URL") {
+        Ok(url) if !url.is_empty() => Some(url),
+        _ if std::env::var("CI").is_ok_and(|ci| ci == "true") => panic!(
+            "RLHF_TEST_POSTGRES_URL is not set, and CI runs the PostgreSQL tests: run \
+             `eval \"$(bash scripts/start_postgres.sh)\"` first (scripts/test.sh does)"
+        ),
+        _ => {
+            eprintln!(
+                "skipped: RLHF_TEST_POSTGRES_URL is not set (eval \"$(bash \
+                 scripts/start_postgres.sh)\" starts a cluster for these tests)"
+            );
+            None
+        }
+    }
+}
+
+/// A fresh schema on the test cluster, and the URL whose connections work in it (its
+/// `search_path`); dropped by [`PgSchema::drop`] at the end of a test that passes.
+struct PgSchema {
+    /// The cluster's URL, as given.
+    admin_url: String,
+    name: String,
+    /// `admin_url` with `options=-csearch_path=NAME`.
+    url: String,
+}
+
+impl PgSchema {
+    /// `None` (after saying so) when there is no cluster to test against.
+    async fn new() -> Option<PgSchema> {
+        let admin_url = postgres_url()?;
+        let mut bytes = [0u8; 8];
+        getrandom::fill(&mut bytes).expect("random bytes");
+        let name = format!(
+            "rlhf_test_{}",
+            bytes.iter().map(|b| format!("{b:02x}")).collect::<String>()
+        );
+        let admin = PgPool::connect(&admin_url)
+            .await
+            .unwrap_or_else(|err| panic!("connecting to {admin_url}: {err}"));
+        sqlx::raw_sql(sqlx::AssertSqlSafe(format!("CREATE SCHEMA {name}")))
+            .execute(&admin)
+            .await
+            .expect("create the test's schema");
+        admin.close().await;
+        let separator = if admin_url.contains('?') { '&' } else { '?' };
+        let url = format!("{admin_url}{separator}options=-csearch_path%3D{name}");
+        Some(PgSchema {
+            admin_url,
+            name,
+            url,
+        })
+    }
+
+    fn settings(&self) -> DatabaseSettings {
+        DatabaseSettings {
+            url: self.url.clone(),
+            synchronous: Synchronous::Normal,
+            readers: 4,
+        }
+    }
+
+    async fn pool(&self) -> PgPool {
+        PgPoolOptions::new()
+            .max_connections(4)
+            .connect(&self.url)
+            .await
+            .expect("connect in the test's schema")
+    }
+
+    async fn drop(self) {
+        let admin = PgPool::connect(&self.admin_url).await.expect("connect");
+        sqlx::raw_sql(sqlx::AssertSqlSafe(format!(
+            "DROP SCHEMA {} CASCADE",
+            self.name
+        )))
+        .execute(&admin)
+        .await
+        .expect("drop the test's schema");
+        admin.close().await;
+    }
+}
+
+/// A SQLite file in a temporary folder, migrated by [`migrate`].
+async fn migrated_sqlite() -> (TempDir, SqlitePool) {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let settings = sqlite_settings(&dir);
+    migrate(&settings).await.expect("migrate the SQLite file");
+    let pool = SqlitePool::connect(&settings.url)
+        .await
+        .expect("open the file");
+    (dir, pool)
+}
+
+fn sqlite_settings(dir: &TempDir) -> DatabaseSettings {
+    DatabaseSettings {
+        url: format!("sqlite://{}", dir.path().join("rlhf.db").display()),
+        synchronous: Synchronous::Normal,
+        readers: 4,
+    }
+}
+
+#[tokio::test]
+async fn migrate_applies_every_sqlite_migration_to_a_new_file_then_none() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let settings = sqlite_settings(&dir);
+    let all: Vec<i64> = MIGRATOR.iter().map(|m| m.version).collect();
+    assert_eq!(all.len(), 15, "a new SQLite migration needs its PostgreSQL twin");
+
+    let first = migrate(&settings).await.expect("migrate a new file");
+    assert_eq!(first.backend, "SQLite");
+    let applied: Vec<i64> = first.applied.iter().map(|m| m.version).collect();
+    assert_eq!(applied, all);
+    assert_eq!(first.applied[14].description, "run counts");
+    assert_eq!(first.version, 20261218000015);
+
+    let second = migrate(&settings).await.expect("migrate again");
+    assert_eq!(second.applied, []);
+    assert_eq!(second.version, first.version);
+}
+
+#[tokio::test]
+async fn migrate_applies_every_postgres_migration_to_a_new_schema_then_none() {
+    let Some(schema) = PgSchema::new().await else {
+        return;
+    };
+    let all: Vec<i64> = POSTGRES_MIGRATOR.iter().map(|m| m.version).collect();
+
+    let first = migrate(&schema.settings()).await.expect("migrate");
+    assert_eq!(first.backend, "PostgreSQL");
+    let applied: Vec<i64> = first.applied.iter().map(|m| m.version).collect();
+    assert_eq!(applied, all);
+    assert_eq!(first.version, *all.last().expect("a migration"));
+
+    let second = migrate(&schema.settings()).await.expect("migrate again");
+    assert_eq!(second.applied, []);
+    assert_eq!(second.version, first.version);
+    schema.drop().await;
+}
+
+/// Tables of PostgreSQL's schema that SQLite's has not, each for a reason given in
+/// migrations/postgres/20261218000001_initial.sql: the completion counter.
+const POSTGRES_ONLY_TABLES: &[&str] = &["completions"];
+
+/// The 0/1 columns of SQLite's schema that are BOOLEAN in PostgreSQL's (the server binds
+/// and reads them as `bool`); every other INTEGER is a BIGINT.
+const FLAGS: &[(&str, &str)] = &[
+    ("labellers", "answers_excluded"),
+    ("queries", "swapped"),
+    ("leases", "swapped"),
+    ("labels", "completes"),
+    ("labels", "swapped"),
+];
+
+/// What two stores must agree on: (table, column, PostgreSQL type, NOT NULL, has a default)
+/// for each column, (table, columns) for each primary key and unique constraint, (table,
+/// column, table, column) for each foreign key, (table, name) for each index that is not a
+/// key's and each trigger.
+#[derive(Debug, PartialEq, Eq)]
+struct Schema {
+    columns: BTreeSet<(String, String, String, bool, bool)>,
+    primary_keys: BTreeSet<(String, String)>,
+    uniques: BTreeSet<(String, String)>,
+    foreign_keys: BTreeSet<(String, String, String, String)>,
+    indexes: BTreeSet<(String, String)>,
+    triggers: BTreeSet<(String, String)>,
+}
+
+impl Schema {
+    /// The tables named, with their columns.
+    fn tables(&self) -> BTreeSet<&str> {
+        self.columns.iter().map(|c| c.0.as_str()).collect()
+    }
+}
+
+/// The SQLite store's schema, its types as PostgreSQL's should be.
+async fn sqlite_schema(pool: &SqlitePool) -> Schema {
+    let tables = "SELECT name FROM sqlite_schema
+                  WHERE type = 'table' AND name NOT LIKE 'sqlite_%' AND name <> '_sqlx_migrations'";
+    let rows: Vec<(String, String, String, bool, i64, bool)> = sqlx::query_as(sqlx::AssertSqlSafe(
+        format!(
+            "SELECT t.name, c.name, c.type, c.\"notnull\", c.pk, c.dflt_value IS NOT NULL
+             FROM ({tables}) t JOIN pragma_table_info(t.name) c"
+        ),
+    ))
+    .fetch_all(pool)
+    .await
+    .expect("SQLite's columns");
+    let mut columns = BTreeSet::new();
+    let mut key_columns: Vec<(String, i64, String)> = Vec::new();
+    for (table, column, sqlite_type, not_null, pk, has_default) in rows {
+        let pg_type = match sqlite_type.as_str() {
+            "INTEGER" if FLAGS.contains(&(table.as_str(), column.as_str())) => "boolean",
+            "INTEGER" => "bigint",
+            "REAL" => "double precision",
+            "TEXT" => "text",
+            "BLOB" => "bytea",
+            other => panic!("{table}.{column}: SQLite type {other} has no PostgreSQL twin here"),
+        };
+        // A key column is never NULL: a rowid alias or a WITHOUT ROWID table's key.
+        columns.insert((
+            table.clone(),
+            column.clone(),
+            pg_type.to_owned(),
+            not_null || pk > 0,
+            has_default,
+        ));
+        if pk > 0 {
+            key_columns.push((table, pk, column));
+        }
+    }
+    key_columns.sort();
+    let mut primary_keys = BTreeSet::new();
+    for table in key_columns.iter().map(|k| k.0.clone()).collect::<BTreeSet<_>>() {
+        let columns: Vec<&str> = key_columns
+            .iter()
+            .filter(|k| k.0 == table)
+            .map(|k| k.2.as_str())
+            .collect();
+        primary_keys.insert((table, columns.join(",")));
+    }
+    let uniques = sqlx::query_as(sqlx::AssertSqlSafe(format!(
+        "SELECT t.name, (SELECT group_concat(name, ',') FROM
+                           (SELECT c.name FROM pragma_index_info(i.name) c ORDER BY c.seqno))
+         FROM ({tables}) t JOIN pragma_index_list(t.name) i WHERE i.origin = 'u'"
+    )))
+    .fetch_all(pool)
+    .await
+    .expect("SQLite's unique constraints");
+    let foreign_keys = sqlx::query_as(sqlx::AssertSqlSafe(format!(
+        "SELECT t.name, f.\"from\", f.\"table\", f.\"to\"
+         FROM ({tables}) t JOIN pragma_foreign_key_list(t.name) f"
+    )))
+    .fetch_all(pool)
+    .await
+    .expect("SQLite's foreign keys");
+    // An index SQLite made for a key or a UNIQUE has no SQL of its own.
+    let indexes =
+        sqlx::query_as("SELECT tbl_name, name FROM sqlite_schema WHERE type = 'index' AND sql IS NOT NULL")
+            .fetch_all(pool)
+            .await
+            .expect("SQLite's indexes");
+    let triggers = sqlx::query_as("SELECT tbl_name, name FROM sqlite_schema WHERE type = 'trigger'")
+        .fetch_all(pool)
+        .await
+        .expect("SQLite's triggers");
+    Schema {
+        columns,
+        primary_keys,
+        uniques: uniques.into_iter().collect(),
+        foreign_keys: foreign_keys.into_iter().collect(),
+        indexes: indexes.into_iter().collect(),
+        triggers: triggers.into_iter().collect(),
+    }
+}
+
+/// The PostgreSQL store's schema (in the connection's schema), less
+/// [`POSTGRES_ONLY_TABLES`] and sqlx's own table.
+async fn postgres_schema(pool: &PgPool) -> Schema {
+    let not_ours = |table: &String| {
+        table == "_sqlx_migrations" || POSTGRES_ONLY_TABLES.contains(&table.as_str())
+    };
+    let rows: Vec<(String, String, String, bool, bool)> = sqlx::query_as(
+        "SELECT table_name::text, column_name::text, data_type::text, is_nullable = 'NO',
+                column_default IS NOT NULL
+         FROM information_schema.columns WHERE table_schema = current_schema()",
+    )
+    .fetch_all(pool)
+    .await
+    .expect("PostgreSQL's columns");
+    // Each constraint's columns in the key's order, tables and columns by name.
+    let constraints = |kind: &'static str| {
+        format!(
+            "SELECT c.conrelid::regclass::text,
+                    (SELECT string_agg(a.attname, ',' ORDER BY k.n)
+                     FROM unnest(c.conkey) WITH ORDINALITY k (attnum, n)
+                     JOIN pg_attribute a ON a.attrelid = c.conrelid AND a.attnum = k.attnum)
+             FROM pg_constraint c
+             WHERE c.contype = '{kind}' AND c.connamespace = current_schema()::regnamespace"
+        )
+    };
+    let keys = async |kind| -> BTreeSet<(String, String)> {
+        sqlx::query_as(sqlx::AssertSqlSafe(constraints(kind)))
+            .fetch_all(pool)
+            .await
+            .expect("PostgreSQL's keys")
+            .into_iter()
+            .filter(|(table, _)| !not_ours(table))
+            .collect()
+    };
+    let primary_keys = keys("p").await;
+    let uniques = keys("u").await;
+    let foreign_keys: Vec<(String, String, String, String)> = sqlx::query_as(
+        "SELECT c.conrelid::regclass::text, a.attname::text, c.confrelid::regclass::text,
+                r.attname::text
+         FROM pg_constraint c
+         JOIN pg_attribute a ON a.attrelid = c.conrelid AND a.attnum = c.conkey[1]
+         JOIN pg_attribute r ON r.attrelid = c.confrelid AND r.attnum = c.confkey[1]
+         WHERE c.contype = 'f' AND c.connamespace = current_schema()::regnamespace",
+    )
+    .fetch_all(pool)
+    .await
+    .expect("PostgreSQL's foreign keys");
+    // An index that backs a key or a UNIQUE is the constraint's.
+    let indexes: Vec<(String, String)> = sqlx::query_as(
+        "SELECT t.relname::text, i.relname::text
+         FROM pg_index x
+         JOIN pg_class i ON i.oid = x.indexrelid
+         JOIN pg_class t ON t.oid = x.indrelid
+         WHERE t.relnamespace = current_schema()::regnamespace
+           AND NOT EXISTS (SELECT 1 FROM pg_constraint c WHERE c.conindid = x.indexrelid)",
+    )
+    .fetch_all(pool)
+    .await
+    .expect("PostgreSQL's indexes");
+    let triggers: Vec<(String, String)> = sqlx::query_as(
+        "SELECT DISTINCT event_object_table::text, trigger_name::text
+         FROM information_schema.triggers WHERE trigger_schema = current_schema()",
+    )
+    .fetch_all(pool)
+    .await
+    .expect("PostgreSQL's triggers");
+    Schema {
+        columns: rows.into_iter().filter(|c| !not_ours(&c.0)).collect(),
+        primary_keys,
+        uniques,
+        foreign_keys: foreign_keys
+            .into_iter()
+            .filter(|f| !not_ours(&f.0))
+            .collect(),
+        indexes: indexes.into_iter().filter(|i| !not_ours(&i.0)).collect(),
+        triggers: triggers.into_iter().filter(|t| !not_ours(&t.0)).collect(),
+    }
+}
+
+/// The two migrations folders in step: a migrated SQLite file and a migrated PostgreSQL
+/// schema have the same tables and columns (types as mapped, nullability, defaults), keys,
+/// indexes and triggers. A change made in one folder only fails here.
+#[tokio::test]
+async fn postgres_has_the_schema_sqlite_has() {
+    let (_dir, sqlite) = migrated_sqlite().await;
+    let expected = sqlite_schema(&sqlite).await;
+    sqlite.close().await;
+    assert_eq!(
+        expected.tables(),
+        BTreeSet::from([
+            "admin_token",
+            "labellers",
+            "labels",
+            "leases",
+            "metrics",
+            "queries",
+            "query_clips",
+            "readiness",
+            "run_counts",
+            "runs",
+        ]),
+        "the tables SQLite's migrations make (a new one needs its PostgreSQL twin)"
+    );
+    for (table, column) in FLAGS {
+        assert!(
+            expected
+                .columns
+                .iter()
+                .any(|c| (c.0.as_str(), c.1.as_str()) == (*table, *column)),
+            "{table}.{column} is no column of SQLite's"
+        );
+    }
+    let Some(schema) = PgSchema::new().await else {
+        return;
+    };
+    migrate(&schema.settings()).await.expect("migrate");
+    let pool = schema.pool().await;
+    let actual = postgres_schema(&pool).await;
+    pool.close().await;
+    // Field by field, so that a failure names what differs.
+    let differ = |what: &str, sqlite: &dyn std::fmt::Debug, postgres: &dyn std::fmt::Debug| {
+        format!("{what} differ:\n  SQLite:     {sqlite:?}\n  PostgreSQL: {postgres:?}")
+    };
+    let only = |a: &BTreeSet<(String, String, String, bool, bool)>,
+                b: &BTreeSet<(String, String, String, bool, bool)>| {
+        a.difference(b).cloned().collect::<Vec<_>>()
+    };
+    assert_eq!(
+        expected.columns,
+        actual.columns,
+        "{}",
+        differ(
+            "columns (table, column, type, NOT NULL, default)",
+            &only(&expected.columns, &actual.columns),
+            &only(&actual.columns, &expected.columns)
+        )
+    );
+    for (what, sqlite, postgres) in [
+        ("primary keys", &expected.primary_keys, &actual.primary_keys),
+        ("unique constraints", &expected.uniques, &actual.uniques),
+        ("indexes", &expected.indexes, &actual.indexes),
+        ("triggers", &expected.triggers, &actual.triggers),
+    ] {
+        assert_eq!(sqlite, postgres, "{}", differ(what, sqlite, postgres));
+    }
+    assert_eq!(
+        expected.foreign_keys,
+        actual.foreign_keys,
+        "{}",
+        differ(
+            "foreign keys",
+            &expected.foreign_keys,
+            &actual.foreign_keys
+        )
+    );
+    schema.drop().await;
+}
+
+/// How the trigger test's SQL differs between the two: a blob literal, and the next
+/// completion number for a statement that numbers one itself.
+struct Dialect {
+    blob: fn(&str) -> String,
+    next_completion: &'static str,
+}
+
+const SQLITE: Dialect = Dialect {
+    blob: sqlite_blob,
+    next_completion: "(SELECT COALESCE(MAX(completed_seq), 0) + 1 FROM queries)",
+};
+
+fn sqlite_blob(hex: &str) -> String {
+    format!("X'{hex}'")
+}
+
+const POSTGRES: Dialect = Dialect {
+    blob: postgres_blob,
+    next_completion: "next_completion()",
+};
+
+fn postgres_blob(hex: &str) -> String {
+    format!("'\\x{hex}'::bytea")
+}
+
+/// What the server's statements do to a store, for the triggers to keep count of: two runs,
+/// three labellers; in run 1 a query needing two labels (1), one needing one (2), a gold pair
+/// (3), a repeat of query 1 (4) and a duplicate of it (5); in run 2 one query (6). Leases,
+/// then labels: labeller 1 answers query 1 (not its last label) and query 2 (its only one,
+/// incomparable), labeller 2 completes query 1, labeller 1 answers the gold pair, the
+/// duplicate settles with query 1's counts, and labeller 3 completes query 6.
+fn scenario(dialect: &Dialect) -> Vec<String> {
+    let blob = dialect.blob;
+    let label = |query: i64, labeller: i64, choice: &str, at: i64, completes: bool| {
+        format!(
+            "INSERT INTO labels (query_id, labeller_id, choice, leased_at, answered_at, completes)
+             VALUES ({query}, {labeller}, '{choice}', 20, {at}, {})",
+            if completes { "TRUE" } else { "FALSE" }
+        )
+    };
+    vec![
+        "INSERT INTO runs (name, env, created_at) VALUES ('one', 'Pendulum-v1', 1)".to_owned(),
+        "INSERT INTO runs (name, env, created_at) VALUES ('two', 'Pendulum-v1', 2)".to_owned(),
+        format!(
+            "INSERT INTO labellers (name, token_hash, created_at)
+             VALUES ('ada', {}, 1), ('bo', {}, 1), ('cy', {}, 1)",
+            blob("01"),
+            blob("02"),
+            blob("03")
+        ),
+        "INSERT INTO queries (run_id, client_id, labels_required, created_at)
+         VALUES (1, 'a', 2, 10), (1, 'b', 1, 10)"
+            .to_owned(),
+        "INSERT INTO queries (run_id, client_id, labels_required, created_at, gold)
+         VALUES (1, 'gold', 1, 10, 'left')"
+            .to_owned(),
+        "INSERT INTO queries (run_id, client_id, labels_required, created_at, repeat_of, swapped)
+         VALUES (1, 'again', 1, 10, 1, TRUE)"
+            .to_owned(),
+        format!(
+            "INSERT INTO queries (run_id, client_id, labels_required, created_at, duplicate_of,
+                                  pair_key)
+             VALUES (1, 'dup', 2, 10, 1, {})",
+            blob("aa")
+        ),
+        "INSERT INTO queries (run_id, client_id, labels_required, created_at)
+         VALUES (2, 'c', 1, 10)"
+            .to_owned(),
+        "INSERT INTO leases (query_id, labeller_id, leased_at, expires_at)
+         VALUES (1, 1, 20, 100), (1, 2, 20, 100), (1, 3, 20, 100), (2, 1, 20, 100),
+                (4, 2, 20, 100), (6, 1, 20, 100)"
+            .to_owned(),
+        label(1, 1, "left", 30, false),
+        label(2, 1, "incomparable", 31, true),
+        label(1, 2, "right", 32, true),
+        label(3, 1, "left", 33, false),
+        // The shape of the server's SETTLE_DUPLICATE_SQL.
+        format!(
+            "UPDATE queries SET (n_left, n_right, n_equal, n_incomparable, completed_seq,
+                                 completed_at) =
+               (SELECT o.n_left, o.n_right, o.n_equal, o.n_incomparable, {}, o.completed_at
+                FROM queries o WHERE o.id = 1)
+             WHERE id = 5",
+            dialect.next_completion
+        ),
+        label(6, 3, "equal", 35, true),
+    ]
+}
+
+/// What the triggers keep: each query's counts and completion, each run's counts, and the
+/// leases left.
+#[derive(Debug, PartialEq, Eq)]
+struct Kept {
+    /// (id, n_left, n_right, n_equal, n_incomparable, completed_seq, completed_at)
+    queries: Vec<(i64, i64, i64, i64, i64, Option<i64>, Option<i64>)>,
+    /// (run_id, posted, complete, discarded)
+    run_counts: Vec<(i64, i64, i64, i64)>,
+    /// (query_id, labeller_id)
+    leases: Vec<(i64, i64)>,
+}
+
+const KEPT_QUERIES: &str = "SELECT id, n_left, n_right, n_equal, n_incomparable, completed_seq,
+                                   completed_at FROM queries ORDER BY id";
+const KEPT_RUN_COUNTS: &str =
+    "SELECT run_id, posted, complete, discarded FROM run_counts ORDER BY run_id";
+const KEPT_LEASES: &str = "SELECT query_id, labeller_id FROM leases ORDER BY query_id, labeller_id";
+
+/// Run the scenario's statements on `$pool`, then read what the triggers kept.
+macro_rules! play {
+    ($pool:expr, $dialect:expr) => {{
+        let pool = $pool;
+        for statement in scenario($dialect) {
+            sqlx::raw_sql(sqlx::AssertSqlSafe(statement.clone()))
+                .execute(pool)
+                .await
+                .unwrap_or_else(|err| panic!("{statement}: {err}"));
+        }
+        Kept {
+            queries: sqlx::query_as(KEPT_QUERIES)
+                .fetch_all(pool)
+                .await
+                .expect("queries"),
+            run_counts: sqlx::query_as(KEPT_RUN_COUNTS)
+                .fetch_all(pool)
+                .await
+                .expect("run counts"),
+            leases: sqlx::query_as(KEPT_LEASES)
+                .fetch_all(pool)
+                .await
+                .expect("leases"),
+        }
+    }};
+}
+
+fn expected_kept() -> Kept {
+    Kept {
+        queries: vec![
+            (1, 1, 1, 0, 0, Some(2), Some(32)),
+            (2, 0, 0, 0, 1, Some(1), Some(31)),
+            // A gold pair counts its answers but never completes.
+            (3, 1, 0, 0, 0, None, None),
+            (4, 0, 0, 0, 0, None, None),
+            (5, 1, 1, 0, 0, Some(3), Some(32)),
+            (6, 0, 0, 1, 0, Some(4), Some(35)),
+        ],
+        // Run 1: queries 1, 2 and 5 are preferences (not the gold pair nor the repeat);
+        // 1 and 5 completed with answers, 2 with none but "incomparable".
+        run_counts: vec![(1, 3, 2, 1), (2, 1, 1, 0)],
+        // Every lease on a completed query went, and each answerer's own; the repeat's stays.
+        leases: vec![(4, 2)],
+    }
+}
+
+#[tokio::test]
+async fn the_triggers_keep_the_same_counts_on_sqlite_and_postgres() {
+    let (_dir, sqlite) = migrated_sqlite().await;
+    assert_eq!(play!(&sqlite, &SQLITE), expected_kept(), "SQLite");
+    sqlite.close().await;
+
+    let Some(schema) = PgSchema::new().await else {
+        return;
+    };
+    migrate(&schema.settings()).await.expect("migrate");
+    let pool = schema.pool().await;
+    assert_eq!(play!(&pool, &POSTGRES), expected_kept(), "PostgreSQL");
+    let last: i64 = sqlx::query_scalar("SELECT last_seq FROM completions")
+        .fetch_one(&pool)
+        .await
+        .expect("the completion counter");
+    assert_eq!(last, 4);
+    pool.close().await;
+    schema.drop().await;
+}
+
+/// With several writers, completion numbers follow commit order: a transaction that
+/// completes a query holds the counter until it commits, so another one completing another
+/// query waits and takes the next number. A reader of the preferences cursor
+/// (`completed_seq > after`) then never sees n + 1 committed before n.
+#[tokio::test]
+async fn concurrent_completions_on_postgres_are_numbered_in_commit_order() {
+    let Some(schema) = PgSchema::new().await else {
+        return;
+    };
+    migrate(&schema.settings()).await.expect("migrate");
+    let pool = schema.pool().await;
+    sqlx::raw_sql(
+        "INSERT INTO runs (name, env, created_at) VALUES ('one', 'Pendulum-v1', 1);
+         INSERT INTO labellers (name, token_hash, created_at)
+         VALUES ('ada', '\\x01'::bytea, 1), ('bo', '\\x02'::bytea, 1);
+         INSERT INTO queries (run_id, client_id, labels_required, created_at)
+         VALUES (1, 'a', 1, 10), (1, 'b', 1, 10);",
+    )
+    .execute(&pool)
+    .await
+    .expect("a run with two queries");
+    let answer = "INSERT INTO labels (query_id, labeller_id, choice, leased_at, answered_at,
+                                      completes)
+                  VALUES ($1, $2, 'left', 20, 30, TRUE)";
+
+    let mut first = pool.begin().await.expect("begin");
+    sqlx::query(answer)
+        .bind(1_i64)
+        .bind(1_i64)
+        .execute(&mut *first)
+        .await
+        .expect("complete query 1");
+    let second = tokio::spawn({
+        let pool = pool.clone();
+        async move {
+            let mut tx = pool.begin().await.expect("begin");
+            sqlx::query(answer)
+                .bind(2_i64)
+                .bind(2_i64)
+                .execute(&mut *tx)
+                .await
+                .expect("complete query 2");
+            tx.commit().await.expect("commit the second");
+        }
+    });
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    assert!(
+        !second.is_finished(),
+        "the second completion went ahead of the first's commit"
+    );
+    first.commit().await.expect("commit the first");
+    second.await.expect("the second completes");
+
+    let numbers: Vec<(i64, Option<i64>)> =
+        sqlx::query_as("SELECT id, completed_seq FROM queries ORDER BY id")
+            .fetch_all(&pool)
+            .await
+            .expect("the numbers");
+    assert_eq!(numbers, [(1, Some(1)), (2, Some(2))]);
+    pool.close().await;
+    schema.drop().await;
+}
+
+/// `server migrate`, as the binary: its lines on stdout, and its exit status.
+fn server_migrate(url: &str) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_server"))
+        .args(["migrate", "--database-url", url])
+        .env("RUST_LOG", "off")
+        .env_remove("RLHF_DATABASE_URL")
+        .env_remove("RUST_BACKTRACE")
+        .env_remove("RUST_LIB_BACKTRACE")
+        .stdin(Stdio::null())
+        .output()
+        .expect("the server runs")
+}
+
+/// Its stdout, after checking it succeeded.
+fn succeeded(output: std::process::Output, what: &str) -> String {
+    assert!(
+        output.status.success(),
+        "{what}: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    String::from_utf8(output.stdout).expect("UTF-8")
+}
+
+#[test]
+fn server_migrate_prints_what_it_applied_and_the_version() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let url = format!("sqlite://{}", dir.path().join("new/rlhf.db").display());
+    let first = succeeded(server_migrate(&url), "first migrate");
+    assert!(
+        first.contains("applied 20261213000001 initial\n"),
+        "{first}"
+    );
+    assert!(
+        first.contains("applied 20261218000015 run counts\n"),
+        "{first}"
+    );
+    assert_eq!(first.matches("applied ").count(), MIGRATOR.iter().count());
+    assert!(
+        first.ends_with(&format!("SQLite store {url}: at version 20261218000015\n")),
+        "{first}"
+    );
+    let second = succeeded(server_migrate(&url), "second migrate");
+    assert_eq!(
+        second,
+        format!(
+            "SQLite store {url}: up to date, nothing to apply\n\
+             SQLite store {url}: at version 20261218000015\n"
+        )
+    );
+}
+
+#[tokio::test]
+async fn server_migrate_migrates_postgres() {
+    let Some(schema) = PgSchema::new().await else {
+        return;
+    };
+    let first = succeeded(server_migrate(&schema.url), "first migrate");
+    assert!(
+        first.starts_with("applied 20261218000001 initial\n"),
+        "{first}"
+    );
+    assert!(first.contains("PostgreSQL store postgres"), "{first}");
+    let second = succeeded(server_migrate(&schema.url), "second migrate");
+    assert!(second.contains("up to date, nothing to apply"), "{second}");
+    schema.drop().await;
+}
+
+/// A PostgreSQL that cannot be reached: `migrate` fails, naming the URL without its password.
+#[test]
+fn server_migrate_names_a_postgres_it_cannot_reach_without_its_password() {
+    // Nothing listens on port 1 of the loopback: the connection is refused at once.
+    let output = server_migrate("postgres://rlhf:s3cret@127.0.0.1:1/rlhf");
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains("connecting to PostgreSQL at postgres://rlhf:***@127.0.0.1:1/rlhf"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("s3cret"), "{stderr}");
+    assert!(output.stdout.is_empty());
+}
