@@ -1,21 +1,25 @@
 #!/usr/bin/env bash
 # A throwaway PostgreSQL cluster for the tests: installs Debian's `postgresql` if there is no
-# initdb (as root or through sudo), creates a cluster in DIR (default target/postgres; an
-# old one there is stopped and replaced) listening on 127.0.0.1 only, at PORT (default
-# 54329), with trust authentication for the user `rlhf` (loopback only, a test machine's),
-# and no fsync (nothing in it outlives the tests). Prints the line to evaluate:
-#   eval "$(bash scripts/start_postgres.sh)"   # exports RLHF_TEST_POSTGRES_URL
-# Stop it with: bash scripts/start_postgres.sh --stop [DIR]
+# initdb (as root or through sudo), creates a cluster in /tmp/rlhf-postgres-PORT (an old one
+# there is stopped and replaced; /tmp, since as root the cluster runs as the `postgres` user,
+# who may not reach into the checkout) listening on 127.0.0.1 only, at PORT (default 54329),
+# with trust authentication for the user `rlhf` (loopback only, a test machine's), and no
+# fsync (nothing in it outlives the tests). Prints the line to evaluate:
+#   eval "$(bash scripts/start_postgres.sh [PORT])"   # exports RLHF_TEST_POSTGRES_URL
+# Stop it with: bash scripts/start_postgres.sh --stop [PORT]
 set -euo pipefail
-cd "$(dirname "$0")/.."
 
 stop=false
 if [ "${1:-}" = "--stop" ]; then
   stop=true
   shift
 fi
-dir=$(realpath -m "${1:-target/postgres}")
-port=${2:-54329}
+port=${1:-54329}
+if ! [[ $port =~ ^[0-9]+$ ]]; then
+  echo "usage: bash scripts/start_postgres.sh [--stop] [PORT]" >&2
+  exit 2
+fi
+dir=/tmp/rlhf-postgres-$port
 
 sudo_cmd=""
 if [ "$(id -u)" -ne 0 ]; then sudo_cmd="sudo"; fi

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The README's test command: installs what the tests need if it is missing (Debian's chromium
-# and chromium-driver for the browser tests, as root or through sudo; MuJoCo 3.17.0's shared
+# and chromium-driver for the browser tests, and Debian's postgresql for the PostgreSQL
+# store's tests, which run on a throwaway cluster, as root or through sudo; MuJoCo 3.17.0's shared
 # library from the PyPI wheel; axe-core's engine, axe.min.js, from npm's registry for the
 # accessibility test, with Debian's npm if there is none), then runs every test, the MuJoCo
 # tasks included, checks the OpenAPI document with openapi-spec-validator,
@@ -38,6 +39,14 @@ if [ ! -s "$AXE_CORE_JS" ]; then
   mv "$tmp/package/axe.min.js" "$AXE_CORE_JS"
   rm -rf "$tmp"
 fi
+
+# PostgreSQL (server/tests/api/postgres.rs, which fail in CI without it): a throwaway cluster
+# on 127.0.0.1 (scripts/start_postgres.sh), stopped when this script ends. The assignment
+# stops the script if the cluster does not start (`eval "$(…)"` alone would carry on).
+postgres_env=$(bash scripts/start_postgres.sh)
+eval "$postgres_env"
+trap 'bash scripts/start_postgres.sh --stop >/dev/null 2>&1 || true' EXIT
+
 cargo test --workspace --features trainer/mujoco "$@"
 
 # Python: the OpenAPI document the server serves, checked with the ecosystem's tools, and the
