@@ -157,16 +157,14 @@ pub async fn migrate(settings: &DatabaseSettings) -> anyhow::Result<Migrated> {
             use sqlx::Connection as _;
             let where_ = || format!("connecting to PostgreSQL at {}", redacted(&url));
             // A host that drops packets would otherwise hold `migrate` for minutes.
-            let mut conn = tokio::time::timeout(
-                POSTGRES_CONNECT_TIMEOUT,
-                sqlx::PgConnection::connect(&url),
-            )
-            .await
-            .map_err(|_| {
-                anyhow::anyhow!("no answer in {}s", POSTGRES_CONNECT_TIMEOUT.as_secs())
-            })
-            .with_context(where_)?
-            .with_context(where_)?;
+            let mut conn =
+                tokio::time::timeout(POSTGRES_CONNECT_TIMEOUT, sqlx::PgConnection::connect(&url))
+                    .await
+                    .map_err(|_| {
+                        anyhow::anyhow!("no answer in {}s", POSTGRES_CONNECT_TIMEOUT.as_secs())
+                    })
+                    .with_context(where_)?
+                    .with_context(where_)?;
             let migrated = async {
                 let before = applied_versions_postgres(&mut conn).await?;
                 POSTGRES_MIGRATOR
@@ -282,8 +280,8 @@ pub fn sqlite_file_url(url: &str) -> Result<String, String> {
             });
             if let Some(scheme) = scheme {
                 return Err(format!(
-                    "database URL {url:?}: unknown scheme {scheme:?}; give sqlite://FILE, a path \
-                     or postgres://…"
+                    "database URL {url:?}: unknown scheme {scheme:?}; give sqlite://FILE or a \
+                     path (or postgres://… to `server migrate`)"
                 ));
             }
             url

@@ -229,6 +229,8 @@ mod tests {
         let mut files: Vec<_> = std::fs::read_dir(&dir)
             .expect("the migrations")
             .map(|entry| entry.expect("an entry").path())
+            // SQLite's own: not the folder `postgres/`.
+            .filter(|path| path.extension().is_some_and(|ext| ext == "sql"))
             .collect();
         files.sort();
         for file in files {

@@ -123,7 +123,11 @@ async fn migrate_applies_every_sqlite_migration_to_a_new_file_then_none() {
     let dir = tempfile::tempdir().expect("temp dir");
     let settings = sqlite_settings(&dir);
     let all: Vec<i64> = MIGRATOR.iter().map(|m| m.version).collect();
-    assert_eq!(all.len(), 15, "a new SQLite migration needs its PostgreSQL twin");
+    assert_eq!(
+        all.len(),
+        15,
+        "a new SQLite migration needs its PostgreSQL twin"
+    );
 
     let first = migrate(&settings).await.expect("migrate a new file");
     assert_eq!(first.backend, "SQLite");
@@ -195,15 +199,14 @@ impl Schema {
 async fn sqlite_schema(pool: &SqlitePool) -> Schema {
     let tables = "SELECT name FROM sqlite_schema
                   WHERE type = 'table' AND name NOT LIKE 'sqlite_%' AND name <> '_sqlx_migrations'";
-    let rows: Vec<(String, String, String, bool, i64, bool)> = sqlx::query_as(sqlx::AssertSqlSafe(
-        format!(
+    let rows: Vec<(String, String, String, bool, i64, bool)> =
+        sqlx::query_as(sqlx::AssertSqlSafe(format!(
             "SELECT t.name, c.name, c.type, c.\"notnull\", c.pk, c.dflt_value IS NOT NULL
              FROM ({tables}) t JOIN pragma_table_info(t.name) c"
-        ),
-    ))
-    .fetch_all(pool)
-    .await
-    .expect("SQLite's columns");
+        )))
+        .fetch_all(pool)
+        .await
+        .expect("SQLite's columns");
     let mut columns = BTreeSet::new();
     let mut key_columns: Vec<(String, i64, String)> = Vec::new();
     for (table, column, sqlite_type, not_null, pk, has_default) in rows {
@@ -229,7 +232,11 @@ async fn sqlite_schema(pool: &SqlitePool) -> Schema {
     }
     key_columns.sort();
     let mut primary_keys = BTreeSet::new();
-    for table in key_columns.iter().map(|k| k.0.clone()).collect::<BTreeSet<_>>() {
+    for table in key_columns
+        .iter()
+        .map(|k| k.0.clone())
+        .collect::<BTreeSet<_>>()
+    {
         let columns: Vec<&str> = key_columns
             .iter()
             .filter(|k| k.0 == table)
@@ -253,15 +260,17 @@ async fn sqlite_schema(pool: &SqlitePool) -> Schema {
     .await
     .expect("SQLite's foreign keys");
     // An index SQLite made for a key or a UNIQUE has no SQL of its own.
-    let indexes =
-        sqlx::query_as("SELECT tbl_name, name FROM sqlite_schema WHERE type = 'index' AND sql IS NOT NULL")
+    let indexes = sqlx::query_as(
+        "SELECT tbl_name, name FROM sqlite_schema WHERE type = 'index' AND sql IS NOT NULL",
+    )
+    .fetch_all(pool)
+    .await
+    .expect("SQLite's indexes");
+    let triggers =
+        sqlx::query_as("SELECT tbl_name, name FROM sqlite_schema WHERE type = 'trigger'")
             .fetch_all(pool)
             .await
-            .expect("SQLite's indexes");
-    let triggers = sqlx::query_as("SELECT tbl_name, name FROM sqlite_schema WHERE type = 'trigger'")
-        .fetch_all(pool)
-        .await
-        .expect("SQLite's triggers");
+            .expect("SQLite's triggers");
     Schema {
         columns,
         primary_keys,
@@ -351,6 +360,21 @@ async fn postgres_schema(pool: &PgPool) -> Schema {
     }
 }
 
+/// Each `what` in only one of the two schemas, as a line of `differences`.
+fn differ<T: std::fmt::Debug + Ord>(
+    what: &str,
+    sqlite: &BTreeSet<T>,
+    postgres: &BTreeSet<T>,
+    differences: &mut Vec<String>,
+) {
+    for only in sqlite.difference(postgres) {
+        differences.push(format!("  {what} only in SQLite's:     {only:?}"));
+    }
+    for only in postgres.difference(sqlite) {
+        differences.push(format!("  {what} only in PostgreSQL's: {only:?}"));
+    }
+}
+
 /// The two migrations folders in step: a migrated SQLite file and a migrated PostgreSQL
 /// schema have the same tables and columns (types as mapped, nullability, defaults), keys,
 /// indexes and triggers. A change made in one folder only fails here.
@@ -391,41 +415,49 @@ async fn postgres_has_the_schema_sqlite_has() {
     let pool = schema.pool().await;
     let actual = postgres_schema(&pool).await;
     pool.close().await;
-    // Field by field, so that a failure names what differs.
-    let differ = |what: &str, sqlite: &dyn std::fmt::Debug, postgres: &dyn std::fmt::Debug| {
-        format!("{what} differ:\n  SQLite:     {sqlite:?}\n  PostgreSQL: {postgres:?}")
-    };
-    let only = |a: &BTreeSet<(String, String, String, bool, bool)>,
-                b: &BTreeSet<(String, String, String, bool, bool)>| {
-        a.difference(b).cloned().collect::<Vec<_>>()
-    };
-    assert_eq!(
-        expected.columns,
-        actual.columns,
-        "{}",
-        differ(
-            "columns (table, column, type, NOT NULL, default)",
-            &only(&expected.columns, &actual.columns),
-            &only(&actual.columns, &expected.columns)
-        )
+    // Every difference, each named, rather than two long sets.
+    let mut differences = Vec::new();
+    differ(
+        "column",
+        &expected.columns,
+        &actual.columns,
+        &mut differences,
     );
-    for (what, sqlite, postgres) in [
-        ("primary keys", &expected.primary_keys, &actual.primary_keys),
-        ("unique constraints", &expected.uniques, &actual.uniques),
-        ("indexes", &expected.indexes, &actual.indexes),
-        ("triggers", &expected.triggers, &actual.triggers),
-    ] {
-        assert_eq!(sqlite, postgres, "{}", differ(what, sqlite, postgres));
-    }
-    assert_eq!(
-        expected.foreign_keys,
-        actual.foreign_keys,
-        "{}",
-        differ(
-            "foreign keys",
-            &expected.foreign_keys,
-            &actual.foreign_keys
-        )
+    differ(
+        "primary key",
+        &expected.primary_keys,
+        &actual.primary_keys,
+        &mut differences,
+    );
+    differ(
+        "unique constraint",
+        &expected.uniques,
+        &actual.uniques,
+        &mut differences,
+    );
+    differ(
+        "foreign key",
+        &expected.foreign_keys,
+        &actual.foreign_keys,
+        &mut differences,
+    );
+    differ(
+        "index",
+        &expected.indexes,
+        &actual.indexes,
+        &mut differences,
+    );
+    differ(
+        "trigger",
+        &expected.triggers,
+        &actual.triggers,
+        &mut differences,
+    );
+    assert!(
+        differences.is_empty(),
+        "migrations/ and migrations/postgres/ differ (a column is (table, column, type, NOT NULL, \
+         has a default)):\n{}",
+        differences.join("\n")
     );
     schema.drop().await;
 }

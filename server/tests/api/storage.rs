@@ -26,7 +26,8 @@ async fn migrate_up_to(file: &Path, before: &str) -> SqlitePool {
             .expect("name")
             .to_string_lossy()
             .into_owned();
-        if name.as_str() < before {
+        // SQLite's migrations only, not the folder `postgres/`.
+        if name.ends_with(".sql") && name.as_str() < before {
             std::fs::copy(&path, old.path().join(&name)).expect("copy");
         }
     }
