@@ -551,12 +551,14 @@ fn scenario(dialect: &Dialect) -> Vec<String> {
     ]
 }
 
+/// (id, n_left, n_right, n_equal, n_incomparable, completed_seq, completed_at) of a query.
+type QueryKept = (i64, i64, i64, i64, i64, Option<i64>, Option<i64>);
+
 /// What the triggers keep: each query's counts and completion, each run's counts, and the
 /// leases left.
 #[derive(Debug, PartialEq, Eq)]
 struct Kept {
-    /// (id, n_left, n_right, n_equal, n_incomparable, completed_seq, completed_at)
-    queries: Vec<(i64, i64, i64, i64, i64, Option<i64>, Option<i64>)>,
+    queries: Vec<QueryKept>,
     /// (run_id, posted, complete, discarded)
     run_counts: Vec<(i64, i64, i64, i64)>,
     /// (query_id, labeller_id)
