@@ -683,11 +683,28 @@ async fn concurrent_completions_on_postgres_are_numbered_in_commit_order() {
             tx.commit().await.expect("commit the second");
         }
     });
-    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
-    assert!(
-        !second.is_finished(),
-        "the second completion went ahead of the first's commit"
-    );
+    // The second waits for a lock (the counter's row) while the first is open.
+    let waiting = "SELECT COUNT(*) FROM pg_stat_activity
+                   WHERE wait_event_type = 'Lock' AND query LIKE '%INSERT INTO labels%'";
+    let started = std::time::Instant::now();
+    loop {
+        assert!(
+            !second.is_finished(),
+            "the second completion went ahead of the first's commit"
+        );
+        let n: i64 = sqlx::query_scalar(waiting)
+            .fetch_one(&pool)
+            .await
+            .expect("who waits");
+        if n > 0 {
+            break;
+        }
+        assert!(
+            started.elapsed() < std::time::Duration::from_secs(20),
+            "the second completion neither waited nor went ahead"
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    }
     first.commit().await.expect("commit the first");
     second.await.expect("the second completes");
 
