@@ -80,17 +80,12 @@ pub async fn insert(
         };
         let mut duplicate_of = None;
         if let Some(key) = &key {
-            let original: Option<(i64, String)> = sqlx::query_as(
-                "SELECT q.id, c.left_clip FROM queries q JOIN query_clips c ON c.query_id = q.id
-                 WHERE q.run_id = ?1 AND q.pair_key = ?2 AND q.duplicate_of IS NULL
-                   AND q.completed_seq IS NULL AND q.client_id != ?3
-                 ORDER BY q.id LIMIT 1",
-            )
-            .bind(run_id)
-            .bind(key)
-            .bind(draft.client_id.as_str())
-            .fetch_optional(&mut *tx)
-            .await?;
+            let original: Option<(i64, String)> = sqlx::query_as(ORIGINAL_SQL)
+                .bind(run_id)
+                .bind(key)
+                .bind(draft.client_id.as_str())
+                .fetch_optional(&mut *tx)
+                .await?;
             if let Some((id, left)) = original {
                 duplicate_of = Some(id);
                 swapped = left != draft.left_json;
@@ -141,6 +136,17 @@ pub async fn insert(
     tx.commit().await?;
     Ok(Posted { ids, created })
 }
+
+/// The open preference query of run `?1` with pair key `?2` posted first under another
+/// client id than `?3`: found by `queries_by_pair`. (Unary `+` keeps `completed_seq IS NULL`
+/// off the index: with it SQLite took `queries_by_completion`, which yields a run's open
+/// queries in id order, and walked all of them for every query posted, so posting 40,000
+/// queries took minutes; the test `the_original_is_found_by_its_pair_key` holds the plan.)
+const ORIGINAL_SQL: &str =
+    "SELECT q.id, c.left_clip FROM queries q JOIN query_clips c ON c.query_id = q.id
+     WHERE q.run_id = ?1 AND q.pair_key = ?2 AND q.duplicate_of IS NULL
+       AND +q.completed_seq IS NULL AND q.client_id != ?3
+     ORDER BY q.id LIMIT 1";
 
 /// Run `run_id`'s queries completed after cursor `after`, at most `limit`, in completion
 /// order, each with μ from its counts less the labels of labellers whose answers are excluded;
@@ -364,4 +370,43 @@ pub async fn completed(reader: &SqlitePool) -> Result<i64> {
             .fetch_one(reader)
             .await?,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The plan of `sql` on a store migrated with `migrations/` (SQLite's own).
+    fn plan(sql: &str, params: impl rusqlite::Params) -> Vec<String> {
+        let conn = rusqlite::Connection::open_in_memory().expect("in-memory database");
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../migrations");
+        let mut files: Vec<_> = std::fs::read_dir(&dir)
+            .expect("the migrations")
+            .map(|entry| entry.expect("an entry").path())
+            .filter(|path| path.extension().is_some_and(|ext| ext == "sql"))
+            .collect();
+        files.sort();
+        for file in files {
+            let sql = std::fs::read_to_string(&file).expect("a migration");
+            conn.execute_batch(&sql).expect("the migration applies");
+        }
+        let mut plan = conn
+            .prepare(&format!("EXPLAIN QUERY PLAN {sql}"))
+            .expect("the statement prepares");
+        plan.query_map(params, |row| row.get(3))
+            .expect("the plan")
+            .collect::<rusqlite::Result<_>>()
+            .expect("its steps")
+    }
+
+    #[test]
+    fn the_original_is_found_by_its_pair_key() {
+        let steps = plan(ORIGINAL_SQL, rusqlite::params![1, vec![0u8; 32], "a"]);
+        let on_queries: Vec<&String> = steps.iter().filter(|s| s.contains(" q ")).collect();
+        assert_eq!(on_queries.len(), 1, "{steps:?}");
+        assert!(
+            on_queries[0].contains("queries_by_pair (run_id=? AND pair_key=?)"),
+            "{steps:?}"
+        );
+    }
 }
