@@ -23,3 +23,29 @@ pub mod runs;
 pub mod tokens;
 
 pub use error::{Error, Result};
+
+/// The steps of SQLite's plan for `sql` (`EXPLAIN QUERY PLAN`, its `detail` column) on an
+/// in-memory store migrated with `migrations/` (SQLite's own, not `postgres/`): what the
+/// plan tests of [`queries`] and [`runs`] hold statements to.
+#[cfg(test)]
+fn query_plan(sql: &str, params: impl rusqlite::Params) -> Vec<String> {
+    let conn = rusqlite::Connection::open_in_memory().expect("in-memory database");
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../migrations");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .expect("the migrations")
+        .map(|entry| entry.expect("an entry").path())
+        .filter(|path| path.extension().is_some_and(|ext| ext == "sql"))
+        .collect();
+    files.sort();
+    for file in files {
+        let sql = std::fs::read_to_string(&file).expect("a migration");
+        conn.execute_batch(&sql).expect("the migration applies");
+    }
+    let mut plan = conn
+        .prepare(&format!("EXPLAIN QUERY PLAN {sql}"))
+        .expect("the statement prepares");
+    plan.query_map(params, |row| row.get(3))
+        .expect("the plan")
+        .collect::<rusqlite::Result<_>>()
+        .expect("its steps")
+}

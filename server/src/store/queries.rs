@@ -376,32 +376,10 @@ pub async fn completed(reader: &SqlitePool) -> Result<i64> {
 mod tests {
     use super::*;
 
-    /// The plan of `sql` on a store migrated with `migrations/` (SQLite's own).
-    fn plan(sql: &str, params: impl rusqlite::Params) -> Vec<String> {
-        let conn = rusqlite::Connection::open_in_memory().expect("in-memory database");
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../migrations");
-        let mut files: Vec<_> = std::fs::read_dir(&dir)
-            .expect("the migrations")
-            .map(|entry| entry.expect("an entry").path())
-            .filter(|path| path.extension().is_some_and(|ext| ext == "sql"))
-            .collect();
-        files.sort();
-        for file in files {
-            let sql = std::fs::read_to_string(&file).expect("a migration");
-            conn.execute_batch(&sql).expect("the migration applies");
-        }
-        let mut plan = conn
-            .prepare(&format!("EXPLAIN QUERY PLAN {sql}"))
-            .expect("the statement prepares");
-        plan.query_map(params, |row| row.get(3))
-            .expect("the plan")
-            .collect::<rusqlite::Result<_>>()
-            .expect("its steps")
-    }
-
     #[test]
     fn the_original_is_found_by_its_pair_key() {
-        let steps = plan(ORIGINAL_SQL, rusqlite::params![1, vec![0u8; 32], "a"]);
+        let steps =
+            crate::store::query_plan(ORIGINAL_SQL, rusqlite::params![1, vec![0u8; 32], "a"]);
         let on_queries: Vec<&String> = steps.iter().filter(|s| s.contains(" q ")).collect();
         assert_eq!(on_queries.len(), 1, "{steps:?}");
         assert!(

@@ -224,27 +224,7 @@ mod tests {
 
     #[test]
     fn listing_runs_reads_queries_only_by_key() {
-        let conn = rusqlite::Connection::open_in_memory().expect("in-memory database");
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../migrations");
-        let mut files: Vec<_> = std::fs::read_dir(&dir)
-            .expect("the migrations")
-            .map(|entry| entry.expect("an entry").path())
-            // SQLite's own: not the folder `postgres/`.
-            .filter(|path| path.extension().is_some_and(|ext| ext == "sql"))
-            .collect();
-        files.sort();
-        for file in files {
-            let sql = std::fs::read_to_string(&file).expect("a migration");
-            conn.execute_batch(&sql).expect("the migration applies");
-        }
-        let mut plan = conn
-            .prepare(&format!("EXPLAIN QUERY PLAN {LIST_SQL}"))
-            .expect("the statement prepares");
-        let steps: Vec<String> = plan
-            .query_map(rusqlite::params![0, Option::<i64>::None], |row| row.get(3))
-            .expect("the plan")
-            .collect::<rusqlite::Result<_>>()
-            .expect("its steps");
+        let steps = crate::store::query_plan(LIST_SQL, rusqlite::params![0, Option::<i64>::None]);
         // Walking a run's queries (the old aggregate: `SEARCH q USING INDEX
         // queries_by_completion (run_id=?)`) or all of them would show here.
         let on_queries: Vec<&String> = steps.iter().filter(|s| s.contains(" q ")).collect();
