@@ -329,6 +329,36 @@ fn published_rewards_are_normalised_on_the_labelled_data() {
     }
 }
 
+/// The rollout's batched r̂ (what the RLHF loop adds over a rollout) is the one-step r̂ of
+/// each row, and its spread the members' spread there, for a trained, input-normalised model.
+#[test]
+fn batched_rows_predict_what_each_row_predicts_alone() {
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let mut model = RewardModel::new(3, 1, 64, 3, &mut rng);
+    let mut norm = RunningMeanStd::new(4);
+    let data: Vec<f32> = (0..400).map(|_| rng.random_range(-4.0..4.0)).collect();
+    norm.update(&data);
+    model.input_norm = norm;
+    let (obs, actions): (Vec<f32>, Vec<f32>) = (
+        (0..3 * 1024).map(|_| rng.random_range(-8.0..8.0)).collect(),
+        (0..1024).map(|_| rng.random_range(-2.0..2.0)).collect(),
+    );
+    let (r_hat, std) = model.predict_rows_with_std(&obs, &actions);
+    assert_eq!((r_hat.len(), std.len()), (1024, 1024));
+    let mut spread = 0.0;
+    for k in 0..1024 {
+        let (one, one_std) = model.predict_with_std(&obs[3 * k..3 * k + 3], &actions[k..k + 1]);
+        assert!(close(r_hat[k], one, 1e-5), "row {k}: {} vs {one}", r_hat[k]);
+        assert!(
+            close(std[k], one_std, 1e-5),
+            "row {k}: {} vs {one_std}",
+            std[k]
+        );
+        spread += std[k];
+    }
+    assert!(spread / 1024.0 > 0.05, "three fresh members disagree");
+}
+
 #[test]
 fn reward_model_save_load_round_trip() {
     let mut rng = ChaCha8Rng::seed_from_u64(2);

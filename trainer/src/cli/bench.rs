@@ -226,7 +226,7 @@ pub fn whole_run(steps: usize, sync: bool, seed: u64) -> Result<RunSplit> {
     let mut sp = Vec::new();
     while r.ppo.global_step < steps {
         let m = r.iterate()?;
-        s.env += m.ppo.time_env.saturating_sub(m.time_predict);
+        s.env += m.ppo.time_env;
         s.reward_predict += m.time_predict;
         s.policy += m.ppo.time_policy;
         s.ppo_update += m.ppo.time_update;

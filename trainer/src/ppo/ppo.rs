@@ -7,7 +7,9 @@
 //! One deviation in form, not in effect: the loop body is [`Ppo::iterate`], one rollout and one
 //! update, so a caller (the `train` command, the RLHF loop) owns the outer loop, logging,
 //! evaluation and checkpoints. PPO knows nothing of preferences: it learns from whatever
-//! rewards its [`VecEnv`] returns.
+//! rewards its [`VecEnv`] returns, plus, with [`Ppo::iterate_relabelled`], what a caller adds to
+//! them over the whole rollout at once before GAE (the RLHF loop's r̂: one batched forward
+//! pass instead of one per env step).
 
 use super::agent::Agent;
 use super::config::PpoConfig;
@@ -106,9 +108,18 @@ struct Buffers {
     continues: Vec<f64>,
     advantages: Vec<f64>,
     returns: Vec<f64>,
+    /// For [`Relabel`]: the observations as the envs gave them and the actions as the envs
+    /// got them (clipped), `(T, N, …)`.
+    raw_obs: Vec<f32>,
+    env_actions: Vec<f32>,
     actor_cache: MlpCache,
     critic_cache: MlpCache,
 }
+
+/// Adds rewards to a collected rollout: called with the observations each action was taken at
+/// `(T·N, obs_dim)`, the actions as the envs got them `(T·N, act_dim)` and the rewards the envs
+/// returned `(T·N)`, in `(T, N)` order, before rewards are scaled and GAE runs.
+pub type Relabel<'a> = &'a mut dyn FnMut(&[f32], &[f32], &mut [f64]);
 
 impl Ppo {
     /// A fresh agent for `envs`' spec, everything drawn from `seed`.
@@ -149,9 +160,19 @@ impl Ppo {
     }
 
     /// One rollout of `num_steps` in every env copy, then one PPO update.
+    pub fn iterate(&mut self, envs: &mut VecEnv) -> UpdateMetrics {
+        self.iterate_relabelled(envs, None)
+    }
+
+    /// [`Ppo::iterate`] with `relabel` adding to the rollout's rewards before they are scaled
+    /// (the scaling runs over the steps in order, so it is the same as scaling each step's).
     // The loops index `[t * n + i]` as CleanRL indexes its `[t, i]` tensors; iterators would hide that.
     #[allow(clippy::needless_range_loop)]
-    pub fn iterate(&mut self, envs: &mut VecEnv) -> UpdateMetrics {
+    pub fn iterate_relabelled(
+        &mut self,
+        envs: &mut VecEnv,
+        mut relabel: Option<Relabel>,
+    ) -> UpdateMetrics {
         let cfg = self.cfg.clone();
         let (n, t_max) = (cfg.num_envs, cfg.num_steps);
         let (obs_dim, act_dim) = (envs.spec().obs_dim, envs.spec().act_dim);
@@ -183,6 +204,10 @@ impl Ppo {
         let b = &mut self.buf;
         b.obs.resize(batch * obs_dim, 0.0); // (T, N, obs_dim)
         b.actions.resize(batch * act_dim, 0.0); // (T, N, act_dim)
+        if relabel.is_some() {
+            b.raw_obs.resize(batch * obs_dim, 0.0);
+            b.env_actions.resize(batch * act_dim, 0.0);
+        }
         for v in [
             &mut b.logprobs,
             &mut b.rewards,
@@ -224,25 +249,22 @@ impl Ppo {
             for row in env_action.chunks_exact_mut(act_dim) {
                 envs.spec().clip_action(row);
             }
+            if relabel.is_some() {
+                b.raw_obs[rows.start * obs_dim..rows.end * obs_dim].copy_from_slice(&raw);
+                b.env_actions[rows.start * act_dim..rows.end * act_dim]
+                    .copy_from_slice(&env_action);
+            }
             m.time_policy += tp.elapsed();
 
             let te = Instant::now();
-            let mut step = envs.step(&env_action);
+            let step = envs.step(&env_action);
             m.time_env += te.elapsed();
 
             let tp = Instant::now();
-            let done: Vec<bool> = step
-                .terminated
-                .iter()
-                .zip(&step.truncated)
-                .map(|(a, b)| *a || *b)
-                .collect();
-            if let Some(s) = &mut self.reward_scaler {
-                s.scale(&mut step.rewards, &done);
-            }
             for i in 0..n {
+                let done = step.terminated[i] || step.truncated[i];
                 b.rewards[t * n + i] = step.rewards[i];
-                b.continues[t * n + i] = if done[i] { 0.0 } else { 1.0 };
+                b.continues[t * n + i] = if done { 0.0 } else { 1.0 };
                 // Bootstrap on truncation from V(final obs), never after termination.
                 b.next_values[t * n + i] = match (&step.final_obs[i], step.terminated[i]) {
                     (_, true) => 0.0,
@@ -262,6 +284,21 @@ impl Ppo {
             m.time_policy += tp.elapsed();
         }
         m.global_step = self.global_step;
+
+        // ---- Rewards added over the whole rollout, then scaled step by step in order.
+        if let Some(relabel) = &mut relabel {
+            relabel(&b.raw_obs, &b.env_actions, &mut b.rewards);
+        }
+        if let Some(s) = &mut self.reward_scaler {
+            for t in 0..t_max {
+                let rows = t * n..(t + 1) * n;
+                let done: Vec<bool> = b.continues[rows.clone()]
+                    .iter()
+                    .map(|&c| c == 0.0)
+                    .collect();
+                s.scale(&mut b.rewards[rows], &done);
+            }
+        }
 
         // ---- Bootstrap value if not done, then GAE(λ) backwards.
         let tu = Instant::now();
@@ -419,6 +456,89 @@ mod tests {
         };
         assert_eq!(format!("{:?}", run(3)), format!("{:?}", run(3)));
         assert_ne!(format!("{:?}", run(3)), format!("{:?}", run(4)));
+    }
+
+    /// Pendulum paying `f(o, a)` per step from inside the env, or 0 (for the relabel to add).
+    struct Paying {
+        inner: Box<dyn crate::env::Env>,
+        last_obs: Vec<f32>,
+        pays: bool,
+    }
+
+    fn f(obs: &[f32], action: &[f32]) -> f64 {
+        obs[0] as f64 - 0.3 * obs[2] as f64 * action[0] as f64
+    }
+
+    impl crate::env::Env for Paying {
+        fn spec(&self) -> &crate::env::EnvSpec {
+            self.inner.spec()
+        }
+        fn reset(&mut self, seed: Option<u64>) -> Vec<f32> {
+            self.last_obs = self.inner.reset(seed);
+            self.last_obs.clone()
+        }
+        fn step(&mut self, action: &[f32]) -> crate::env::Step {
+            let step = self.inner.step(action);
+            let reward = if self.pays {
+                f(&self.last_obs, action)
+            } else {
+                0.0
+            };
+            self.last_obs.clone_from(&step.obs);
+            crate::env::Step { reward, ..step }
+        }
+        fn state(&self) -> Vec<f64> {
+            self.inner.state()
+        }
+        fn set_state(&mut self, state: &[f64]) -> Result<(), crate::env::EnvError> {
+            self.inner.set_state(state)
+        }
+    }
+
+    /// Rewards added over the rollout train PPO exactly as the same rewards paid step by
+    /// step: the relabel sees each step's observation and (clipped) action in `(T, N)` order,
+    /// and the reward scaling and GAE after it are the same, bit for bit.
+    #[test]
+    fn a_relabelled_rollout_trains_as_the_same_rewards_paid_per_step() {
+        let run = |pays: bool| {
+            let cfg = PpoConfig {
+                num_steps: 64,
+                update_epochs: 2,
+                ..Default::default()
+            };
+            let envs = (0..cfg.num_envs)
+                .map(|_| {
+                    Box::new(Paying {
+                        inner: crate::env::make("Pendulum-v1").unwrap(),
+                        last_obs: Vec::new(),
+                        pays,
+                    }) as Box<dyn crate::env::Env>
+                })
+                .collect();
+            let mut envs = VecEnv::from_envs(envs);
+            envs.reset(5);
+            let mut ppo = Ppo::new(cfg, "Pendulum-v1", 3, 1, 5, 2048);
+            let mut calls = 0;
+            let metrics = (0..3)
+                .map(|_| {
+                    let mut relabel = |obs: &[f32], actions: &[f32], rewards: &mut [f64]| {
+                        calls += 1;
+                        assert_eq!((obs.len(), actions.len(), rewards.len()), (768, 256, 256));
+                        for (k, r) in rewards.iter_mut().enumerate() {
+                            assert!(actions[k].abs() <= 2.0, "the env's (clipped) action");
+                            *r += f(&obs[3 * k..3 * k + 3], &actions[k..k + 1]);
+                        }
+                    };
+                    let relabel: Option<Relabel> = if pays { None } else { Some(&mut relabel) };
+                    ppo.iterate_relabelled(&mut envs, relabel).named()
+                })
+                .collect::<Vec<_>>();
+            (format!("{metrics:?}"), calls)
+        };
+        let (per_step, none) = run(true);
+        let (relabelled, calls) = run(false);
+        assert_eq!((none, calls), (0, 3));
+        assert_eq!(relabelled, per_step);
     }
 
     /// A large entropy bonus grows σ past any bound; --max-std-ratio holds it at the cap

@@ -264,6 +264,45 @@ impl RewardModel {
         acc
     }
 
+    /// [`RewardModel::predict_with_std`] for every row of `obs (B, obs_dim)` and
+    /// `actions (B, act_dim)` at once, one matrix product per layer and member instead of
+    /// one vector product per row: r̂ and the members' spread, row by row.
+    pub fn predict_rows_with_std(&self, obs: &[f32], actions: &[f32]) -> (Vec<f64>, Vec<f64>) {
+        let (d, b) = (self.in_dim(), obs.len() / self.obs_dim);
+        assert_eq!(
+            actions.len(),
+            b * self.act_dim,
+            "obs and actions disagree on B"
+        );
+        let mut x = Vec::with_capacity(b * d);
+        for (o, a) in obs
+            .chunks_exact(self.obs_dim)
+            .zip(actions.chunks_exact(self.act_dim))
+        {
+            x.extend_from_slice(o);
+            x.extend_from_slice(a);
+        }
+        self.input_norm.normalize(&mut x, INPUT_CLIP);
+        let (mut sum, mut sum_sq) = (vec![0.0f64; b], vec![0.0f64; b]);
+        for m in &self.members {
+            for ((s, q), &raw) in sum.iter_mut().zip(&mut sum_sq).zip(&m.net.forward(&x, b)) {
+                let r = m.normalize(raw);
+                *s += r;
+                *q += r * r;
+            }
+        }
+        let k = self.members.len() as f64;
+        let std = sum
+            .iter_mut()
+            .zip(&sum_sq)
+            .map(|(s, q)| {
+                *s /= k;
+                (q / k - *s * *s).max(0.0).sqrt()
+            })
+            .collect();
+        (sum, std)
+    }
+
     /// Member `k`'s raw summed predictions Σ r̂ over each segment `(T, in_dim)` in `segments`.
     pub fn raw_sums(&self, k: usize, segments: &[&[f32]]) -> Vec<f64> {
         let d = self.in_dim();

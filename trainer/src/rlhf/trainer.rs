@@ -1,8 +1,9 @@
 //! The RLHF loop, top to bottom (paper §2, Figure 1; seed §3.2, Figure 2). One
 //! [`Rlhf::iterate`] is one PPO batch plus everything the preference pipeline does around it:
 //!
-//! 1. PPO collects a rollout on envs wrapped by [`RewardWrapper`] — it sees only r̂ — and updates
-//!    the policy ([`Ppo::iterate`], untouched);
+//! 1. PPO collects a rollout on envs wrapped by [`RewardWrapper`] — it sees only r̂, which the
+//!    loop adds over the whole rollout in one batched pass of the latest model ([`add_r_hat`],
+//!    [`Ppo::iterate_relabelled`]) — and updates the policy;
 //! 2. the wrappers' transitions are cut into segments ([`SegmentCollector`]), and r̂ is compared
 //!    with the true r over the batch's steps (Spearman, Pearson);
 //! 3. the query schedule says how many queries are due; pairs are selected from the recent
@@ -26,7 +27,7 @@ use super::reward_model::{Pair, RewardModel};
 use super::schedule::QuerySchedule;
 use super::segment::{Segment, SegmentCollector, Transition};
 use super::select::{PairIndex, coverage_pairs, disagreement_pairs, entropy_pairs, random_pairs};
-use super::wrapper::RewardWrapper;
+use super::wrapper::{Explore, RewardWrapper};
 use crate::env::{Env, VecEnv, make};
 use crate::labels::source::{Answered, PreferenceSource, Query};
 use crate::ppo::{Ppo, PpoConfig};
@@ -75,7 +76,33 @@ pub struct Rlhf {
     episode_true: Vec<f64>,
     episode_pred: Vec<f64>,
     predict_nanos: Arc<AtomicU64>,
+    /// With `--explore-coef`: RUNE's bonus, added with r̂ over each rollout.
+    explore: Option<Explore>,
+    /// Steps each env copy has taken (the bonus's schedule counts them).
+    copy_steps: usize,
+    /// r̂ of the last rollout's steps in `(T, N)` order, the order its transitions arrive in.
+    rollout_predictions: Vec<f64>,
     on_wait: Option<OnWait>,
+}
+
+/// Adds r̂ to the rewards of a rollout's rows `(T, N)` of `obs` and `actions`, each row in one
+/// batched pass, plus RUNE's bonus β·std where `explore` is on, β taken at each row's step of
+/// its env copy (`first_step` + t). Returns r̂ of each row.
+pub fn add_r_hat(
+    model: &RewardModel,
+    explore: Option<Explore>,
+    first_step: usize,
+    num_envs: usize,
+    obs: &[f32],
+    actions: &[f32],
+    rewards: &mut [f64],
+) -> Vec<f64> {
+    let (r_hat, std) = model.predict_rows_with_std(obs, actions);
+    for (k, reward) in rewards.iter_mut().enumerate() {
+        let beta = explore.map_or(0.0, |e| e.beta(first_step + k / num_envs));
+        *reward += r_hat[k] + beta * std[k];
+    }
+    r_hat
 }
 
 /// Where the loop says what it is waiting for.
@@ -138,13 +165,7 @@ impl Rlhf {
                     tx.clone(),
                     predict_nanos.clone(),
                 );
-                // RUNE's bonus ends where the queries do (counted in this copy's steps).
-                let explore_until = if cfg.query_until > 0.0 {
-                    (cfg.query_until * total_steps as f64) as usize
-                } else {
-                    total_steps
-                } / ppo_cfg.num_envs.max(1);
-                let wrapper = wrapper.with_exploration(cfg.explore_coef, explore_until);
+                let wrapper = wrapper.deferred();
                 let wrapper = if cfg.absorbing_reward {
                     wrapper.with_absorbing_reward(ppo_cfg.gamma, spec.max_episode_steps)
                 } else {
@@ -157,6 +178,16 @@ impl Rlhf {
                 }))
             })
             .collect::<Result<Vec<_>>>()?;
+        // RUNE's bonus ends where the queries do (counted in each copy's steps).
+        let explore_until = if cfg.query_until > 0.0 {
+            (cfg.query_until * total_steps as f64) as usize
+        } else {
+            total_steps
+        } / ppo_cfg.num_envs.max(1);
+        let explore = (cfg.explore_coef > 0.0).then_some(Explore {
+            coef: cfg.explore_coef,
+            until: explore_until,
+        });
         let mut envs = VecEnv::from_envs(envs);
         envs.reset(seed);
         let ppo = Ppo::new(
@@ -187,6 +218,9 @@ impl Rlhf {
             episode_true: vec![0.0; ppo_cfg.num_envs],
             episode_pred: vec![0.0; ppo_cfg.num_envs],
             predict_nanos,
+            explore,
+            copy_steps: 0,
+            rollout_predictions: Vec::new(),
             on_wait: None,
             env_id: spec.id.to_string(),
             fps: spec.fps,
@@ -251,6 +285,7 @@ impl Rlhf {
                 *a = rng.random_range(spec.action_low[d]..=spec.action_high[d]);
             }
             self.envs.step(&action);
+            self.copy_steps += 1;
             let (mut corr_r, mut corr_t) = (Vec::new(), Vec::new());
             self.drain(&mut corr_r, &mut corr_t, &mut Vec::new(), &mut Vec::new());
         }
@@ -304,8 +339,21 @@ impl Rlhf {
             _ => (Vec::new(), Duration::ZERO),
         };
         let nanos_before = self.predict_nanos.load(Ordering::Relaxed);
-        // 1. PPO on r̂.
-        let ppo = self.ppo.iterate(&mut self.envs);
+        // 1. PPO on r̂, which is added over the whole rollout at once: one batched forward
+        //    pass of the latest model (and RUNE's bonus on the members' spread).
+        let model = self.snapshot().load();
+        let (explore, first_step, n) = (self.explore, self.copy_steps, self.envs.num_envs());
+        let (predict_nanos, predictions) = (&self.predict_nanos, &mut self.rollout_predictions);
+        let ppo = self.ppo.iterate_relabelled(
+            &mut self.envs,
+            Some(&mut |obs, actions, rewards| {
+                let t = Instant::now();
+                *predictions =
+                    add_r_hat(&model.model, explore, first_step, n, obs, actions, rewards);
+                predict_nanos.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+            }),
+        );
+        self.copy_steps += self.ppo.cfg.num_steps;
         let start = Instant::now();
         let mut m = IterationMetrics {
             ppo,
@@ -377,7 +425,22 @@ impl Rlhf {
         true_returns: &mut Vec<f64>,
         pred_returns: &mut Vec<f64>,
     ) {
-        while let Ok(tr) = self.transitions.try_recv() {
+        let predictions = std::mem::take(&mut self.rollout_predictions);
+        let mut model = None;
+        let mut arrived = 0;
+        while let Ok(mut tr) = self.transitions.try_recv() {
+            // The wrappers leave r̂ to the rollout's batch; steps outside a rollout (the random
+            // policy's before the first queries) are predicted one by one.
+            if tr.predicted_reward.is_nan() {
+                tr.predicted_reward = match predictions.get(arrived) {
+                    Some(&p) => p,
+                    None => model
+                        .get_or_insert_with(|| self.snapshot().load())
+                        .model
+                        .predict(&tr.obs, &tr.action),
+                };
+            }
+            arrived += 1;
             pred.push(tr.predicted_reward);
             truth.push(tr.true_reward);
             let i = tr.env_index;
@@ -481,5 +544,48 @@ impl Rlhf {
     /// Stops the refit thread and returns the learner (for the final checkpoint).
     pub fn finish(&mut self) -> RewardLearner {
         self.refit.take().expect("finish is called once").finish()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Over a rollout the loop pays r̂ on every row and RUNE's bonus β·std with β at the row's
+    /// step of its env copy: rows of the same step share β, later steps get less, and past
+    /// `until` nothing but r̂ is paid.
+    #[test]
+    fn a_rollout_is_paid_r_hat_and_the_bonus_at_each_rows_step() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let model = RewardModel::new(3, 1, 16, 3, &mut rng);
+        let (n, t_max) = (2, 4);
+        let obs: Vec<f32> = (0..3 * n * t_max)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let actions: Vec<f32> = (0..n * t_max)
+            .map(|_| rng.random_range(-2.0..2.0))
+            .collect();
+        let explore = Explore {
+            coef: 0.5,
+            until: 12,
+        };
+        let mut rewards = vec![1.0; n * t_max];
+        let r_hat = add_r_hat(&model, Some(explore), 9, n, &obs, &actions, &mut rewards);
+        let (_, std) = model.predict_rows_with_std(&obs, &actions);
+        for k in 0..n * t_max {
+            let beta = 0.5 * (1.0 - (9 + k / n) as f64 / 12.0).max(0.0);
+            assert!(
+                (rewards[k] - (1.0 + r_hat[k] + beta * std[k])).abs() < 1e-12,
+                "row {k}"
+            );
+            assert!(std[k] > 0.0);
+        }
+        // Steps 9, 10, 11 pay a falling bonus, step 12 (the last two rows) none.
+        assert!((rewards[7] - (1.0 + r_hat[7])).abs() < 1e-12);
+        let mut plain = vec![1.0; n * t_max];
+        add_r_hat(&model, None, 9, n, &obs, &actions, &mut plain);
+        let bonus: Vec<f64> = rewards.iter().zip(&plain).map(|(a, b)| a - b).collect();
+        assert!(bonus[0] / std[0] > bonus[2] / std[2] && bonus[2] / std[2] > bonus[4] / std[4]);
+        assert!((bonus[0] / std[0] - bonus[1] / std[1]).abs() < 1e-12);
     }
 }

@@ -6,6 +6,11 @@
 //! Per step the wrapper does one atomic load (has a new model been published?), one forward
 //! pass of each ensemble member (~1 µs), and one channel send.
 //!
+//! [`RewardWrapper::deferred`] leaves r̂ to the caller, who adds it to a whole rollout at once
+//! ([`crate::ppo::Ppo::iterate_relabelled`]): one matrix product per layer over the rollout's
+//! 1024 steps costs a third of 1024 vector products (docs/RLHF.md "Speed"). The RLHF loop
+//! runs its wrappers so.
+//!
 //! With [`RewardWrapper::with_absorbing_reward`] (`--absorbing-reward`) the policy's episode is
 //! made fixed-horizon under r̂: a step that terminates the episode also pays what the absorbing
 //! state would earn until the time limit, r̂(o_T, a_T)·Σ_{k=1}^{H−t} γᵏ, the r̂ of the frozen
@@ -52,18 +57,21 @@ pub struct RewardWrapper {
     explore: Option<Explore>,
     /// Steps of this env copy since the start.
     steps: usize,
+    /// With [`RewardWrapper::deferred`]: r̂ and the bonus are the caller's to add.
+    deferred: bool,
 }
 
 /// RUNE's exploration bonus: β·std of the members' r̂, β falling linearly from `coef` at the
 /// first step to 0 at step `until` of this env copy.
 #[derive(Clone, Copy, Debug)]
-struct Explore {
-    coef: f64,
-    until: usize,
+pub struct Explore {
+    pub coef: f64,
+    pub until: usize,
 }
 
 impl Explore {
-    fn beta(&self, step: usize) -> f64 {
+    /// β at step `step` of an env copy.
+    pub fn beta(&self, step: usize) -> f64 {
         self.coef * (1.0 - step as f64 / self.until.max(1) as f64).max(0.0)
     }
 }
@@ -98,7 +106,16 @@ impl RewardWrapper {
             never_terminate: false,
             explore: None,
             steps: 0,
+            deferred: false,
         }
+    }
+
+    /// Leaves r̂ and the exploration bonus to the caller: the step's reward is only the
+    /// absorbing state's (`--absorbing-reward`, else 0) and the transition's
+    /// `predicted_reward` is NaN, for the caller to fill in from its own batched r̂.
+    pub fn deferred(mut self) -> Self {
+        self.deferred = true;
+        self
     }
 
     /// Hides the env's terminations: episodes end only at the time limit.
@@ -150,6 +167,7 @@ impl Env for RewardWrapper {
             self.model = self.snapshot.load();
         }
         let (r_hat, bonus) = match self.explore {
+            _ if self.deferred => (f64::NAN, 0.0),
             Some(e) if e.beta(self.steps) > 0.0 => {
                 let (r_hat, std) = self.model.model.predict_with_std(&self.last_obs, action);
                 (r_hat, e.beta(self.steps) * std)
@@ -157,8 +175,10 @@ impl Env for RewardWrapper {
             _ => (self.model.model.predict(&self.last_obs, action), 0.0),
         };
         self.steps += 1;
-        self.predict_nanos
-            .fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        if !self.deferred {
+            self.predict_nanos
+                .fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        }
         let mut step = self.inner.step(action);
         step.terminated &= !self.never_terminate;
         self.elapsed += 1;
@@ -184,6 +204,7 @@ impl Env for RewardWrapper {
             }
             _ => 0.0,
         };
+        let r_hat = if self.deferred { 0.0 } else { r_hat };
         Step {
             reward: r_hat + bonus + absorbing,
             ..step

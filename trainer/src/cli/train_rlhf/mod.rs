@@ -296,7 +296,7 @@ impl Hooks for RlhfRun<'_> {
             queries: self.rlhf.queries,
             reward_updates: stats.map_or(0, |s| s.updates),
             wall_seconds,
-            env_seconds: (t.env - t.predict).as_secs_f64(),
+            env_seconds: t.env.as_secs_f64(),
             reward_predict_seconds: t.predict.as_secs_f64(),
             policy_seconds: t.policy.as_secs_f64(),
             update_seconds: t.update.as_secs_f64(),
