@@ -17,7 +17,6 @@ use std::time::Duration;
 use anyhow::Context;
 use sqlx::SqlitePool;
 
-use crate::db::Db;
 use crate::writer::{WalCheckpoint, Writer};
 
 /// A background pass that finds more frames than this in the WAL (64 MiB of 4 KiB pages: the
@@ -39,8 +38,12 @@ pub const CATCH_UP_PASSES: usize = 8;
 /// Checkpoint the WAL every `every` until the returned task is aborted (see the module
 /// doc); when a pass finds more than [`WAL_RESTART_FRAMES`] in the WAL and leaves at most
 /// [`WRITER_CHECKPOINT_MAX_FRAMES`] uncopied, `writer` completes it.
-pub fn spawn_checkpointer(db: &Db, every: Duration, writer: Writer) -> tokio::task::JoinHandle<()> {
-    let reader = db.reader.clone();
+pub fn spawn_checkpointer(
+    reader: &SqlitePool,
+    every: Duration,
+    writer: Writer,
+) -> tokio::task::JoinHandle<()> {
+    let reader = reader.clone();
     let policy = CheckpointPolicy::default();
     tokio::spawn(async move {
         let mut ticks = tokio::time::interval(every);

@@ -1,6 +1,10 @@
-//! The store's backends and migrations: SQLite's connection pools and pragmas (what the
-//! server serves from), and PostgreSQL's migrations (`server migrate`; serving from it is in
-//! progress, docs/SERVER.md "PostgreSQL").
+//! The store's backends and migrations: SQLite's connection pools and pragmas, and
+//! PostgreSQL's pool (docs/SERVER.md "PostgreSQL"). Either is a [`Db`], whose [`Pool`]s the
+//! store's functions ([`crate::store`]) take and dispatch on.
+//!
+//! PostgreSQL: one pool of `--readers` + 4 connections serves reads and writes alike (it has
+//! no one-writer rule to queue for); the hot path runs on it too ([`crate::leasing::postgres`]).
+//! The rest of this doc is SQLite's.
 //!
 //! SQLite allows one writer at a time, so writes go through a pool of exactly one connection:
 //! writers queue in the pool (asynchronously, in order) instead of spinning on `SQLITE_BUSY`.
@@ -20,8 +24,9 @@ use std::str::FromStr;
 use std::time::Duration;
 
 use anyhow::Context;
-use sqlx::SqlitePool;
+use sqlx::postgres::PgPoolOptions;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{PgPool, SqlitePool};
 
 /// The store's migrations (`migrations/`), embedded at build time and run at start-up.
 pub static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../migrations");
@@ -99,16 +104,6 @@ pub fn redacted(url: &str) -> String {
     format!("{scheme}://{authority}{tail}")
 }
 
-/// The one line with which `serve` (and `labeller add`) refuse a PostgreSQL URL until serving
-/// from PostgreSQL is built (docs/SERVER.md, "PostgreSQL").
-fn postgres_not_served(url: &str) -> String {
-    format!(
-        "database URL {:?}: the server does not serve from PostgreSQL yet (only `server \
-         migrate` works with it); serve from a SQLite file (sqlite://FILE)",
-        redacted(url)
-    )
-}
-
 /// How long `server migrate` waits for PostgreSQL to answer a connection.
 const POSTGRES_CONNECT_TIMEOUT: Duration = Duration::from_secs(30);
 
@@ -149,7 +144,7 @@ pub async fn migrate(settings: &DatabaseSettings) -> anyhow::Result<Migrated> {
             // Opening the store migrates it; what it held before is read without creating it.
             let before = sqlite_applied(&url).await?;
             let db = Db::connect(settings).await?;
-            let after = applied_versions_sqlite(&db.writer).await;
+            let after = applied_versions_sqlite(db.writer.sqlite().expect("a SQLite store")).await;
             db.close().await;
             (before, after?)
         }
@@ -398,6 +393,17 @@ impl Unwritable {
                 return Unwritable::from_sqlite_code(failure.extended_code);
             }
             if let Some(sqlx::Error::Database(db)) = err.downcast_ref::<sqlx::Error>() {
+                if db
+                    .try_downcast_ref::<sqlx::postgres::PgDatabaseError>()
+                    .is_some()
+                {
+                    // SQLSTATE: disk_full, read_only_sql_transaction (a standby).
+                    return match db.code().as_deref() {
+                        Some("53100") => Some(Unwritable::DiskFull),
+                        Some("25006") => Some(Unwritable::ReadOnly),
+                        _ => None,
+                    };
+                }
                 return db
                     .code()
                     .and_then(|code| code.parse().ok())
@@ -441,26 +447,72 @@ impl FileIdentity {
     }
 }
 
-/// The two pools over one database file.
+/// A pool of either backend: what the store's functions take ([`crate::store`]).
 #[derive(Debug, Clone)]
-pub struct Db {
-    /// Exactly one connection: every write but the hot path's goes here.
-    pub writer: SqlitePool,
-    /// Several connections for reads.
-    pub reader: SqlitePool,
+pub enum Pool {
+    Sqlite(SqlitePool),
+    Postgres(PgPool),
+}
+
+impl Pool {
+    /// The SQLite pool, if this is one.
+    pub fn sqlite(&self) -> Option<&SqlitePool> {
+        match self {
+            Pool::Sqlite(pool) => Some(pool),
+            Pool::Postgres(_) => None,
+        }
+    }
+
+    /// The PostgreSQL pool, if this is one.
+    pub fn postgres(&self) -> Option<&PgPool> {
+        match self {
+            Pool::Sqlite(_) => None,
+            Pool::Postgres(pool) => Some(pool),
+        }
+    }
+
+    async fn close(&self) {
+        match self {
+            Pool::Sqlite(pool) => pool.close().await,
+            Pool::Postgres(pool) => pool.close().await,
+        }
+    }
+}
+
+/// The SQLite file a [`Db`] serves from: what the writer thread opens and the checks of
+/// [`FileIdentity`] compare.
+#[derive(Debug, Clone)]
+pub struct SqliteFile {
     /// The database file.
-    pub file: PathBuf,
+    pub path: PathBuf,
     /// The file [`Db::connect`] opened, to notice it being deleted or replaced.
     pub identity: FileIdentity,
     pub synchronous: Synchronous,
 }
 
+/// The store: SQLite's two pools over one database file, or one PostgreSQL pool (both
+/// fields then hold it).
+#[derive(Debug, Clone)]
+pub struct Db {
+    /// SQLite: exactly one connection, every write but the hot path's goes here.
+    pub writer: Pool,
+    /// SQLite: several connections for reads.
+    pub reader: Pool,
+    /// The SQLite file; `None` on PostgreSQL.
+    pub sqlite: Option<SqliteFile>,
+}
+
+/// How long the PostgreSQL pool waits for a connection (and for PostgreSQL at start-up).
+const POSTGRES_ACQUIRE_TIMEOUT: Duration = Duration::from_secs(30);
+
 impl Db {
-    /// Open (creating the file and its folder if needed), configure and migrate the store.
+    /// Open (creating the file and its folder if needed), configure and migrate the store:
+    /// a SQLite file, or a PostgreSQL database (which must exist; its migrations run under
+    /// sqlx's advisory lock, so replicas starting at once apply each once).
     pub async fn connect(settings: &DatabaseSettings) -> anyhow::Result<Db> {
         let url = match Backend::parse(&settings.url).map_err(|err| anyhow::anyhow!("{err}"))? {
             Backend::Sqlite(url) => url,
-            Backend::Postgres(url) => anyhow::bail!("{}", postgres_not_served(&url)),
+            Backend::Postgres(url) => return Db::connect_postgres(&url, settings).await,
         };
         let options = SqliteConnectOptions::from_str(&url)
             .with_context(|| format!("parsing database url {url:?}"))?;
@@ -492,12 +544,60 @@ impl Db {
         let identity = FileIdentity::of(&file)
             .with_context(|| format!("reading the identity of {}", file.display()))?;
         Ok(Db {
-            writer,
-            reader,
-            file,
-            identity,
-            synchronous: settings.synchronous,
+            writer: Pool::Sqlite(writer),
+            reader: Pool::Sqlite(reader),
+            sqlite: Some(SqliteFile {
+                path: file,
+                identity,
+                synchronous: settings.synchronous,
+            }),
         })
+    }
+
+    async fn connect_postgres(url: &str, settings: &DatabaseSettings) -> anyhow::Result<Db> {
+        // One line each, naming the URL without its password (sqlx's errors do not name it).
+        let pool = PgPoolOptions::new()
+            .max_connections(settings.readers.max(1) + 4)
+            .acquire_timeout(POSTGRES_ACQUIRE_TIMEOUT)
+            .connect(url)
+            .await
+            .map_err(|err| {
+                anyhow::anyhow!("connecting to PostgreSQL at {}: {err}", redacted(url))
+            })?;
+        POSTGRES_MIGRATOR
+            .run(&pool)
+            .await
+            .map_err(|err| anyhow::anyhow!("migrating PostgreSQL at {}: {err}", redacted(url)))?;
+        Ok(Db {
+            writer: Pool::Postgres(pool.clone()),
+            reader: Pool::Postgres(pool),
+            sqlite: None,
+        })
+    }
+
+    /// `"SQLite"` or `"PostgreSQL"`.
+    pub fn backend(&self) -> &'static str {
+        match self.writer {
+            Pool::Sqlite(_) => "SQLite",
+            Pool::Postgres(_) => "PostgreSQL",
+        }
+    }
+
+    /// `Err(Replaced)` if the SQLite file the server opened is no longer at its path
+    /// ([`FileIdentity::check`]); always `Ok` on PostgreSQL.
+    pub fn check_file(&self) -> Result<(), Unwritable> {
+        match &self.sqlite {
+            Some(file) => file.identity.check(&file.path),
+            None => Ok(()),
+        }
+    }
+
+    /// Where the store is, for a log line or an error: the file, or "PostgreSQL".
+    pub fn describe(&self) -> String {
+        match &self.sqlite {
+            Some(file) => file.path.display().to_string(),
+            None => "PostgreSQL".to_owned(),
+        }
     }
 
     /// A connection of its own for [`crate::writer`] (leases and answers), configured as the
@@ -506,12 +606,12 @@ impl Db {
     /// a batch, needed since triggers and foreign keys can fail half-way) stay in memory: on
     /// a file they spilled past 64 KiB, and writing them was a third of the writer's time. Its writes and the write pool's take turns through SQLite's
     /// lock (`BEGIN IMMEDIATE` with the busy timeout).
-    pub fn open_batch_writer(&self) -> anyhow::Result<rusqlite::Connection> {
+    pub fn open_batch_writer(file: &SqliteFile) -> anyhow::Result<rusqlite::Connection> {
         let open = || -> rusqlite::Result<rusqlite::Connection> {
-            let conn = rusqlite::Connection::open(&self.file)?;
+            let conn = rusqlite::Connection::open(&file.path)?;
             conn.busy_timeout(Duration::from_secs(5))?;
             // Pragmas from constants (a pragma's value cannot be a bound parameter).
-            let synchronous = match self.synchronous {
+            let synchronous = match file.synchronous {
                 Synchronous::Normal => "NORMAL",
                 Synchronous::Full => "FULL",
             };
@@ -523,7 +623,7 @@ impl Db {
             conn.set_prepared_statement_cache_capacity(32);
             Ok(conn)
         };
-        open().with_context(|| format!("opening {} for the writer", self.file.display()))
+        open().with_context(|| format!("opening {} for the writer", file.path.display()))
     }
 
     /// Close both pools; the last connection to close checkpoints the WAL into the main file.
@@ -605,13 +705,5 @@ mod tests {
         ] {
             assert_eq!(redacted(url), shown, "{url}");
         }
-    }
-
-    #[test]
-    fn the_store_refuses_a_postgres_url_naming_it_without_its_password() {
-        let err = postgres_not_served("postgres://rlhf:s3cret@db/rlhf");
-        assert!(err.contains("postgres://rlhf:***@db/rlhf"), "{err}");
-        assert!(err.contains("server migrate"), "{err}");
-        assert!(!err.contains("s3cret"), "{err}");
     }
 }

@@ -80,9 +80,9 @@ async fn refuse_writes_to_a_replaced_file(
     next: Next,
 ) -> axum::response::Response {
     if !request.method().is_safe()
-        && let Err(replaced) = state.db.identity.check(&state.db.file)
+        && let Err(replaced) = state.db.check_file()
     {
-        tracing::error!(file = %state.db.file.display(), "{replaced}");
+        tracing::error!(file = %state.db.describe(), "{replaced}");
         return ApiError::Unavailable(replaced).into_response();
     }
     next.run(request).await
@@ -143,10 +143,7 @@ impl Application {
                 Some(unwritable) => format!("{unwritable} ({err:#})"),
                 None => format!("{err:#}"),
             };
-            anyhow::bail!(
-                "the database {} does not take writes: {why}",
-                db.file.display()
-            );
+            anyhow::bail!("the database {} does not take writes: {why}", db.describe());
         }
         let state = AppState::new(Shared {
             db: db.clone(),
@@ -190,11 +187,15 @@ impl Application {
     where
         F: Future<Output = ()> + Send + 'static,
     {
-        let checkpointer =
-            checkpoint::spawn_checkpointer(&self.db, Duration::from_secs(1), self.writer);
+        // PostgreSQL checkpoints its own WAL.
+        let checkpointer = self.db.reader.sqlite().map(|reader| {
+            checkpoint::spawn_checkpointer(reader, Duration::from_secs(1), self.writer)
+        });
         serve::serve(self.listener, self.router, self.connections, shutdown).await;
-        checkpointer.abort();
-        let _ = checkpointer.await;
+        if let Some(checkpointer) = checkpointer {
+            checkpointer.abort();
+            let _ = checkpointer.await;
+        }
         // The router (and with it every handle to the writer) is gone: the writer finishes
         // its queue and stops.
         if tokio::time::timeout(Duration::from_secs(10), self.writer_task)

@@ -19,6 +19,11 @@
 //! [`Unwritable::Replaced`] instead of committing answers to a deleted file. Both operations are idempotent (an answer
 //! retried is a 200, a lease asked again is handed back), so a client that retries after an
 //! error ends up right.
+//!
+//! On PostgreSQL the same handle calls [`crate::leasing::postgres`] instead: each lease and
+//! answer is a transaction of its own on the pool, decided in the database (several replicas
+//! share it, so no one process may keep the book), and there is no thread, no batch and no
+//! WAL to checkpoint. Handlers cannot tell the two apart.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -31,6 +36,7 @@ use wire::{Choice, RunStatus};
 
 use crate::clock::UnixMillis;
 use crate::db::{Db, FileIdentity, Unwritable};
+use crate::leasing::postgres::Leasing;
 use crate::leasing::{AnswerOutcome, Book, Lease, Rules};
 use crate::prometheus::WriterMetrics;
 
@@ -74,10 +80,17 @@ pub fn checkpoint(conn: &Connection) -> rusqlite::Result<WalCheckpoint> {
 /// The most operations committed together.
 const MAX_BATCH: usize = 256;
 
-/// A handle to the writer thread; cheap to clone.
+/// A handle to the hot path: the writer thread (SQLite) or the database's own leasing
+/// (PostgreSQL); cheap to clone.
 #[derive(Debug, Clone)]
 pub struct Writer {
-    jobs: mpsc::Sender<Job>,
+    hot: Hot,
+}
+
+#[derive(Debug, Clone)]
+enum Hot {
+    Sqlite(mpsc::Sender<Job>),
+    Postgres(Leasing),
 }
 
 #[derive(Debug)]
@@ -169,11 +182,18 @@ impl Writer {
         rules: Rules,
         metrics: WriterMetrics,
     ) -> anyhow::Result<(Writer, JoinHandle<()>)> {
-        let file = db.file.clone();
-        let identity = db.identity;
-        let db = db.clone();
+        let Some(sqlite) = db.sqlite.clone() else {
+            let pool = db
+                .writer
+                .postgres()
+                .context("a store without a SQLite file")?;
+            let hot = Hot::Postgres(Leasing::new(pool.clone(), rules));
+            return Ok((Writer { hot }, tokio::spawn(async {})));
+        };
+        let file = sqlite.path.clone();
+        let identity = sqlite.identity;
         let (conn, book) = tokio::task::spawn_blocking(move || -> anyhow::Result<_> {
-            let conn = db.open_batch_writer()?;
+            let conn = Db::open_batch_writer(&sqlite)?;
             let book =
                 Book::load(&conn, UnixMillis::now(), rules).context("reading the lease book")?;
             Ok((conn, book))
@@ -200,7 +220,12 @@ impl Writer {
         let thread = tokio::spawn(async move {
             let _ = on_finish.await;
         });
-        Ok((Writer { jobs }, thread))
+        Ok((
+            Writer {
+                hot: Hot::Sqlite(jobs),
+            },
+            thread,
+        ))
     }
 
     /// [`Book::lease_next`], committed, with the query's clips (read in the same
@@ -211,6 +236,15 @@ impl Writer {
         now: UnixMillis,
         lease: Duration,
     ) -> anyhow::Result<Option<LeasedQuery>> {
+        if let Hot::Postgres(leasing) = &self.hot {
+            let leased = leasing.lease_next(labeller, now, lease).await?;
+            return Ok(leased.map(|leased| LeasedQuery {
+                lease: leased.lease,
+                run_id: leased.run_id,
+                left: leased.left,
+                right: leased.right,
+            }));
+        }
         let (reply, result) = oneshot::channel();
         self.submit(Job::Lease {
             labeller,
@@ -230,6 +264,9 @@ impl Writer {
         choice: Choice,
         now: UnixMillis,
     ) -> anyhow::Result<AnswerOutcome> {
+        if let Hot::Postgres(leasing) = &self.hot {
+            return leasing.answer(labeller, query_id, choice, now).await;
+        }
         let (reply, result) = oneshot::channel();
         self.submit(Job::Answer {
             labeller,
@@ -245,6 +282,9 @@ impl Writer {
     /// [`Book::set_run_status`], committed: `false` if there is no such run. In the writer's
     /// order, so every answer is either committed before the change or judged after it.
     pub async fn set_run_status(&self, run: i64, status: RunStatus) -> anyhow::Result<bool> {
+        if let Hot::Postgres(leasing) = &self.hot {
+            return leasing.set_run_status(run, status).await;
+        }
         let (reply, result) = oneshot::channel();
         self.submit(Job::RunStatus { run, status, reply }).await?;
         result.await.context("the writer dropped a run status")?
@@ -253,7 +293,9 @@ impl Writer {
     /// Ask the thread to take in new queries soon. Never waits: if the queue is full, a
     /// batch is coming anyway and it refreshes first.
     pub fn new_queries_posted(&self) {
-        let _ = self.jobs.try_send(Job::Refresh);
+        if let Hot::Sqlite(jobs) = &self.hot {
+            let _ = jobs.try_send(Job::Refresh);
+        }
     }
 
     /// Checkpoint the WAL between two batches, where no write can be under way.
@@ -265,6 +307,9 @@ impl Writer {
     /// 30 s at 5,000 answers/s). Run here, right after a background pass, it only has the
     /// frames appended since to copy, and completes.
     pub async fn checkpoint(&self) -> anyhow::Result<WalCheckpoint> {
+        if let Hot::Postgres(_) = &self.hot {
+            anyhow::bail!("PostgreSQL has no WAL of ours to checkpoint");
+        }
         let (reply, result) = oneshot::channel();
         self.submit(Job::Checkpoint { reply }).await?;
         result.await.context("the writer dropped a checkpoint")?
@@ -276,6 +321,9 @@ impl Writer {
     pub async fn probe(&self, patience: Duration) -> anyhow::Result<()> {
         let (reply, result) = oneshot::channel();
         let probe = async {
+            if let Hot::Postgres(leasing) = &self.hot {
+                return leasing.probe(UnixMillis::now()).await;
+            }
             self.submit(Job::Probe {
                 now: UnixMillis::now(),
                 reply,
@@ -291,14 +339,19 @@ impl Writer {
             .context("the probe was not committed in time")?
     }
 
-    /// Jobs waiting for the thread.
+    /// Jobs waiting for the thread (none on PostgreSQL, which has no queue of ours).
     pub fn queue_depth(&self) -> usize {
-        self.jobs.max_capacity() - self.jobs.capacity()
+        match &self.hot {
+            Hot::Sqlite(jobs) => jobs.max_capacity() - jobs.capacity(),
+            Hot::Postgres(_) => 0,
+        }
     }
 
     async fn submit(&self, job: Job) -> anyhow::Result<()> {
-        self.jobs
-            .send(job)
+        let Hot::Sqlite(jobs) = &self.hot else {
+            anyhow::bail!("the writer thread serves SQLite only");
+        };
+        jobs.send(job)
             .await
             .map_err(|_| anyhow::Error::new(Unwritable::WriterStopped))
     }

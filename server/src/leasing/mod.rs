@@ -56,9 +56,14 @@
 //!   queries by more than [`PARKED_SLACK`]: the heap is bounded by the book, not by how often
 //!   or for how long leases are renewed.
 //!
-//! Files: `mod.rs` (the book), `cursor.rs` (where each labeller's walk starts), `tests.rs`.
+//! On PostgreSQL there is no book: [`postgres`] decides leases and answers by the same rules
+//! in the database, so that several server replicas can share it.
+//!
+//! Files: `mod.rs` (the book), `cursor.rs` (where each labeller's walk starts), `tests.rs`,
+//! `postgres.rs` (the same rules as SQL on PostgreSQL).
 
 mod cursor;
+pub mod postgres;
 
 use std::cmp::{Ordering, Reverse};
 use std::collections::{BTreeSet, BinaryHeap, HashMap};

@@ -90,10 +90,14 @@ async fn metrics_text(
     _admin: Admin,
     State(state): State<AppState>,
 ) -> Result<impl axum::response::IntoResponse, ApiError> {
-    let wal = std::path::PathBuf::from(format!("{}-wal", state.db.file.display()));
+    // SQLite's WAL; PostgreSQL's is not ours to report (0).
+    let wal_bytes = state.db.sqlite.as_ref().map_or(0, |file| {
+        let wal = std::path::PathBuf::from(format!("{}-wal", file.path.display()));
+        std::fs::metadata(&wal).map_or(0, |m| m.len())
+    });
     let scrape = Scrape {
         writer_queue_depth: state.writer.queue_depth(),
-        wal_bytes: std::fs::metadata(&wal).map_or(0, |m| m.len()),
+        wal_bytes,
         completed_queries: store::queries::completed(&state.db.reader).await?,
     };
     Ok((

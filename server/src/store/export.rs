@@ -2,23 +2,49 @@
 //! completion order, each with its clips and its labels, one row per query, as a stream —
 //! the export never holds more than a row in memory.
 
-use sqlx::SqlitePool;
+use std::pin::Pin;
+
 use tokio_stream::{Stream, StreamExt};
 use wire::{Choice, Clip, Counts, ExportedLabel, ExportedPreference};
 
+use super::Sql;
 use super::error::{Error, Result};
 use crate::clock::UnixMillis;
+use crate::db::Pool;
 
 /// Run `run_id`'s complete queries in completion order, each as one [`ExportedPreference`].
 ///
 /// The labels come with their query as one JSON array (SQLite's `json_group_array`), so a row
 /// is one line of the export. A duplicate's labels are those of the query it duplicates.
 pub fn preferences(
-    reader: &SqlitePool,
+    reader: &Pool,
     run_id: i64,
-) -> impl Stream<Item = Result<ExportedPreference>> + Send + '_ {
-    sqlx::query_as::<_, ExportRow>(
-        "SELECT q.id, q.client_id, q.completed_seq, q.created_at, q.completed_at,
+) -> Pin<Box<dyn Stream<Item = Result<ExportedPreference>> + Send + '_>> {
+    let into = |row: std::result::Result<ExportRow, sqlx::Error>| {
+        row.map_err(Error::from)
+            .and_then(ExportRow::into_preference)
+    };
+    match reader {
+        Pool::Sqlite(p) => Box::pin(
+            sqlx::query_as::<_, ExportRow>(EXPORT_SQL.sqlite)
+                .bind(run_id)
+                .fetch(p)
+                .map(into),
+        ),
+        Pool::Postgres(p) => Box::pin(
+            sqlx::query_as::<_, ExportRow>(EXPORT_SQL.postgres)
+                .bind(run_id)
+                .fetch(p)
+                .map(into),
+        ),
+    }
+}
+
+/// A run's complete queries with their labels as one JSON array per row: SQLite's
+/// `json_group_array`, PostgreSQL's `json_agg` (NULL over no rows, hence the COALESCE; its
+/// booleans cast to the 0 and 1 SQLite stores).
+const EXPORT_SQL: Sql = Sql {
+    sqlite: "SELECT q.id, q.client_id, q.completed_seq, q.created_at, q.completed_at,
                 q.labels_required, q.duplicate_of IS NOT NULL AND q.swapped AS swapped,
                 c.left_clip, c.right_clip,
                 (SELECT json_group_array(json_array(l.labeller_id, l.choice, l.leased_at,
@@ -30,14 +56,20 @@ pub fn preferences(
          FROM queries q JOIN query_clips c ON c.query_id = q.id
          WHERE q.run_id = ?1 AND q.completed_seq IS NOT NULL
          ORDER BY q.completed_seq",
-    )
-    .bind(run_id)
-    .fetch(reader)
-    .map(|row| {
-        row.map_err(Error::from)
-            .and_then(ExportRow::into_preference)
-    })
-}
+    postgres: "SELECT q.id, q.client_id, q.completed_seq, q.created_at, q.completed_at,
+                q.labels_required, q.duplicate_of IS NOT NULL AND q.swapped AS swapped,
+                c.left_clip, c.right_clip,
+                (SELECT COALESCE(json_agg(json_build_array(l.labeller_id, l.choice, l.leased_at,
+                                                           l.answered_at,
+                                                           b.answers_excluded::INT,
+                                                           l.swapped::INT)
+                                          ORDER BY l.answered_at, l.labeller_id), '[]')::TEXT
+                 FROM labels l JOIN labellers b ON b.id = l.labeller_id
+                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id)) AS labels
+         FROM queries q JOIN query_clips c ON c.query_id = q.id
+         WHERE q.run_id = $1 AND q.completed_seq IS NOT NULL
+         ORDER BY q.completed_seq",
+};
 
 #[derive(sqlx::FromRow)]
 struct ExportRow {

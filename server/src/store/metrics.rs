@@ -3,7 +3,8 @@
 
 use std::sync::LazyLock;
 
-use sqlx::SqlitePool;
+use super::{BeginWrite, Sql};
+use crate::db::Pool;
 
 use super::error::Result;
 
@@ -20,11 +21,23 @@ pub struct MetricValue<'a> {
 const UPSERT_CHUNK: usize = 256;
 
 /// `UPSERT_SQL[k]` writes 2^k rows: `?1` is the run, then (name, step, value) per row.
-static UPSERT_SQL: LazyLock<Vec<String>> = LazyLock::new(|| {
+static UPSERT_SQL: LazyLock<Vec<String>> = LazyLock::new(|| upserts('?'));
+
+/// [`UPSERT_SQL`] with PostgreSQL's placeholders (`$1`); the rest is the same in both.
+static UPSERT_POSTGRES: LazyLock<Vec<String>> = LazyLock::new(|| upserts('$'));
+
+fn upserts(mark: char) -> Vec<String> {
     (0..=UPSERT_CHUNK.ilog2())
         .map(|k| {
             let rows: Vec<String> = (0..1usize << k)
-                .map(|r| format!("(?1, ?{}, ?{}, ?{})", 3 * r + 2, 3 * r + 3, 3 * r + 4))
+                .map(|r| {
+                    format!(
+                        "({mark}1, {mark}{}, {mark}{}, {mark}{})",
+                        3 * r + 2,
+                        3 * r + 3,
+                        3 * r + 4
+                    )
+                })
                 .collect();
             format!(
                 "INSERT INTO metrics (run_id, name, step, value) VALUES {}
@@ -33,23 +46,29 @@ static UPSERT_SQL: LazyLock<Vec<String>> = LazyLock::new(|| {
             )
         })
         .collect()
-});
+}
 
 /// Insert or overwrite `values` of run `run_id`, in one transaction.
-pub async fn upsert(writer: &SqlitePool, run_id: i64, values: &[MetricValue<'_>]) -> Result<()> {
-    let mut tx = writer.begin_with("BEGIN IMMEDIATE").await?;
-    let mut rest = values;
-    while !rest.is_empty() {
-        let k = rest.len().min(UPSERT_CHUNK).ilog2();
-        let (chunk, tail) = rest.split_at(1 << k);
-        let mut statement = sqlx::query(UPSERT_SQL[k as usize].as_str()).bind(run_id);
-        for v in chunk {
-            statement = statement.bind(v.name).bind(v.step).bind(v.value);
+pub async fn upsert(writer: &Pool, run_id: i64, values: &[MetricValue<'_>]) -> Result<()> {
+    let statements: &'static [String] = match writer {
+        Pool::Sqlite(_) => UPSERT_SQL.as_slice(),
+        Pool::Postgres(_) => UPSERT_POSTGRES.as_slice(),
+    };
+    on_pool!(writer, p => {
+        let mut tx = p.begin_write().await?;
+        let mut rest = values;
+        while !rest.is_empty() {
+            let k = rest.len().min(UPSERT_CHUNK).ilog2();
+            let (chunk, tail) = rest.split_at(1 << k);
+            let mut statement = sqlx::query(statements[k as usize].as_str()).bind(run_id);
+            for v in chunk {
+                statement = statement.bind(v.name).bind(v.step).bind(v.value);
+            }
+            statement.execute(&mut *tx).await?;
+            rest = tail;
         }
-        statement.execute(&mut *tx).await?;
-        rest = tail;
-    }
-    tx.commit().await?;
+        tx.commit().await?;
+    });
     Ok(())
 }
 
@@ -60,6 +79,26 @@ pub async fn upsert(writer: &SqlitePool, run_id: i64, values: &[MetricValue<'_>]
 // them when the first j whose pick is at or after i, j = ⌈i·(max−1)/(n−1)⌉, picks i.
 
 /// One series of a run after a step, thinned: `?1` run, `?2` name, `?3` after, `?4` max.
+const SERIES: Sql = Sql {
+    sqlite: SERIES_SQL,
+    postgres: "SELECT step, value FROM (
+       SELECT step, value, row_number() OVER (ORDER BY step) - 1 AS i, count(*) OVER () AS n
+       FROM metrics WHERE run_id = $1 AND name = $2 AND step > $3) AS s
+     WHERE n <= $4 OR ((i * ($4 - 1) + n - 2) / (n - 1)) * (n - 1) / ($4 - 1) = i
+     ORDER BY step",
+};
+
+const ALL_SERIES: Sql = Sql {
+    sqlite: ALL_SERIES_SQL,
+    postgres: "SELECT name, step, value FROM (
+       SELECT name, step, value,
+              row_number() OVER (PARTITION BY name ORDER BY step) - 1 AS i,
+              count(*) OVER (PARTITION BY name) AS n
+       FROM metrics WHERE run_id = $1 AND step > $2) AS s
+     WHERE n <= $3 OR ((i * ($3 - 1) + n - 2) / (n - 1)) * (n - 1) / ($3 - 1) = i
+     ORDER BY name, step",
+};
+
 const SERIES_SQL: &str = "SELECT step, value FROM (
        SELECT step, value, row_number() OVER (ORDER BY step) - 1 AS i, count(*) OVER () AS n
        FROM metrics WHERE run_id = ?1 AND name = ?2 AND step > ?3)
@@ -78,35 +117,39 @@ const ALL_SERIES_SQL: &str = "SELECT name, step, value FROM (
 /// Metric `name` of run `run_id` as (step, value), steps after `after`, in step order, at
 /// most `max` (≥ 2) of them: more are thinned evenly, keeping the first and the last.
 pub async fn series(
-    reader: &SqlitePool,
+    reader: &Pool,
     run_id: i64,
     name: &str,
     after: i64,
     max: i64,
 ) -> Result<Vec<(i64, f64)>> {
-    Ok(sqlx::query_as(SERIES_SQL)
-        .bind(run_id)
-        .bind(name)
-        .bind(after)
-        .bind(max)
-        .fetch_all(reader)
-        .await?)
+    Ok(on_pool!(reader, SERIES, |p, sql| {
+        sqlx::query_as(sql)
+            .bind(run_id)
+            .bind(name)
+            .bind(after)
+            .bind(max)
+            .fetch_all(p)
+            .await?
+    }))
 }
 
 /// Every metric of run `run_id` as (name, step, value), steps after `after`, by name and step,
 /// each series at most `max` (≥ 2) points as [`series`] thins them.
 pub async fn all_series(
-    reader: &SqlitePool,
+    reader: &Pool,
     run_id: i64,
     after: i64,
     max: i64,
 ) -> Result<Vec<(String, i64, f64)>> {
-    Ok(sqlx::query_as(ALL_SERIES_SQL)
-        .bind(run_id)
-        .bind(after)
-        .bind(max)
-        .fetch_all(reader)
-        .await?)
+    Ok(on_pool!(reader, ALL_SERIES, |p, sql| {
+        sqlx::query_as(sql)
+            .bind(run_id)
+            .bind(after)
+            .bind(max)
+            .fetch_all(p)
+            .await?
+    }))
 }
 
 #[cfg(test)]

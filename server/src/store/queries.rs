@@ -2,11 +2,12 @@
 //! completed ones as preferences, and a run's labels for its stats. Leases and labels are
 //! written by [`crate::writer`].
 
-use sqlx::SqlitePool;
 use wire::{Choice, Counts, Preference, PreferencesPage};
 
 use super::error::{Result, count};
+use super::{BeginWrite, Sql};
 use crate::clock::UnixMillis;
+use crate::db::Pool;
 use crate::domain::{QueryDraft, pair_key};
 
 /// A draft's kind as stored, its repeat resolved to the query it repeats.
@@ -24,19 +25,25 @@ pub enum Stored {
 /// The preference query of run `run_id` with `client_id`, as a repeat of it would name it: its
 /// id (the query it duplicates, if it is a duplicate) and its clips in that query's order.
 pub async fn repeatable(
-    reader: &SqlitePool,
+    reader: &Pool,
     run_id: i64,
     client_id: &str,
 ) -> Result<Option<(i64, String, String)>> {
-    let row: Option<(i64, bool, String, String)> = sqlx::query_as(
-        "SELECT COALESCE(q.duplicate_of, q.id), q.swapped, c.left_clip, c.right_clip
+    const REPEATABLE: Sql = Sql {
+        sqlite: "SELECT COALESCE(q.duplicate_of, q.id), q.swapped, c.left_clip, c.right_clip
          FROM queries q JOIN query_clips c ON c.query_id = q.id
          WHERE q.run_id = ?1 AND q.client_id = ?2 AND q.gold IS NULL AND q.repeat_of IS NULL",
-    )
-    .bind(run_id)
-    .bind(client_id)
-    .fetch_optional(reader)
-    .await?;
+        postgres: "SELECT COALESCE(q.duplicate_of, q.id), q.swapped, c.left_clip, c.right_clip
+         FROM queries q JOIN query_clips c ON c.query_id = q.id
+         WHERE q.run_id = $1 AND q.client_id = $2 AND q.gold IS NULL AND q.repeat_of IS NULL",
+    };
+    let row: Option<(i64, bool, String, String)> = on_pool!(reader, REPEATABLE, |p, sql| {
+        sqlx::query_as(sql)
+            .bind(run_id)
+            .bind(client_id)
+            .fetch_optional(p)
+            .await?
+    });
     Ok(row.map(|(id, swapped, left, right)| {
         if swapped {
             (id, right, left)
@@ -59,130 +66,143 @@ pub struct Posted {
 /// creates nothing and gives the stored query's id. A preference draft whose pair (in either
 /// order) an open preference query of the run already has becomes its duplicate.
 pub async fn insert(
-    writer: &SqlitePool,
+    writer: &Pool,
     run_id: i64,
     drafts: &[(QueryDraft, Stored)],
     now: UnixMillis,
 ) -> Result<Posted> {
+    let (original_sql, insert_sql, clips_sql, existing_sql) = (
+        ORIGINAL_SQL.of(writer),
+        INSERT_SQL.of(writer),
+        CLIPS_SQL.of(writer),
+        EXISTING_SQL.of(writer),
+    );
     let mut created = 0usize;
     let mut ids = Vec::with_capacity(drafts.len());
-    let mut tx = writer.begin_with("BEGIN IMMEDIATE").await?;
-    for (draft, kind) in drafts {
-        let (gold, repeat_of, mut swapped, key) = match *kind {
-            Stored::Preference => (
-                None,
-                None,
-                false,
-                Some(pair_key(&draft.left_json, &draft.right_json).to_vec()),
-            ),
-            Stored::Gold(choice) => (Some(choice.as_str()), None, false, None),
-            Stored::Repeat { of, swapped } => (None, Some(of), swapped, None),
-        };
-        let mut duplicate_of = None;
-        if let Some(key) = &key {
-            let original: Option<(i64, String)> = sqlx::query_as(ORIGINAL_SQL)
+    on_pool!(writer, p => {
+        let mut tx = p.begin_write().await?;
+        for (draft, kind) in drafts {
+            let (gold, repeat_of, mut swapped, key) = match *kind {
+                Stored::Preference => (
+                    None,
+                    None,
+                    false,
+                    Some(pair_key(&draft.left_json, &draft.right_json).to_vec()),
+                ),
+                Stored::Gold(choice) => (Some(choice.as_str()), None, false, None),
+                Stored::Repeat { of, swapped } => (None, Some(of), swapped, None),
+            };
+            let mut duplicate_of = None;
+            if let Some(key) = &key {
+                let original: Option<(i64, String)> = sqlx::query_as(original_sql)
+                    .bind(run_id)
+                    .bind(key)
+                    .bind(draft.client_id.as_str())
+                    .fetch_optional(&mut *tx)
+                    .await?;
+                if let Some((id, left)) = original {
+                    duplicate_of = Some(id);
+                    swapped = left != draft.left_json;
+                }
+            }
+            let inserted: Option<i64> = sqlx::query_scalar(insert_sql)
                 .bind(run_id)
-                .bind(key)
                 .bind(draft.client_id.as_str())
+                .bind(i64::from(draft.labels_required.get()))
+                .bind(draft.priority.get())
+                .bind(now.0)
+                .bind(gold)
+                .bind(repeat_of)
+                .bind(duplicate_of)
+                .bind(swapped)
+                .bind(key)
                 .fetch_optional(&mut *tx)
                 .await?;
-            if let Some((id, left)) = original {
-                duplicate_of = Some(id);
-                swapped = left != draft.left_json;
-            }
+            let id = match inserted {
+                Some(id) => {
+                    sqlx::query(clips_sql)
+                        .bind(id)
+                        .bind(&draft.left_json)
+                        .bind(&draft.right_json)
+                        .execute(&mut *tx)
+                        .await?;
+                    created += 1;
+                    id
+                }
+                None => {
+                    sqlx::query_scalar(existing_sql)
+                        .bind(run_id)
+                        .bind(draft.client_id.as_str())
+                        .fetch_one(&mut *tx)
+                        .await?
+                }
+            };
+            ids.push(id);
         }
-        let inserted: Option<i64> = sqlx::query_scalar(
-            "INSERT INTO queries (run_id, client_id, labels_required, priority, created_at,
+        tx.commit().await?;
+    });
+    Ok(Posted { ids, created })
+}
+
+const INSERT_SQL: Sql = Sql {
+    sqlite: "INSERT INTO queries (run_id, client_id, labels_required, priority, created_at,
                                   gold, repeat_of, duplicate_of, swapped, pair_key)
              VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)
              ON CONFLICT (run_id, client_id) DO NOTHING
              RETURNING id",
-        )
-        .bind(run_id)
-        .bind(draft.client_id.as_str())
-        .bind(i64::from(draft.labels_required.get()))
-        .bind(draft.priority.get())
-        .bind(now.0)
-        .bind(gold)
-        .bind(repeat_of)
-        .bind(duplicate_of)
-        .bind(swapped)
-        .bind(key)
-        .fetch_optional(&mut *tx)
-        .await?;
-        let id = match inserted {
-            Some(id) => {
-                sqlx::query(
-                    "INSERT INTO query_clips (query_id, left_clip, right_clip) VALUES (?1, ?2, ?3)",
-                )
-                .bind(id)
-                .bind(&draft.left_json)
-                .bind(&draft.right_json)
-                .execute(&mut *tx)
-                .await?;
-                created += 1;
-                id
-            }
-            None => {
-                sqlx::query_scalar("SELECT id FROM queries WHERE run_id = ?1 AND client_id = ?2")
-                    .bind(run_id)
-                    .bind(draft.client_id.as_str())
-                    .fetch_one(&mut *tx)
-                    .await?
-            }
-        };
-        ids.push(id);
-    }
-    tx.commit().await?;
-    Ok(Posted { ids, created })
-}
+    postgres: "INSERT INTO queries (run_id, client_id, labels_required, priority, created_at,
+                                  gold, repeat_of, duplicate_of, swapped, pair_key)
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10)
+             ON CONFLICT (run_id, client_id) DO NOTHING
+             RETURNING id",
+};
+
+const CLIPS_SQL: Sql = Sql {
+    sqlite: "INSERT INTO query_clips (query_id, left_clip, right_clip) VALUES (?1, ?2, ?3)",
+    postgres: "INSERT INTO query_clips (query_id, left_clip, right_clip) VALUES ($1, $2, $3)",
+};
+
+const EXISTING_SQL: Sql = Sql {
+    sqlite: "SELECT id FROM queries WHERE run_id = ?1 AND client_id = ?2",
+    postgres: "SELECT id FROM queries WHERE run_id = $1 AND client_id = $2",
+};
 
 /// The open preference query of run `?1` with pair key `?2` posted first under another
 /// client id than `?3`: found by `queries_by_pair`. (Unary `+` keeps `completed_seq IS NULL`
 /// off the index: with it SQLite took `queries_by_completion`, which yields a run's open
 /// queries in id order, and walked all of them for every query posted, so posting 40,000
 /// queries took minutes; the test `the_original_is_found_by_its_pair_key` holds the plan.)
-const ORIGINAL_SQL: &str =
-    "SELECT q.id, c.left_clip FROM queries q JOIN query_clips c ON c.query_id = q.id
+/// PostgreSQL's planner needs no hint.
+const ORIGINAL_SQL: Sql = Sql {
+    sqlite: "SELECT q.id, c.left_clip FROM queries q JOIN query_clips c ON c.query_id = q.id
      WHERE q.run_id = ?1 AND q.pair_key = ?2 AND q.duplicate_of IS NULL
        AND +q.completed_seq IS NULL AND q.client_id != ?3
-     ORDER BY q.id LIMIT 1";
+     ORDER BY q.id LIMIT 1",
+    postgres: "SELECT q.id, c.left_clip FROM queries q JOIN query_clips c ON c.query_id = q.id
+     WHERE q.run_id = $1 AND q.pair_key = $2 AND q.duplicate_of IS NULL
+       AND q.completed_seq IS NULL AND q.client_id != $3
+     ORDER BY q.id LIMIT 1",
+};
 
 /// Run `run_id`'s queries completed after cursor `after`, at most `limit`, in completion
 /// order, each with μ from its counts less the labels of labellers whose answers are excluded;
 /// the cursor to pass next.
 pub async fn preferences(
-    reader: &SqlitePool,
+    reader: &Pool,
     run_id: i64,
     after: i64,
     limit: u32,
 ) -> Result<PreferencesPage> {
     // A duplicate has no labels of its own: its counts are those of the query it duplicates
     // (left and right exchanged if `swapped`), and so are the ones to leave out.
-    let rows: Vec<PreferenceRow> = sqlx::query_as(
-        "SELECT id, client_id, n_left, n_right, n_equal, n_incomparable, completed_seq,
-                duplicate_of IS NOT NULL AND swapped AS swapped,
-                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
-                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
-                   AND l.choice = 'left') AS x_left,
-                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
-                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
-                   AND l.choice = 'right') AS x_right,
-                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
-                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
-                   AND l.choice = 'equal') AS x_equal,
-                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
-                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
-                   AND l.choice = 'incomparable') AS x_incomparable
-         FROM queries q
-         WHERE run_id = ?1 AND completed_seq IS NOT NULL AND completed_seq > ?2
-         ORDER BY completed_seq LIMIT ?3",
-    )
-    .bind(run_id)
-    .bind(after)
-    .bind(i64::from(limit))
-    .fetch_all(reader)
-    .await?;
+    let rows: Vec<PreferenceRow> = on_pool!(reader, PREFERENCES_SQL, |p, sql| {
+        sqlx::query_as(sql)
+            .bind(run_id)
+            .bind(after)
+            .bind(i64::from(limit))
+            .fetch_all(p)
+            .await?
+    });
     let next_cursor = rows.last().map_or(after, |row| row.completed_seq);
     let preferences = rows
         .into_iter()
@@ -211,6 +231,45 @@ pub async fn preferences(
         next_cursor,
     })
 }
+
+/// A run's completed queries after a cursor (the same text in both dialects but for the
+/// placeholders).
+const PREFERENCES_SQL: Sql = Sql {
+    sqlite: "SELECT id, client_id, n_left, n_right, n_equal, n_incomparable, completed_seq,
+                duplicate_of IS NOT NULL AND swapped AS swapped,
+                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
+                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
+                   AND l.choice = 'left') AS x_left,
+                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
+                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
+                   AND l.choice = 'right') AS x_right,
+                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
+                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
+                   AND l.choice = 'equal') AS x_equal,
+                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
+                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
+                   AND l.choice = 'incomparable') AS x_incomparable
+         FROM queries q
+         WHERE run_id = ?1 AND completed_seq IS NOT NULL AND completed_seq > ?2
+         ORDER BY completed_seq LIMIT ?3",
+    postgres: "SELECT id, client_id, n_left, n_right, n_equal, n_incomparable, completed_seq,
+                duplicate_of IS NOT NULL AND swapped AS swapped,
+                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
+                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
+                   AND l.choice = 'left') AS x_left,
+                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
+                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
+                   AND l.choice = 'right') AS x_right,
+                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
+                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
+                   AND l.choice = 'equal') AS x_equal,
+                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
+                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
+                   AND l.choice = 'incomparable') AS x_incomparable
+         FROM queries q
+         WHERE run_id = $1 AND completed_seq IS NOT NULL AND completed_seq > $2
+         ORDER BY completed_seq LIMIT $3",
+};
 
 #[derive(sqlx::FromRow)]
 struct PreferenceRow {
@@ -264,30 +323,40 @@ impl LabelRow {
 }
 
 /// Every label of run `run_id`'s queries.
-pub async fn labels(reader: &SqlitePool, run_id: i64) -> Result<Vec<LabelRow>> {
-    Ok(sqlx::query_as(
-        "SELECT l.labeller_id, b.name, l.choice, l.answered_at - l.leased_at AS answer_ms,
+pub async fn labels(reader: &Pool, run_id: i64) -> Result<Vec<LabelRow>> {
+    const LABELS: Sql = Sql {
+        sqlite: "SELECT l.labeller_id, b.name, l.choice, l.answered_at - l.leased_at AS answer_ms,
                 q.labels_required, q.completed_seq IS NOT NULL AS complete,
                 q.n_left, q.n_right, q.n_equal, q.n_incomparable
          FROM labels l
          JOIN queries q ON q.id = l.query_id
          JOIN labellers b ON b.id = l.labeller_id
          WHERE q.run_id = ?1",
-    )
-    .bind(run_id)
-    .fetch_all(reader)
-    .await?)
+        postgres:
+            "SELECT l.labeller_id, b.name, l.choice, l.answered_at - l.leased_at AS answer_ms,
+                q.labels_required, q.completed_seq IS NOT NULL AS complete,
+                q.n_left, q.n_right, q.n_equal, q.n_incomparable
+         FROM labels l
+         JOIN queries q ON q.id = l.query_id
+         JOIN labellers b ON b.id = l.labeller_id
+         WHERE q.run_id = $1",
+    };
+    Ok(on_pool!(reader, LABELS, |p, sql| {
+        sqlx::query_as(sql).bind(run_id).fetch_all(p).await?
+    }))
 }
 
 /// When each label of run `run_id`'s queries was given, unix milliseconds, in time order.
-pub async fn label_times(reader: &SqlitePool, run_id: i64) -> Result<Vec<i64>> {
-    Ok(sqlx::query_scalar(
-        "SELECT l.answered_at FROM labels l JOIN queries q ON q.id = l.query_id
+pub async fn label_times(reader: &Pool, run_id: i64) -> Result<Vec<i64>> {
+    const LABEL_TIMES: Sql = Sql {
+        sqlite: "SELECT l.answered_at FROM labels l JOIN queries q ON q.id = l.query_id
          WHERE q.run_id = ?1 ORDER BY l.answered_at",
-    )
-    .bind(run_id)
-    .fetch_all(reader)
-    .await?)
+        postgres: "SELECT l.answered_at FROM labels l JOIN queries q ON q.id = l.query_id
+         WHERE q.run_id = $1 ORDER BY l.answered_at",
+    };
+    Ok(on_pool!(reader, LABEL_TIMES, |p, sql| {
+        sqlx::query_scalar(sql).bind(run_id).fetch_all(p).await?
+    }))
 }
 
 /// A label with what the quality figures need of its query ([`crate::quality`]).
@@ -320,13 +389,15 @@ struct QualitySql {
 }
 
 /// Every label of every run, for the labellers' quality figures.
-pub async fn quality_rows(reader: &SqlitePool) -> Result<Vec<QualityRow>> {
-    let rows: Vec<QualitySql> = sqlx::query_as(
-        "SELECT l.query_id, l.labeller_id, l.choice, q.gold, q.repeat_of, q.swapped
-         FROM labels l JOIN queries q ON q.id = l.query_id",
-    )
-    .fetch_all(reader)
-    .await?;
+pub async fn quality_rows(reader: &Pool) -> Result<Vec<QualityRow>> {
+    let rows: Vec<QualitySql> = on_pool!(reader, p => {
+        sqlx::query_as(
+            "SELECT l.query_id, l.labeller_id, l.choice, q.gold, q.repeat_of, q.swapped
+             FROM labels l JOIN queries q ON q.id = l.query_id",
+        )
+        .fetch_all(p)
+        .await?
+    });
     rows.into_iter()
         .map(|row| {
             Ok(QualityRow {
@@ -343,19 +414,29 @@ pub async fn quality_rows(reader: &SqlitePool) -> Result<Vec<QualityRow>> {
 
 /// Run `run_id`'s preference queries with two or more labels of labellers whose answers are
 /// not excluded, each as its count of [left, right, equal, incomparable].
-pub async fn agreement_units(reader: &SqlitePool, run_id: i64) -> Result<Vec<[u64; 4]>> {
-    let rows: Vec<(i64, i64, i64, i64)> = sqlx::query_as(
-        "SELECT SUM(l.choice = 'left'), SUM(l.choice = 'right'), SUM(l.choice = 'equal'),
+pub async fn agreement_units(reader: &Pool, run_id: i64) -> Result<Vec<[u64; 4]>> {
+    // SQLite sums its booleans; PostgreSQL counts with FILTER (a SUM there is NUMERIC).
+    const AGREEMENT: Sql = Sql {
+        sqlite: "SELECT SUM(l.choice = 'left'), SUM(l.choice = 'right'), SUM(l.choice = 'equal'),
                 SUM(l.choice = 'incomparable')
          FROM labels l JOIN queries q ON q.id = l.query_id
          JOIN labellers b ON b.id = l.labeller_id
          WHERE q.run_id = ?1 AND q.gold IS NULL AND q.repeat_of IS NULL
            AND NOT b.answers_excluded
          GROUP BY l.query_id HAVING COUNT(*) >= 2",
-    )
-    .bind(run_id)
-    .fetch_all(reader)
-    .await?;
+        postgres: "SELECT COUNT(*) FILTER (WHERE l.choice = 'left'),
+                COUNT(*) FILTER (WHERE l.choice = 'right'),
+                COUNT(*) FILTER (WHERE l.choice = 'equal'),
+                COUNT(*) FILTER (WHERE l.choice = 'incomparable')
+         FROM labels l JOIN queries q ON q.id = l.query_id
+         JOIN labellers b ON b.id = l.labeller_id
+         WHERE q.run_id = $1 AND q.gold IS NULL AND q.repeat_of IS NULL
+           AND NOT b.answers_excluded
+         GROUP BY l.query_id HAVING COUNT(*) >= 2",
+    };
+    let rows: Vec<(i64, i64, i64, i64)> = on_pool!(reader, AGREEMENT, |p, sql| {
+        sqlx::query_as(sql).bind(run_id).fetch_all(p).await?
+    });
     Ok(rows
         .into_iter()
         .map(|(l, r, e, i)| [count(l), count(r), count(e), count(i)])
@@ -364,12 +445,12 @@ pub async fn agreement_units(reader: &SqlitePool, run_id: i64) -> Result<Vec<[u6
 
 /// Queries completed, in every run: `/metrics`' `rlhf_queries{state="completed"}` (a count of
 /// the partial index `queries_completed`, not of the table's rows).
-pub async fn completed(reader: &SqlitePool) -> Result<i64> {
-    Ok(
+pub async fn completed(reader: &Pool) -> Result<i64> {
+    Ok(on_pool!(reader, p => {
         sqlx::query_scalar("SELECT COUNT(*) FROM queries WHERE completed_seq IS NOT NULL")
-            .fetch_one(reader)
-            .await?,
-    )
+            .fetch_one(p)
+            .await?
+    }))
 }
 
 #[cfg(test)]
@@ -378,8 +459,10 @@ mod tests {
 
     #[test]
     fn the_original_is_found_by_its_pair_key() {
-        let steps =
-            crate::store::query_plan(ORIGINAL_SQL, rusqlite::params![1, vec![0u8; 32], "a"]);
+        let steps = crate::store::query_plan(
+            ORIGINAL_SQL.sqlite,
+            rusqlite::params![1, vec![0u8; 32], "a"],
+        );
         let on_queries: Vec<&String> = steps.iter().filter(|s| s.contains(" q ")).collect();
         assert_eq!(on_queries.len(), 1, "{steps:?}");
         assert!(

@@ -4,20 +4,29 @@
 use reqwest::StatusCode;
 use serde_json::json;
 
-use crate::helpers::{error_code, query, spawn_app, spawn_app_with};
+use crate::helpers::{Store, error_code, query, spawn_app_on, spawn_app_on_with};
 
-#[tokio::test]
-async fn nothing_waiting_is_204() {
-    let app = spawn_app().await;
+on_both_backends!(
+    nothing_waiting_is_204,
+    next_returns_the_clips_as_posted_with_a_lease,
+    higher_priority_first_then_oldest,
+    asking_again_returns_the_query_already_leased,
+    answers_are_idempotent_and_a_change_of_mind_is_409,
+    unknown_unleased_and_complete_queries_are_refused,
+    bad_answer_bodies_are_refused_without_writing,
+    answers_over_the_cap_are_429_with_retry_after_and_not_stored,
+);
+
+async fn nothing_waiting_is_204(store: Store) {
+    let app = spawn_app_on(store).await;
     let labeller = app.create_labeller("ada").await;
     let response = app.next(&labeller).await;
     assert_eq!(response.status(), StatusCode::NO_CONTENT);
     assert!(response.bytes().await.expect("body").is_empty());
 }
 
-#[tokio::test]
-async fn next_returns_the_clips_as_posted_with_a_lease() {
-    let app = spawn_app().await;
+async fn next_returns_the_clips_as_posted_with_a_lease(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("r").await;
     let posted = query("a", 1);
     let ids = app.add_queries(run_id, vec![posted.clone()]).await;
@@ -37,9 +46,8 @@ async fn next_returns_the_clips_as_posted_with_a_lease() {
     );
 }
 
-#[tokio::test]
-async fn higher_priority_first_then_oldest() {
-    let app = spawn_app().await;
+async fn higher_priority_first_then_oldest(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("r").await;
     let mut queries = vec![
         query("low", 1),
@@ -62,9 +70,8 @@ async fn higher_priority_first_then_oldest() {
     assert_eq!(order, vec![ids[2], ids[1], ids[3], ids[0]]);
 }
 
-#[tokio::test]
-async fn asking_again_returns_the_query_already_leased() {
-    let app = spawn_app().await;
+async fn asking_again_returns_the_query_already_leased(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("r").await;
     app.add_queries(run_id, vec![query("a", 1), query("b", 1)])
         .await;
@@ -74,9 +81,8 @@ async fn asking_again_returns_the_query_already_leased() {
     assert_eq!(app.count("leases").await, 1);
 }
 
-#[tokio::test]
-async fn answers_are_idempotent_and_a_change_of_mind_is_409() {
-    let app = spawn_app().await;
+async fn answers_are_idempotent_and_a_change_of_mind_is_409(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("r").await;
     app.add_queries(run_id, vec![query("a", 2)]).await;
     let labeller = app.create_labeller("ada").await;
@@ -94,9 +100,8 @@ async fn answers_are_idempotent_and_a_change_of_mind_is_409() {
     assert_eq!(app.count("labels").await, 1);
 }
 
-#[tokio::test]
-async fn unknown_unleased_and_complete_queries_are_refused() {
-    let app = spawn_app().await;
+async fn unknown_unleased_and_complete_queries_are_refused(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("r").await;
     let ids = app
         .add_queries(run_id, vec![query("a", 1), query("b", 1)])
@@ -131,9 +136,8 @@ async fn unknown_unleased_and_complete_queries_are_refused() {
     assert_eq!(app.count("labels").await, 1);
 }
 
-#[tokio::test]
-async fn bad_answer_bodies_are_refused_without_writing() {
-    let app = spawn_app().await;
+async fn bad_answer_bodies_are_refused_without_writing(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("r").await;
     app.add_queries(run_id, vec![query("a", 1)]).await;
     let labeller = app.create_labeller("ada").await;
@@ -162,10 +166,9 @@ async fn bad_answer_bodies_are_refused_without_writing() {
     assert_eq!(app.count("labels").await, 0);
 }
 
-#[tokio::test]
-async fn answers_over_the_cap_are_429_with_retry_after_and_not_stored() {
+async fn answers_over_the_cap_are_429_with_retry_after_and_not_stored(store: Store) {
     // 24 a minute: a burst of 2, then one every 2.5 s.
-    let app = spawn_app_with(|settings| settings.answers.max_per_minute = Some(24)).await;
+    let app = spawn_app_on_with(store, |settings| settings.answers.max_per_minute = Some(24)).await;
     let run = app.create_run("r").await;
     app.add_queries(run, vec![query("a", 1), query("b", 1), query("c", 1)])
         .await;

@@ -6,7 +6,13 @@ use std::collections::HashSet;
 use reqwest::StatusCode;
 use tokio::task::JoinSet;
 
-use crate::helpers::{TestApp, query, spawn_app};
+use crate::helpers::{Store, TestApp, query, spawn_app_on};
+
+on_both_backends!(
+    multi_thread:
+    concurrent_labellers_are_never_leased_the_same_query,
+    concurrent_labellers_fill_k_slots_and_no_more,
+);
 
 async fn labellers(app: &TestApp, n: usize) -> Vec<String> {
     let mut tokens = vec![];
@@ -47,9 +53,8 @@ async fn everyone_asks(app: &TestApp, tokens: &[String]) -> Vec<(String, Option<
     tasks.join_all().await
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-async fn concurrent_labellers_are_never_leased_the_same_query() {
-    let app = spawn_app().await;
+async fn concurrent_labellers_are_never_leased_the_same_query(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("r").await;
     let ids = app
         .add_queries(
@@ -69,9 +74,8 @@ async fn concurrent_labellers_are_never_leased_the_same_query() {
     assert_eq!(distinct, ids.into_iter().collect());
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
-async fn concurrent_labellers_fill_k_slots_and_no_more() {
-    let app = spawn_app().await;
+async fn concurrent_labellers_fill_k_slots_and_no_more(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("r").await;
     app.add_queries(
         run_id,

@@ -4,7 +4,16 @@
 use reqwest::StatusCode;
 use serde_json::json;
 
-use crate::helpers::{ADMIN_TOKEN, TestApp, clip, clip_marked, error_code, query, spawn_app};
+use crate::helpers::{
+    ADMIN_TOKEN, Store, TestApp, clip, clip_marked, error_code, query, spawn_app_on,
+};
+
+on_both_backends!(
+    the_export_has_every_complete_query_with_its_clips_mu_and_labels,
+    an_excluded_labeller_is_listed_but_not_counted,
+    a_run_of_many_queries_streams_in_many_chunks,
+    only_the_admin_exports_a_run_that_exists,
+);
 
 /// The export of `run`, its response headers checked, as parsed lines.
 async fn export(app: &TestApp, run: i64) -> Vec<wire::ExportedPreference> {
@@ -38,9 +47,8 @@ async fn labeller_ids(app: &TestApp) -> std::collections::HashMap<String, i64> {
     list.labellers.into_iter().map(|l| (l.name, l.id)).collect()
 }
 
-#[tokio::test]
-async fn the_export_has_every_complete_query_with_its_clips_mu_and_labels() {
-    let app = spawn_app().await;
+async fn the_export_has_every_complete_query_with_its_clips_mu_and_labels(store: Store) {
+    let app = spawn_app_on(store).await;
     let run = app.create_run("r").await;
     let a = query("a", 2);
     // `a` again under another client_id with its clips swapped: a duplicate, answered with a.
@@ -134,9 +142,8 @@ async fn the_export_has_every_complete_query_with_its_clips_mu_and_labels() {
     assert_eq!(d.mu, Some([0.25, 0.75]));
 }
 
-#[tokio::test]
-async fn an_excluded_labeller_is_listed_but_not_counted() {
-    let app = spawn_app().await;
+async fn an_excluded_labeller_is_listed_but_not_counted(store: Store) {
+    let app = spawn_app_on(store).await;
     let run = app.create_run("r").await;
     app.add_queries(run, vec![query("a", 2)]).await;
     let ada = app.create_labeller("ada").await;
@@ -172,9 +179,8 @@ async fn an_excluded_labeller_is_listed_but_not_counted() {
     assert!(excluded.contains(&(bob_id, true)) && excluded.len() == 2);
 }
 
-#[tokio::test]
-async fn a_run_of_many_queries_streams_in_many_chunks() {
-    let app = spawn_app().await;
+async fn a_run_of_many_queries_streams_in_many_chunks(store: Store) {
+    let app = spawn_app_on(store).await;
     let run = app.create_run("r").await;
     let n = 40;
     // Long clips: each line is several kilobytes.
@@ -207,9 +213,8 @@ async fn a_run_of_many_queries_streams_in_many_chunks() {
     assert!(chunks > 1, "the body arrived in {chunks} chunk(s)");
 }
 
-#[tokio::test]
-async fn only_the_admin_exports_a_run_that_exists() {
-    let app = spawn_app().await;
+async fn only_the_admin_exports_a_run_that_exists(store: Store) {
+    let app = spawn_app_on(store).await;
     let run = app.create_run("r").await;
     let ada = app.create_labeller("ada").await;
     let path = format!("/api/v1/runs/{run}/export");

@@ -1,4 +1,10 @@
-//! Spawning the real application on 127.0.0.1:0 with a fresh SQLite file, and a client for it.
+//! Spawning the real application on 127.0.0.1:0 with a fresh store, and a client for it.
+//!
+//! The store is a SQLite file in a temporary folder, or (with [`Store::Postgres`]) a schema of
+//! its own on the PostgreSQL cluster `RLHF_TEST_POSTGRES_URL` names ([`PgSchema`]). The
+//! contract tests run on both: [`on_both_backends!`] makes a `sqlite::` and a `postgres::`
+//! test of each; the `postgres::` ones pass as skipped, saying so, when the variable is not
+//! set, and fail in CI (`CI=true`), as the migration tests of `postgres.rs` do.
 //!
 //! Logs are printed only when `TEST_LOG` is set (`TEST_LOG=1 cargo test -p server --test api`).
 
@@ -10,7 +16,7 @@ use serde_json::{Value, json};
 use server::config::{AnswerRules, Settings};
 use server::db::{DatabaseSettings, Synchronous};
 use server::startup::Application;
-use sqlx::SqlitePool;
+use sqlx::{PgPool, SqlitePool};
 use tempfile::TempDir;
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
@@ -24,6 +30,146 @@ static TRACING: LazyLock<()> = LazyLock::new(|| {
         server::telemetry::init("off", std::io::sink, false);
     }
 });
+
+/// The PostgreSQL cluster to test against, if there is one (see the module doc).
+pub fn postgres_url() -> Option<String> {
+    match std::env::var("RLHF_TEST_POSTGRES_URL") {
+        Ok(url) if !url.is_empty() => Some(url),
+        _ if std::env::var("CI").is_ok_and(|ci| ci == "true") => panic!(
+            "RLHF_TEST_POSTGRES_URL is not set, and CI runs the PostgreSQL tests: run \
+             `eval \"$(bash scripts/start_postgres.sh)\"` first (scripts/test.sh does)"
+        ),
+        _ => {
+            eprintln!(
+                "skipped: RLHF_TEST_POSTGRES_URL is not set (eval \"$(bash \
+                 scripts/start_postgres.sh)\" starts a cluster for these tests)"
+            );
+            None
+        }
+    }
+}
+
+/// A fresh schema on the test cluster, and the URL whose connections work in it (its
+/// `search_path`); dropped by [`PgSchema::drop`] (the throwaway cluster takes the rest).
+#[derive(Debug, Clone)]
+pub struct PgSchema {
+    /// The cluster's URL, as given.
+    pub admin_url: String,
+    pub name: String,
+    /// `admin_url` with `options=-csearch_path=NAME`.
+    pub url: String,
+}
+
+impl PgSchema {
+    /// `None` (after saying so) when there is no cluster to test against.
+    pub async fn new() -> Option<PgSchema> {
+        let admin_url = postgres_url()?;
+        let mut bytes = [0u8; 8];
+        getrandom::fill(&mut bytes).expect("random bytes");
+        let name = format!(
+            "rlhf_test_{}",
+            bytes.iter().map(|b| format!("{b:02x}")).collect::<String>()
+        );
+        let admin = PgPool::connect(&admin_url)
+            .await
+            .unwrap_or_else(|err| panic!("connecting to {admin_url}: {err}"));
+        sqlx::raw_sql(sqlx::AssertSqlSafe(format!("CREATE SCHEMA {name}")))
+            .execute(&admin)
+            .await
+            .expect("create the test's schema");
+        admin.close().await;
+        let separator = if admin_url.contains('?') { '&' } else { '?' };
+        let url = format!("{admin_url}{separator}options=-csearch_path%3D{name}");
+        Some(PgSchema {
+            admin_url,
+            name,
+            url,
+        })
+    }
+
+    pub fn settings(&self) -> DatabaseSettings {
+        DatabaseSettings {
+            url: self.url.clone(),
+            synchronous: Synchronous::Normal,
+            readers: 4,
+        }
+    }
+
+    pub async fn pool(&self) -> PgPool {
+        sqlx::postgres::PgPoolOptions::new()
+            .max_connections(4)
+            .connect(&self.url)
+            .await
+            .expect("connect in the test's schema")
+    }
+
+    pub async fn drop(self) {
+        let admin = PgPool::connect(&self.admin_url).await.expect("connect");
+        sqlx::raw_sql(sqlx::AssertSqlSafe(format!(
+            "DROP SCHEMA {} CASCADE",
+            self.name
+        )))
+        .execute(&admin)
+        .await
+        .expect("drop the test's schema");
+        admin.close().await;
+    }
+}
+
+/// Which backend a test's app serves from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Store {
+    Sqlite,
+    Postgres,
+}
+
+/// For each `async fn name(store: Store)` named, a test `sqlite::name` and a test
+/// `postgres::name` (skipped, saying so, without a cluster; see the module doc).
+macro_rules! on_both_backends {
+    // Tests of many requests at once: on a runtime of four threads.
+    (multi_thread: $($test:ident),* $(,)?) => {
+        mod sqlite {
+            $(
+                #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+                async fn $test() {
+                    super::$test($crate::helpers::Store::Sqlite).await;
+                }
+            )*
+        }
+        mod postgres {
+            $(
+                #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+                async fn $test() {
+                    if $crate::helpers::postgres_url().is_none() {
+                        return;
+                    }
+                    super::$test($crate::helpers::Store::Postgres).await;
+                }
+            )*
+        }
+    };
+    ($($test:ident),* $(,)?) => {
+        mod sqlite {
+            $(
+                #[tokio::test]
+                async fn $test() {
+                    super::$test($crate::helpers::Store::Sqlite).await;
+                }
+            )*
+        }
+        mod postgres {
+            $(
+                #[tokio::test]
+                async fn $test() {
+                    if $crate::helpers::postgres_url().is_none() {
+                        return;
+                    }
+                    super::$test($crate::helpers::Store::Postgres).await;
+                }
+            )*
+        }
+    };
+}
 
 /// A running application and what a test needs to talk to it.
 pub struct TestApp {
@@ -70,10 +216,32 @@ pub async fn spawn_app() -> TestApp {
 
 /// Spawn with settings adjusted by `configure` (a short lease, a small body limit, ...).
 pub async fn spawn_app_with(configure: impl FnOnce(&mut Settings)) -> TestApp {
+    spawn_app_on_with(Store::Sqlite, configure).await
+}
+
+/// A fresh app on `store`.
+pub async fn spawn_app_on(store: Store) -> TestApp {
+    spawn_app_on_with(store, |_| {}).await
+}
+
+/// A fresh app on `store`, with settings adjusted by `configure`.
+pub async fn spawn_app_on_with(store: Store, configure: impl FnOnce(&mut Settings)) -> TestApp {
     let dir = Arc::new(tempfile::tempdir().expect("temp dir"));
     let mut settings = test_settings(&dir);
+    if store == Store::Postgres {
+        let schema = PgSchema::new()
+            .await
+            .expect("a PostgreSQL cluster (RLHF_TEST_POSTGRES_URL)");
+        settings.database = schema.settings();
+    }
     configure(&mut settings);
     start(dir, settings).await
+}
+
+/// Another app on the same store as `app` (a second replica, on PostgreSQL), with `app`'s
+/// settings.
+pub async fn spawn_replica(app: &TestApp) -> TestApp {
+    start(app.dir.clone(), app.settings.clone()).await
 }
 
 async fn start(dir: Arc<TempDir>, settings: Settings) -> TestApp {
@@ -117,6 +285,21 @@ impl TestApp {
         start(dir, settings).await
     }
 
+    /// Whether this app serves from PostgreSQL.
+    pub fn on_postgres(&self) -> bool {
+        server::db::Backend::parse(&self.settings.database.url)
+            .is_ok_and(|backend| matches!(backend, server::db::Backend::Postgres(_)))
+    }
+
+    /// A direct connection to the PostgreSQL schema, for checking what was (not) written.
+    pub async fn pg(&self) -> PgPool {
+        sqlx::postgres::PgPoolOptions::new()
+            .max_connections(2)
+            .connect(&self.settings.database.url)
+            .await
+            .expect("connect to the test schema")
+    }
+
     /// A direct connection to the database file, for checking what was (not) written.
     pub async fn db(&self) -> SqlitePool {
         SqlitePool::connect(&self.settings.database.url)
@@ -134,6 +317,15 @@ impl TestApp {
             "query_clips" => "SELECT COUNT(*) FROM query_clips",
             other => panic!("no count for {other}"),
         };
+        if self.on_postgres() {
+            let pool = self.pg().await;
+            let n = sqlx::query_scalar(sql)
+                .fetch_one(&pool)
+                .await
+                .expect("count");
+            pool.close().await;
+            return n;
+        }
         let pool = self.db().await;
         let n = sqlx::query_scalar(sql)
             .fetch_one(&pool)

@@ -4,7 +4,14 @@
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
-use crate::helpers::{ADMIN_TOKEN, TestApp, error_code, query, spawn_app};
+use crate::helpers::{ADMIN_TOKEN, Store, TestApp, error_code, query, spawn_app_on};
+
+on_both_backends!(
+    the_admin_lists_labellers_with_their_answers,
+    a_disabled_labellers_token_stops_working_at_once_and_after_a_restart,
+    a_rotated_token_replaces_the_old_one,
+    unknown_labellers_and_bad_bodies_are_refused,
+);
 
 async fn patch(app: &TestApp, id: i64, token: Option<&str>, body: &Value) -> reqwest::Response {
     let mut req = reqwest::Client::new()
@@ -26,9 +33,8 @@ async fn list(app: &TestApp) -> Vec<wire::Labeller> {
         .labellers
 }
 
-#[tokio::test]
-async fn the_admin_lists_labellers_with_their_answers() {
-    let app = spawn_app().await;
+async fn the_admin_lists_labellers_with_their_answers(store: Store) {
+    let app = spawn_app_on(store).await;
     let run = app.create_run("r").await;
     app.add_queries(run, vec![query("a", 1)]).await;
     let ada = app.create_labeller("ada").await;
@@ -59,9 +65,8 @@ async fn the_admin_lists_labellers_with_their_answers() {
     assert_eq!(response.status(), StatusCode::UNAUTHORIZED);
 }
 
-#[tokio::test]
-async fn a_disabled_labellers_token_stops_working_at_once_and_after_a_restart() {
-    let app = spawn_app().await;
+async fn a_disabled_labellers_token_stops_working_at_once_and_after_a_restart(store: Store) {
+    let app = spawn_app_on(store).await;
     let run = app.create_run("r").await;
     app.add_queries(run, vec![query("a", 1), query("b", 1)])
         .await;
@@ -91,9 +96,8 @@ async fn a_disabled_labellers_token_stops_working_at_once_and_after_a_restart() 
     assert!(app.next_id(&ada).await.is_some());
 }
 
-#[tokio::test]
-async fn a_rotated_token_replaces_the_old_one() {
-    let app = spawn_app().await;
+async fn a_rotated_token_replaces_the_old_one(store: Store) {
+    let app = spawn_app_on(store).await;
     let run = app.create_run("r").await;
     app.add_queries(run, vec![query("a", 1)]).await;
     let old = app.create_labeller("ada").await;
@@ -116,9 +120,8 @@ async fn a_rotated_token_replaces_the_old_one() {
     assert!(app.next_id(&created.token).await.is_some());
 }
 
-#[tokio::test]
-async fn unknown_labellers_and_bad_bodies_are_refused() {
-    let app = spawn_app().await;
+async fn unknown_labellers_and_bad_bodies_are_refused(store: Store) {
+    let app = spawn_app_on(store).await;
     let ada = app.create_labeller("ada").await;
     let id = list(&app).await[0].id;
     let response = patch(&app, id + 1, Some(ADMIN_TOKEN), &json!({"disabled": true})).await;

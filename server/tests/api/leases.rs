@@ -5,11 +5,18 @@ use std::time::Duration;
 
 use reqwest::StatusCode;
 
-use crate::helpers::{error_code, query, spawn_app, spawn_app_with};
+use crate::helpers::{Store, error_code, query, spawn_app_on, spawn_app_on_with};
 
-#[tokio::test]
-async fn an_expired_lease_goes_to_the_next_labeller() {
-    let app = spawn_app_with(|s| s.lease = Duration::from_secs(1)).await;
+on_both_backends!(
+    an_expired_lease_goes_to_the_next_labeller,
+    a_late_answer_is_accepted_while_the_query_still_needs_it,
+    a_labeller_may_take_its_expired_query_again,
+    k_labels_come_from_k_different_labellers,
+    a_labeller_never_gets_a_query_it_answered,
+);
+
+async fn an_expired_lease_goes_to_the_next_labeller(store: Store) {
+    let app = spawn_app_on_with(store, |s| s.lease = Duration::from_secs(1)).await;
     let run_id = app.create_run("r").await;
     let ids = app.add_queries(run_id, vec![query("a", 1)]).await;
     let ada = app.create_labeller("ada").await;
@@ -28,9 +35,8 @@ async fn an_expired_lease_goes_to_the_next_labeller() {
     assert_eq!(error_code(response).await, "query_complete");
 }
 
-#[tokio::test]
-async fn a_late_answer_is_accepted_while_the_query_still_needs_it() {
-    let app = spawn_app_with(|s| s.lease = Duration::from_secs(1)).await;
+async fn a_late_answer_is_accepted_while_the_query_still_needs_it(store: Store) {
+    let app = spawn_app_on_with(store, |s| s.lease = Duration::from_secs(1)).await;
     let run_id = app.create_run("r").await;
     let ids = app.add_queries(run_id, vec![query("a", 1)]).await;
     let ada = app.create_labeller("ada").await;
@@ -42,9 +48,8 @@ async fn a_late_answer_is_accepted_while_the_query_still_needs_it() {
     );
 }
 
-#[tokio::test]
-async fn a_labeller_may_take_its_expired_query_again() {
-    let app = spawn_app_with(|s| s.lease = Duration::from_secs(1)).await;
+async fn a_labeller_may_take_its_expired_query_again(store: Store) {
+    let app = spawn_app_on_with(store, |s| s.lease = Duration::from_secs(1)).await;
     let run_id = app.create_run("r").await;
     let ids = app.add_queries(run_id, vec![query("a", 1)]).await;
     let ada = app.create_labeller("ada").await;
@@ -54,9 +59,8 @@ async fn a_labeller_may_take_its_expired_query_again() {
     assert_eq!(app.count("leases").await, 1);
 }
 
-#[tokio::test]
-async fn k_labels_come_from_k_different_labellers() {
-    let app = spawn_app().await;
+async fn k_labels_come_from_k_different_labellers(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("r").await;
     let ids = app.add_queries(run_id, vec![query("a", 3)]).await;
     let mut tokens = vec![];
@@ -85,9 +89,8 @@ async fn k_labels_come_from_k_different_labellers() {
     assert_eq!(app.count("leases").await, 0);
 }
 
-#[tokio::test]
-async fn a_labeller_never_gets_a_query_it_answered() {
-    let app = spawn_app().await;
+async fn a_labeller_never_gets_a_query_it_answered(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("r").await;
     let ids = app
         .add_queries(run_id, vec![query("a", 2), query("b", 2)])

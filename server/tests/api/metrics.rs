@@ -4,7 +4,18 @@
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
-use crate::helpers::{ADMIN_TOKEN, TestApp, error_code, spawn_app};
+use crate::helpers::{ADMIN_TOKEN, Store, TestApp, error_code, spawn_app, spawn_app_on};
+
+on_both_backends!(
+    bad_posts_are_422_naming_the_field_and_write_nothing,
+    re_posting_overwrites_and_creates_no_duplicates,
+    posted_metrics_come_back_as_series_in_step_order,
+    posting_needs_the_admin_token_and_reading_needs_none,
+    an_unknown_run_is_404_and_bad_parameters_are_rejected,
+    after_returns_only_later_steps,
+    long_series_are_thinned_evenly_to_the_cap,
+    repeated_reads_share_one_reading_and_a_post_shows_at_once,
+);
 
 const RETURN: &str = "charts/episodic_return";
 const SPEARMAN: &str = "reward/spearman";
@@ -41,6 +52,15 @@ async fn series(app: &TestApp, run_id: i64, query: &str) -> wire::MetricSeries {
 }
 
 async fn stored_rows(app: &TestApp) -> i64 {
+    if app.on_postgres() {
+        let pool = app.pg().await;
+        let n = sqlx::query_scalar("SELECT COUNT(*) FROM metrics")
+            .fetch_one(&pool)
+            .await
+            .expect("count");
+        pool.close().await;
+        return n;
+    }
     let pool = app.db().await;
     let n = sqlx::query_scalar("SELECT COUNT(*) FROM metrics")
         .fetch_one(&pool)
@@ -50,9 +70,8 @@ async fn stored_rows(app: &TestApp) -> i64 {
     n
 }
 
-#[tokio::test]
-async fn posted_metrics_come_back_as_series_in_step_order() {
-    let app = spawn_app().await;
+async fn posted_metrics_come_back_as_series_in_step_order(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("metrics").await;
     let stored = push(
         &app,
@@ -90,9 +109,8 @@ async fn posted_metrics_come_back_as_series_in_step_order() {
     assert_eq!(everything.series["losses/value_loss"], vec![[2048.0, 3.5]]);
 }
 
-#[tokio::test]
-async fn re_posting_overwrites_and_creates_no_duplicates() {
-    let app = spawn_app().await;
+async fn re_posting_overwrites_and_creates_no_duplicates(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("retry").await;
     let points = json!([
         {"step": 0, "values": {RETURN: -10.0, SPEARMAN: 0.5}},
@@ -122,9 +140,8 @@ async fn re_posting_overwrites_and_creates_no_duplicates() {
     assert_eq!(got.series[RETURN], vec![[0.0, -10.0], [100.0, -3.0]]);
 }
 
-#[tokio::test]
-async fn posting_needs_the_admin_token_and_reading_needs_none() {
-    let app = spawn_app().await;
+async fn posting_needs_the_admin_token_and_reading_needs_none(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("auth").await;
     let labeller = app.create_labeller("ada").await;
     let body = json!({"points": [{"step": 1, "values": {RETURN: 1.0}}]});
@@ -146,9 +163,8 @@ async fn posting_needs_the_admin_token_and_reading_needs_none() {
     assert!(got.series.is_empty());
 }
 
-#[tokio::test]
-async fn bad_posts_are_422_naming_the_field_and_write_nothing() {
-    let app = spawn_app().await;
+async fn bad_posts_are_422_naming_the_field_and_write_nothing(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("validation").await;
     let point = |name: &str| json!({"step": 1, "values": {name: 1.0}});
     let many_values: serde_json::Map<String, Value> =
@@ -235,9 +251,8 @@ async fn bad_posts_are_422_naming_the_field_and_write_nothing() {
     assert_eq!(stored_rows(&app).await, 0);
 }
 
-#[tokio::test]
-async fn an_unknown_run_is_404_and_bad_parameters_are_rejected() {
-    let app = spawn_app().await;
+async fn an_unknown_run_is_404_and_bad_parameters_are_rejected(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("known").await;
     let body = json!({"points": [{"step": 1, "values": {"x": 1.0}}]});
     let response = post_metrics(&app, run_id + 1, Some(ADMIN_TOKEN), &body).await;
@@ -273,9 +288,8 @@ async fn an_unknown_run_is_404_and_bad_parameters_are_rejected() {
     );
 }
 
-#[tokio::test]
-async fn after_returns_only_later_steps() {
-    let app = spawn_app().await;
+async fn after_returns_only_later_steps(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("after").await;
     let points: Vec<Value> = (0..=10)
         .map(|i| json!({"step": i * 10, "values": {RETURN: f64::from(i)}}))
@@ -297,9 +311,8 @@ async fn after_returns_only_later_steps() {
     assert!(everything.series.is_empty());
 }
 
-#[tokio::test]
-async fn long_series_are_thinned_evenly_to_the_cap() {
-    let app = spawn_app().await;
+async fn long_series_are_thinned_evenly_to_the_cap(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("long").await;
     let points: Vec<Value> = (0..6_000)
         .map(|i| json!({"step": i, "values": {RETURN: f64::from(i) * 0.5, SPEARMAN: 0.0}}))
@@ -359,9 +372,8 @@ async fn series_reads(app: &TestApp, cache: &str) -> f64 {
 /// Visitors asking for the same series are served one reading of it while nothing new is
 /// posted (issue 18, item 6: each of them read the whole series again), and a post shows on
 /// the next read at once.
-#[tokio::test]
-async fn repeated_reads_share_one_reading_and_a_post_shows_at_once() {
-    let app = spawn_app().await;
+async fn repeated_reads_share_one_reading_and_a_post_shows_at_once(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("cached").await;
     let other = app.create_run("other").await;
     push(&app, run_id, json!([{"step": 1, "values": {RETURN: 1.0}}])).await;

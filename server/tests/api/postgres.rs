@@ -11,93 +11,10 @@ use std::collections::BTreeSet;
 use std::process::{Command, Stdio};
 
 use server::db::{DatabaseSettings, MIGRATOR, POSTGRES_MIGRATOR, Synchronous, migrate};
-use sqlx::postgres::PgPoolOptions;
 use sqlx::{PgPool, SqlitePool};
 use tempfile::TempDir;
 
-/// The PostgreSQL cluster to test against, if there is one.
-fn postgres_url() -> Option<String> {
-    match std::env::var("RLHF_TEST_POSTGRES_URL") {
-        Ok(url) if !url.is_empty() => Some(url),
-        _ if std::env::var("CI").is_ok_and(|ci| ci == "true") => panic!(
-            "RLHF_TEST_POSTGRES_URL is not set, and CI runs the PostgreSQL tests: run \
-             `eval \"$(bash scripts/start_postgres.sh)\"` first (scripts/test.sh does)"
-        ),
-        _ => {
-            eprintln!(
-                "skipped: RLHF_TEST_POSTGRES_URL is not set (eval \"$(bash \
-                 scripts/start_postgres.sh)\" starts a cluster for these tests)"
-            );
-            None
-        }
-    }
-}
-
-/// A fresh schema on the test cluster, and the URL whose connections work in it (its
-/// `search_path`); dropped by [`PgSchema::drop`] at the end of a test that passes.
-struct PgSchema {
-    /// The cluster's URL, as given.
-    admin_url: String,
-    name: String,
-    /// `admin_url` with `options=-csearch_path=NAME`.
-    url: String,
-}
-
-impl PgSchema {
-    /// `None` (after saying so) when there is no cluster to test against.
-    async fn new() -> Option<PgSchema> {
-        let admin_url = postgres_url()?;
-        let mut bytes = [0u8; 8];
-        getrandom::fill(&mut bytes).expect("random bytes");
-        let name = format!(
-            "rlhf_test_{}",
-            bytes.iter().map(|b| format!("{b:02x}")).collect::<String>()
-        );
-        let admin = PgPool::connect(&admin_url)
-            .await
-            .unwrap_or_else(|err| panic!("connecting to {admin_url}: {err}"));
-        sqlx::raw_sql(sqlx::AssertSqlSafe(format!("CREATE SCHEMA {name}")))
-            .execute(&admin)
-            .await
-            .expect("create the test's schema");
-        admin.close().await;
-        let separator = if admin_url.contains('?') { '&' } else { '?' };
-        let url = format!("{admin_url}{separator}options=-csearch_path%3D{name}");
-        Some(PgSchema {
-            admin_url,
-            name,
-            url,
-        })
-    }
-
-    fn settings(&self) -> DatabaseSettings {
-        DatabaseSettings {
-            url: self.url.clone(),
-            synchronous: Synchronous::Normal,
-            readers: 4,
-        }
-    }
-
-    async fn pool(&self) -> PgPool {
-        PgPoolOptions::new()
-            .max_connections(4)
-            .connect(&self.url)
-            .await
-            .expect("connect in the test's schema")
-    }
-
-    async fn drop(self) {
-        let admin = PgPool::connect(&self.admin_url).await.expect("connect");
-        sqlx::raw_sql(sqlx::AssertSqlSafe(format!(
-            "DROP SCHEMA {} CASCADE",
-            self.name
-        )))
-        .execute(&admin)
-        .await
-        .expect("drop the test's schema");
-        admin.close().await;
-    }
-}
+use crate::helpers::PgSchema;
 
 /// A SQLite file in a temporary folder, migrated by [`migrate`].
 async fn migrated_sqlite() -> (TempDir, SqlitePool) {

@@ -3,11 +3,17 @@
 
 use reqwest::StatusCode;
 
-use crate::helpers::{ADMIN_TOKEN, query, spawn_app};
+use crate::helpers::{ADMIN_TOKEN, Store, query, spawn_app_on};
 
-#[tokio::test]
-async fn k_labels_aggregate_into_mu_once_complete() {
-    let app = spawn_app().await;
+on_both_backends!(
+    k_labels_aggregate_into_mu_once_complete,
+    the_cursor_returns_each_completion_once,
+    preference_parameters_and_unknown_runs,
+    stats_count_queries_and_each_labellers_work,
+);
+
+async fn k_labels_aggregate_into_mu_once_complete(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("r").await;
     let ids = app
         .add_queries(
@@ -64,9 +70,8 @@ async fn k_labels_aggregate_into_mu_once_complete() {
     assert_eq!(order, ids);
 }
 
-#[tokio::test]
-async fn the_cursor_returns_each_completion_once() {
-    let app = spawn_app().await;
+async fn the_cursor_returns_each_completion_once(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("r").await;
     let queries = (0..5).map(|i| query(&format!("q{i}"), 1)).collect();
     app.add_queries(run_id, queries).await;
@@ -112,9 +117,8 @@ async fn the_cursor_returns_each_completion_once() {
     assert_eq!(all, ["q0", "q1", "q2", "q3"]);
 }
 
-#[tokio::test]
-async fn preference_parameters_and_unknown_runs() {
-    let app = spawn_app().await;
+async fn preference_parameters_and_unknown_runs(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("r").await;
     let get = |path: String| app.get_owned(path);
     assert_eq!(
@@ -135,9 +139,8 @@ async fn preference_parameters_and_unknown_runs() {
     );
 }
 
-#[tokio::test]
-async fn stats_count_queries_and_each_labellers_work() {
-    let app = spawn_app().await;
+async fn stats_count_queries_and_each_labellers_work(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("r").await;
     app.add_queries(run_id, vec![query("a", 3), query("b", 1), query("c", 1)])
         .await;

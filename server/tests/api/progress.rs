@@ -4,7 +4,12 @@
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
-use crate::helpers::{ADMIN_TOKEN, TestApp, query, spawn_app};
+use crate::helpers::{ADMIN_TOKEN, Store, TestApp, query, spawn_app_on};
+
+on_both_backends!(
+    a_labeller_at_the_quota_gets_no_more_pairs_and_sees_the_completion_code,
+    a_run_without_a_quota_counts_answers_and_bad_quotas_are_refused,
+);
 
 /// A Pendulum run with `extra` fields in its body; its id.
 pub async fn create_run_with(app: &TestApp, extra: Value) -> i64 {
@@ -28,9 +33,8 @@ async fn progress(app: &TestApp, token: &str) -> Vec<wire::RunProgress> {
         .runs
 }
 
-#[tokio::test]
-async fn a_labeller_at_the_quota_gets_no_more_pairs_and_sees_the_completion_code() {
-    let app = spawn_app().await;
+async fn a_labeller_at_the_quota_gets_no_more_pairs_and_sees_the_completion_code(store: Store) {
+    let app = spawn_app_on(store).await;
     let run = create_run_with(&app, json!({"quota": 2, "completion_code": "C0DE-7Q"})).await;
     let queries = (0..4).map(|i| query(&format!("q{i}"), 2)).collect();
     app.add_queries(run, queries).await;
@@ -79,9 +83,8 @@ async fn a_labeller_at_the_quota_gets_no_more_pairs_and_sees_the_completion_code
     assert_eq!(finished[0].status, wire::RunStatus::Finished);
 }
 
-#[tokio::test]
-async fn a_run_without_a_quota_counts_answers_and_bad_quotas_are_refused() {
-    let app = spawn_app().await;
+async fn a_run_without_a_quota_counts_answers_and_bad_quotas_are_refused(store: Store) {
+    let app = spawn_app_on(store).await;
     let run = app.create_run("r").await;
     app.add_queries(run, vec![query("a", 1), query("b", 1)])
         .await;

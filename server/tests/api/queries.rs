@@ -2,11 +2,17 @@
 
 use reqwest::StatusCode;
 
-use crate::helpers::{error_code, query, spawn_app};
+use crate::helpers::{Store, error_code, query, spawn_app_on};
 
-#[tokio::test]
-async fn queries_are_stored_and_ids_returned_in_order() {
-    let app = spawn_app().await;
+on_both_backends!(
+    queries_are_stored_and_ids_returned_in_order,
+    a_retried_post_creates_nothing_twice,
+    posting_to_an_unknown_run_is_404,
+    an_invalid_query_anywhere_in_the_batch_stores_nothing,
+);
+
+async fn queries_are_stored_and_ids_returned_in_order(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("r").await;
     let response = app
         .post_queries(run_id, vec![query("a", 1), query("b", 2), query("c", 3)])
@@ -18,9 +24,8 @@ async fn queries_are_stored_and_ids_returned_in_order() {
     assert_eq!(app.count("queries").await, 3);
 }
 
-#[tokio::test]
-async fn a_retried_post_creates_nothing_twice() {
-    let app = spawn_app().await;
+async fn a_retried_post_creates_nothing_twice(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("r").await;
     let first = app
         .add_queries(run_id, vec![query("a", 1), query("b", 1)])
@@ -47,9 +52,8 @@ async fn a_retried_post_creates_nothing_twice() {
     assert_eq!(app.count("queries").await, 4);
 }
 
-#[tokio::test]
-async fn posting_to_an_unknown_run_is_404() {
-    let app = spawn_app().await;
+async fn posting_to_an_unknown_run_is_404(store: Store) {
+    let app = spawn_app_on(store).await;
     let response = app.post_queries(999, vec![query("a", 1)]).await;
     assert_eq!(response.status(), StatusCode::NOT_FOUND);
     assert_eq!(error_code(response).await, "not_found");
@@ -63,9 +67,8 @@ async fn posting_to_an_unknown_run_is_404() {
     assert_eq!(response.status(), StatusCode::BAD_REQUEST);
 }
 
-#[tokio::test]
-async fn an_invalid_query_anywhere_in_the_batch_stores_nothing() {
-    let app = spawn_app().await;
+async fn an_invalid_query_anywhere_in_the_batch_stores_nothing(store: Store) {
+    let app = spawn_app_on(store).await;
     let run_id = app.create_run("r").await;
     let mut bad = query("b", 1);
     bad["labels_required"] = 10.into();

@@ -3,11 +3,18 @@
 use reqwest::StatusCode;
 use serde_json::json;
 
-use crate::helpers::{ADMIN_TOKEN, error_code, query, spawn_app};
+use crate::helpers::{ADMIN_TOKEN, Store, error_code, query, spawn_app_on};
 
-#[tokio::test]
-async fn runs_are_created_and_listed_with_counts() {
-    let app = spawn_app().await;
+on_both_backends!(
+    runs_are_created_and_listed_with_counts,
+    a_run_needs_a_known_env_and_a_name,
+    a_paused_run_leases_nothing_and_takes_the_answers_already_leased,
+    a_finished_run_leases_nothing_and_refuses_answers_and_queries,
+    a_run_status_is_set_by_the_admin_only_and_must_be_known,
+);
+
+async fn runs_are_created_and_listed_with_counts(store: Store) {
+    let app = spawn_app_on(store).await;
     let response = app
         .post(
             "/api/v1/runs",
@@ -51,9 +58,8 @@ async fn runs_are_created_and_listed_with_counts() {
     );
 }
 
-#[tokio::test]
-async fn a_run_needs_a_known_env_and_a_name() {
-    let app = spawn_app().await;
+async fn a_run_needs_a_known_env_and_a_name(store: Store) {
+    let app = spawn_app_on(store).await;
     for (body, field) in [
         (json!({"name": "x", "env": "CartPole-v1"}), "env"),
         (json!({"name": "  ", "env": "Pendulum-v1"}), "name"),
@@ -84,9 +90,8 @@ async fn a_run_needs_a_known_env_and_a_name() {
     assert_eq!(app.count("runs").await, 0);
 }
 
-#[tokio::test]
-async fn a_paused_run_leases_nothing_and_takes_the_answers_already_leased() {
-    let app = spawn_app().await;
+async fn a_paused_run_leases_nothing_and_takes_the_answers_already_leased(store: Store) {
+    let app = spawn_app_on(store).await;
     let run = app.create_run("r").await;
     let ids = app
         .add_queries(run, vec![query("a", 1), query("b", 1), query("c", 1)])
@@ -122,9 +127,8 @@ async fn a_paused_run_leases_nothing_and_takes_the_answers_already_leased() {
     assert_eq!(app.next_id(&bob).await, Some(ids[1]));
 }
 
-#[tokio::test]
-async fn a_finished_run_leases_nothing_and_refuses_answers_and_queries() {
-    let app = spawn_app().await;
+async fn a_finished_run_leases_nothing_and_refuses_answers_and_queries(store: Store) {
+    let app = spawn_app_on(store).await;
     let run = app.create_run("r").await;
     let ids = app
         .add_queries(run, vec![query("a", 2), query("b", 1)])
@@ -172,9 +176,8 @@ async fn a_finished_run_leases_nothing_and_refuses_answers_and_queries() {
     assert!(app.next_id(&ada).await.is_some());
 }
 
-#[tokio::test]
-async fn a_run_status_is_set_by_the_admin_only_and_must_be_known() {
-    let app = spawn_app().await;
+async fn a_run_status_is_set_by_the_admin_only_and_must_be_known(store: Store) {
+    let app = spawn_app_on(store).await;
     let run = app.create_run("r").await;
     let ada = app.create_labeller("ada").await;
     let body = json!({"status": "paused"});

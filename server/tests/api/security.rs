@@ -131,14 +131,15 @@ async fn tokens_in_query_strings_never_reach_the_log() {
 
 /// A database URL that is not a SQLite file stops the server at once with one clear line,
 /// and creates nothing: `postgres://…` used to start "healthy" on a SQLite file under a new
-/// folder `postgres:`, and `sqlite::memory:` to fail later with "no such table". PostgreSQL
-/// is not served from yet (only `server migrate` takes it); the line hides its password.
+/// folder `postgres:`, and `sqlite::memory:` to fail later with "no such table". A
+/// PostgreSQL that cannot be reached is one line too, hiding the URL's password.
 #[test]
 fn a_database_url_that_is_not_a_sqlite_file_is_refused_in_one_line() {
     for (url, says) in [
         (
             "postgres://rlhf:s3cret@host/db",
-            "\"postgres://rlhf:***@host/db\": the server does not serve from PostgreSQL yet",
+            // Served now (docs/SERVER.md "PostgreSQL"); a host that is not there is one line.
+            "connecting to PostgreSQL at postgres://rlhf:***@host/db",
         ),
         ("mysql://host/db", "unknown scheme \"mysql\""),
         ("sqlite::memory:", "in-memory"),

@@ -148,13 +148,13 @@ async fn store_with_queries(dir: &TempDir, queries: usize) -> (Db, Writer) {
     .await
     .expect("store");
     sqlx::query("INSERT INTO runs (id, name, env, created_at) VALUES (1, 'r', 'Pendulum-v1', 0)")
-        .execute(&db.writer)
+        .execute(db.writer.sqlite().expect("SQLite"))
         .await
         .expect("run");
     sqlx::query(
         "INSERT INTO labellers (id, name, token_hash, created_at) VALUES (1, 'l', zeroblob(32), 0)",
     )
-    .execute(&db.writer)
+    .execute(db.writer.sqlite().expect("SQLite"))
     .await
     .expect("labeller");
     for k in 0..queries {
@@ -163,7 +163,7 @@ async fn store_with_queries(dir: &TempDir, queries: usize) -> (Db, Writer) {
              VALUES (1, ?1, 1, 0) RETURNING id",
         )
         .bind(format!("q{k}"))
-        .fetch_one(&db.writer)
+        .fetch_one(db.writer.sqlite().expect("SQLite"))
         .await
         .expect("query");
         sqlx::query(
@@ -171,7 +171,7 @@ async fn store_with_queries(dir: &TempDir, queries: usize) -> (Db, Writer) {
         )
         .bind(id)
         .bind(clip(25).to_string())
-        .execute(&db.writer)
+        .execute(db.writer.sqlite().expect("SQLite"))
         .await
         .expect("clips");
     }
@@ -223,7 +223,7 @@ async fn the_writer_completes_a_checkpoint_and_the_wal_starts_over() {
         .expect("lease")
         .expect("the last query");
     let (_, log_frames, _): (i64, i64, i64) = sqlx::query_as("PRAGMA wal_checkpoint(PASSIVE)")
-        .fetch_one(&db.reader)
+        .fetch_one(db.reader.sqlite().expect("SQLite"))
         .await
         .expect("pass");
     assert!(
@@ -265,7 +265,7 @@ async fn the_checkpointer_catches_up_with_a_busy_writer_and_hands_over() {
         writer_max_frames: 64,
         catch_up_passes: 16,
     };
-    let outcome = checkpoint_pass(&db.reader, &writer, &policy)
+    let outcome = checkpoint_pass(db.reader.sqlite().expect("SQLite"), &writer, &policy)
         .await
         .expect("checkpoint");
     let CheckpointOutcome::WriterCompleted(done) = outcome else {
