@@ -3,9 +3,10 @@
 use reqwest::StatusCode;
 use serde_json::json;
 
-use crate::helpers::{ADMIN_TOKEN, Store, error_code, query, spawn_app_on};
+use crate::helpers::{ADMIN_TOKEN, Store, error_code, query, spawn_app_on, spawn_app_on_with};
 
 on_both_backends!(
+    counts_follow_answers_expiries_duplicates_and_checks,
     runs_are_created_and_listed_with_counts,
     a_run_needs_a_known_env_and_a_name,
     a_paused_run_leases_nothing_and_takes_the_answers_already_leased,
@@ -213,8 +214,28 @@ async fn a_run_status_is_set_by_the_admin_only_and_must_be_known(store: Store) {
 /// Each run's counts as the old aggregate over every query computed them (issue 18, item 6:
 /// the server now keeps them as they change instead).
 async fn recount(app: &crate::helpers::TestApp) -> Vec<(i64, wire::QueryCounts)> {
-    let rows: Vec<(i64, i64, i64, i64, i64)> = sqlx::query_as(
-        "SELECT r.id, COUNT(q.id),
+    let now = server::clock::UnixMillis::now().0;
+    let rows: Vec<(i64, i64, i64, i64, i64)> = if app.on_postgres() {
+        let pool = app.pg().await;
+        sqlx::query_as(
+            "SELECT r.id, COUNT(q.id),
+               COUNT(q.id) FILTER (WHERE q.completed_seq IS NOT NULL
+                                     AND q.n_left + q.n_right + q.n_equal > 0),
+               COUNT(q.id) FILTER (WHERE q.completed_seq IS NOT NULL
+                                     AND q.n_left + q.n_right + q.n_equal = 0),
+               COUNT(q.id) FILTER (WHERE q.completed_seq IS NULL AND EXISTS (
+                 SELECT 1 FROM leases s WHERE s.query_id = q.id AND s.expires_at > $1))
+             FROM runs r
+             LEFT JOIN queries q ON q.run_id = r.id AND q.gold IS NULL AND q.repeat_of IS NULL
+             GROUP BY r.id ORDER BY r.id",
+        )
+        .bind(now)
+        .fetch_all(&pool)
+        .await
+        .expect("recount")
+    } else {
+        sqlx::query_as(
+            "SELECT r.id, COUNT(q.id),
            COALESCE(SUM(q.completed_seq IS NOT NULL AND q.n_left + q.n_right + q.n_equal > 0), 0),
            COALESCE(SUM(q.completed_seq IS NOT NULL AND q.n_left + q.n_right + q.n_equal = 0), 0),
            COALESCE(SUM(q.completed_seq IS NULL AND EXISTS (
@@ -222,11 +243,12 @@ async fn recount(app: &crate::helpers::TestApp) -> Vec<(i64, wire::QueryCounts)>
          FROM runs r
          LEFT JOIN queries q ON q.run_id = r.id AND q.gold IS NULL AND q.repeat_of IS NULL
          GROUP BY r.id ORDER BY r.id",
-    )
-    .bind(server::clock::UnixMillis::now().0)
-    .fetch_all(&app.db().await)
-    .await
-    .expect("recount");
+        )
+        .bind(now)
+        .fetch_all(&app.db().await)
+        .await
+        .expect("recount")
+    };
     let n = |x: i64| u64::try_from(x).expect("a count");
     rows.into_iter()
         .map(|(id, total, complete, discarded, leased)| {
@@ -241,9 +263,8 @@ async fn recount(app: &crate::helpers::TestApp) -> Vec<(i64, wire::QueryCounts)>
         .collect()
 }
 
-#[tokio::test]
-async fn counts_follow_answers_expiries_duplicates_and_checks() {
-    let app = crate::helpers::spawn_app_with(|s| s.lease = std::time::Duration::from_secs(1)).await;
+async fn counts_follow_answers_expiries_duplicates_and_checks(store: Store) {
+    let app = spawn_app_on_with(store, |s| s.lease = std::time::Duration::from_secs(1)).await;
     let run = app.create_run("counted").await;
     let other = app.create_run("other").await;
     let a = query("a", 2);

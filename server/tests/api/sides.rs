@@ -7,11 +7,17 @@ use std::collections::HashMap;
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
-use crate::helpers::{ADMIN_TOKEN, TestApp, clip_marked, spawn_app_with};
+use crate::helpers::{ADMIN_TOKEN, Store, TestApp, clip_marked, spawn_app_on_with};
+
+on_both_backends!(
+    each_lease_shows_its_own_order_and_the_answer_is_stored_about_the_posted_pair,
+    a_labeller_who_judges_the_clips_gives_the_posted_preference_in_either_order,
+    gold_pairs_and_repeats_score_what_the_labeller_saw,
+);
 
 /// The app with the default sides: a random order per lease.
-async fn spawn_swapping(check_every: u32) -> TestApp {
-    spawn_app_with(|settings| {
+async fn spawn_swapping(store: Store, check_every: u32) -> TestApp {
+    spawn_app_on_with(store, |settings| {
         settings.answers.swap_sides = true;
         settings.check_every = check_every;
     })
@@ -72,9 +78,10 @@ async fn post(app: &TestApp, run: i64, queries: Vec<Value>) -> HashMap<i64, Valu
     ids.into_iter().zip(queries).collect()
 }
 
-#[tokio::test]
-async fn each_lease_shows_its_own_order_and_the_answer_is_stored_about_the_posted_pair() {
-    let app = spawn_swapping(0).await;
+async fn each_lease_shows_its_own_order_and_the_answer_is_stored_about_the_posted_pair(
+    store: Store,
+) {
+    let app = spawn_swapping(store, 0).await;
     let run = app.create_run("sides").await;
     let posted = post(
         &app,
@@ -151,21 +158,22 @@ async fn each_lease_shows_its_own_order_and_the_answer_is_stored_about_the_poste
         assert_eq!(exported.labels[0].choice, expected);
     }
     // The store keeps the order each label was given in, and its choice about the posted pair.
-    let pool = app.db().await;
-    let rows: Vec<(i64, String, bool)> =
-        sqlx::query_as("SELECT query_id, choice, swapped FROM labels ORDER BY query_id")
-            .fetch_all(&pool)
-            .await
-            .expect("labels");
+    let sql = "SELECT query_id, choice, swapped FROM labels ORDER BY query_id";
+    let rows: Vec<(i64, String, bool)> = if app.on_postgres() {
+        let pool = app.pg().await;
+        sqlx::query_as(sql).fetch_all(&pool).await.expect("labels")
+    } else {
+        let pool = app.db().await;
+        sqlx::query_as(sql).fetch_all(&pool).await.expect("labels")
+    };
     for (query, choice, label_swapped) in rows {
         assert_eq!(label_swapped, swapped_of[&query]);
         assert_eq!(choice, if label_swapped { "right" } else { "left" });
     }
 }
 
-#[tokio::test]
-async fn a_labeller_who_judges_the_clips_gives_the_posted_preference_in_either_order() {
-    let app = spawn_swapping(0).await;
+async fn a_labeller_who_judges_the_clips_gives_the_posted_preference_in_either_order(store: Store) {
+    let app = spawn_swapping(store, 0).await;
     let run = app.create_run("judged").await;
     let posted = post(
         &app,
@@ -200,11 +208,10 @@ async fn a_labeller_who_judges_the_clips_gives_the_posted_preference_in_either_o
     }
 }
 
-#[tokio::test]
-async fn gold_pairs_and_repeats_score_what_the_labeller_saw() {
+async fn gold_pairs_and_repeats_score_what_the_labeller_saw(store: Store) {
     // A check after every preference answer: 24 preferences, then 12 gold pairs (the better
     // clip on either side) and 12 repeats (half of them posted with the clips exchanged).
-    let app = spawn_swapping(1).await;
+    let app = spawn_swapping(store, 1).await;
     let run = app.create_run("checks").await;
     // Two labels each: both labellers answer every preference.
     let prefs: Vec<Value> = (0..24)
