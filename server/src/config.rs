@@ -111,8 +111,8 @@ fn parse_public_url(text: &str) -> Result<String, String> {
 
 #[derive(Debug, Clone, Args)]
 pub struct DatabaseArgs {
-    /// SQLite database file, created (with its folder) on first start; `migrate` also takes
-    /// a PostgreSQL database, `postgres://USER:PASSWORD@HOST/DB`.
+    /// SQLite database file, created (with its folder) on first start; or a PostgreSQL
+    /// database, `postgres://USER:PASSWORD@HOST/DB`, which must exist (migrated at start-up).
     #[arg(
         long,
         env = "RLHF_DATABASE_URL",

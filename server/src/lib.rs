@@ -14,9 +14,12 @@
 //! - [`serve`]: the accept loop: connection cap, header and idle timeout, graceful shutdown.
 //! - [`state`]: [`state::AppState`], what every handler can reach.
 //! - [`routes`]: one module per slice of the API, each with `fn router()`.
-//! - [`store`]: every SQL statement of the routes and of [`auth`], as functions.
-//! - [`leasing`]: the lease book, the rules of who labels what, and its statements.
-//! - [`writer`]: the thread that runs leases and answers in batches (group commit).
+//! - [`store`]: every SQL statement of the routes and of [`auth`], as functions over a pool
+//!   of either backend, in each one's dialect.
+//! - [`leasing`]: the lease book, the rules of who labels what, and its statements; on
+//!   PostgreSQL, the same rules decided in the database (`leasing::postgres`).
+//! - [`writer`]: the hot path's one handle: on SQLite the thread that runs leases and answers
+//!   in batches (group commit), on PostgreSQL a transaction each.
 //! - [`checkpoint`]: the WAL checkpointer beside the writer.
 //! - [`auth`]: the [`auth::Admin`] and [`auth::Labeller`] extractors; [`token`]: tokens.
 //! - [`ratecap`]: the per-labeller answer cap (429 with `Retry-After`).
@@ -24,7 +27,8 @@
 //! - [`domain`]: request fields parsed into types at the boundary.
 //! - [`extract`]: JSON, path and query extractors that reject in our error shape.
 //! - [`error`]: [`error::ApiError`], the one error type, and its responses.
-//! - [`db`]: the SQLite pools, pragmas and migrations (`migrations/` at the repository root).
+//! - [`db`]: the store's backends: SQLite's pools and pragmas, PostgreSQL's pool, and the
+//!   migrations of each (`migrations/`, `migrations/postgres/` at the repository root).
 //! - [`openapi`]: the generated OpenAPI document and its route.
 //! - [`prometheus`]: the operator's metrics (`GET /metrics`, Prometheus' text format).
 //! - [`clock`], [`telemetry`]: time and logging.

@@ -14,7 +14,9 @@
 //! How a slot is taken without two replicas taking the same one: every change to a query's
 //! slots (a lease, an answer) holds the lock on its `queries` row. A lease picks its query
 //! with `SELECT … ORDER BY priority DESC, id LIMIT 1 FOR UPDATE OF q SKIP LOCKED` (a query
-//! another transaction is leasing or answering is skipped, not waited for), then writes the
+//! another transaction is leasing or answering is skipped, not waited for; only if that finds
+//! nothing does a second try wait for the locks, so that a labeller hears 204 only when no
+//! slot is free for it, not when every free one was locked for a moment), then writes the
 //! lease with a second statement that counts the query's labels and live leases again and
 //! writes nothing if it has no free slot. Why two statements and not one: under READ
 //! COMMITTED a statement sees the rows committed before it started, so a single
@@ -37,9 +39,20 @@ use wire::{Choice, RunStatus};
 use super::{AnswerOutcome, Lease, Rules};
 use crate::clock::UnixMillis;
 
-/// How many times a lease picks again after its query's last slot went to another labeller
-/// between the pick and the write (each pick skips what is locked, so this is rare).
-const PICKS: usize = 4;
+/// How many times a lease tries again, each in a transaction of its own: after its query's
+/// last slot went to another labeller between the pick and the write, or after a pick that
+/// skipped locked queries found nothing (the next one waits for the locks instead).
+const ATTEMPTS: usize = 8;
+
+/// What one attempt at a lease came to.
+enum Attempt {
+    /// (query id, swapped).
+    Granted(i64, bool),
+    /// Nothing for the labeller (among the queries the pick could see).
+    Nothing,
+    /// The picked query's last slot went meanwhile.
+    Lost,
+}
 
 /// A labeller may take a query of its run while it has not given the run its quota of
 /// answers (`$1` the labeller; `q`, `r` the query and its run).
@@ -127,14 +140,63 @@ impl Leasing {
         lease: Duration,
     ) -> anyhow::Result<Option<Leased>> {
         let expires_at = now.plus(lease);
-        let mut tx = self.pool.begin().await.context("starting a lease")?;
+        // First skip the queries other transactions hold (fast, never waits); if that finds
+        // nothing, the slots left may all be under someone's lock for a moment: wait for them,
+        // so a labeller hears 204 only when nothing is free for it, as from the book.
+        let mut skip_locked = true;
+        for _ in 0..ATTEMPTS {
+            let mut tx = self.pool.begin().await.context("starting a lease")?;
+            let (query_id, swapped) = match self
+                .attempt(&mut tx, labeller, now, expires_at, skip_locked)
+                .await?
+            {
+                Attempt::Granted(query_id, swapped) => (query_id, swapped),
+                Attempt::Nothing if skip_locked => {
+                    skip_locked = false;
+                    continue;
+                }
+                Attempt::Nothing => return Ok(None),
+                // Rolled back as `tx` drops: its row lock goes with it.
+                Attempt::Lost => continue,
+            };
+            let clips = sqlx::query(CLIPS_SQL)
+                .bind(query_id)
+                .fetch_one(&mut *tx)
+                .await
+                .context("reading a leased query's clips")?;
+            let leased = Leased {
+                lease: Lease {
+                    query_id,
+                    expires_at,
+                    swapped,
+                },
+                run_id: clips.try_get(0)?,
+                left: clips.try_get(1)?,
+                right: clips.try_get(2)?,
+            };
+            tx.commit().await.context("committing a lease")?;
+            return Ok(Some(leased));
+        }
+        Ok(None)
+    }
+
+    /// One try at a lease in `tx`: the live lease `labeller` holds, renewed; else a check if
+    /// one is due and waiting; else the first free preference query.
+    async fn attempt(
+        &self,
+        tx: &mut PgConnection,
+        labeller: i64,
+        now: UnixMillis,
+        expires_at: UnixMillis,
+        skip_locked: bool,
+    ) -> anyhow::Result<Attempt> {
         let held = sqlx::query(HELD_SQL)
             .bind(labeller)
             .bind(now.0)
             .fetch_optional(&mut *tx)
             .await
             .context("looking for a held lease")?;
-        let granted = if let Some(row) = held {
+        if let Some(row) = held {
             // A renewal: the same row, the same sides, the same start.
             let query_id: i64 = row.try_get(0)?;
             let swapped: bool = row.try_get(1)?;
@@ -147,42 +209,8 @@ impl Leasing {
             .execute(&mut *tx)
             .await
             .context("renewing a lease")?;
-            Some((query_id, swapped))
-        } else {
-            self.take(&mut tx, labeller, now, expires_at).await?
-        };
-        let Some((query_id, swapped)) = granted else {
-            tx.commit().await.context("committing no lease")?;
-            return Ok(None);
-        };
-        let clips = sqlx::query(CLIPS_SQL)
-            .bind(query_id)
-            .fetch_one(&mut *tx)
-            .await
-            .context("reading a leased query's clips")?;
-        let leased = Leased {
-            lease: Lease {
-                query_id,
-                expires_at,
-                swapped,
-            },
-            run_id: clips.try_get(0)?,
-            left: clips.try_get(1)?,
-            right: clips.try_get(2)?,
-        };
-        tx.commit().await.context("committing a lease")?;
-        Ok(Some(leased))
-    }
-
-    /// A new lease for `labeller`: a check if one is due and waiting, else the first free
-    /// preference query; (query id, swapped).
-    async fn take(
-        &self,
-        tx: &mut PgConnection,
-        labeller: i64,
-        now: UnixMillis,
-        expires_at: UnixMillis,
-    ) -> anyhow::Result<Option<(i64, bool)>> {
+            return Ok(Attempt::Granted(query_id, swapped));
+        }
         if self.rules.check_every > 0 {
             let since: i64 = sqlx::query_scalar(SINCE_CHECK_SQL)
                 .bind(labeller)
@@ -211,13 +239,17 @@ impl Leasing {
                         .write_lease(tx, query_id, labeller, now, expires_at, true)
                         .await?
                 {
-                    return Ok(Some((query_id, swapped)));
+                    return Ok(Attempt::Granted(query_id, swapped));
                 }
             }
         }
-        for _ in 0..PICKS {
-            let pick: Option<i64> = sqlx::query_scalar(sqlx::AssertSqlSafe(format!(
-                "SELECT q.id FROM queries q JOIN runs r ON r.id = q.run_id
+        let lock = if skip_locked {
+            "FOR UPDATE OF q SKIP LOCKED"
+        } else {
+            "FOR UPDATE OF q"
+        };
+        let pick: Option<i64> = sqlx::query_scalar(sqlx::AssertSqlSafe(format!(
+            "SELECT q.id FROM queries q JOIN runs r ON r.id = q.run_id
                  WHERE q.completed_seq IS NULL AND r.status = 'active'
                    AND q.gold IS NULL AND q.repeat_of IS NULL AND q.duplicate_of IS NULL
                    AND NOT EXISTS (SELECT 1 FROM labels l
@@ -228,24 +260,25 @@ impl Leasing {
                           WHERE s.query_id = q.id AND s.expires_at > $2)
                    AND {WITHIN_QUOTA}
                  ORDER BY q.priority DESC, q.id LIMIT 1
-                 FOR UPDATE OF q SKIP LOCKED"
-            )))
-            .bind(labeller)
-            .bind(now.0)
-            .fetch_optional(&mut *tx)
-            .await
-            .context("picking a query to lease")?;
-            let Some(query_id) = pick else {
-                return Ok(None);
-            };
-            if let Some(swapped) = self
+                 {lock}"
+        )))
+        .bind(labeller)
+        .bind(now.0)
+        .fetch_optional(&mut *tx)
+        .await
+        .context("picking a query to lease")?;
+        let Some(query_id) = pick else {
+            return Ok(Attempt::Nothing);
+        };
+        Ok(
+            match self
                 .write_lease(tx, query_id, labeller, now, expires_at, false)
                 .await?
             {
-                return Ok(Some((query_id, swapped)));
-            }
-        }
-        Ok(None)
+                Some(swapped) => Attempt::Granted(query_id, swapped),
+                None => Attempt::Lost,
+            },
+        )
     }
 
     /// [`LEASE_SQL`]: the row's sides, or `None` if the query had no slot left for it.
