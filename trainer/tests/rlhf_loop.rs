@@ -174,8 +174,10 @@ fn a_short_run_learns_a_reward_that_tracks_the_true_one() {
     assert!(late > 0.5, "late Spearman {late} (all: {sp:?})");
 }
 
-/// On Hopper-v5, falling on purpose: the falling step pays r̂ of the step plus r̂ of the terminal
-/// state for each of the H − t steps left, discounted by PPO's γ; other steps pay r̂ alone.
+/// On Hopper-v5, falling on purpose: the policy's envs leave r̂ to the loop, which adds it over
+/// each rollout in one batched pass (`add_r_hat`), so a step pays nothing of its own; with
+/// --absorbing-reward the falling step pays r̂ of the terminal state for each of the H − t
+/// steps left, discounted by PPO's γ.
 #[cfg(feature = "mujoco")]
 #[test]
 fn absorbing_reward_reaches_the_policys_envs() {
@@ -195,27 +197,25 @@ fn absorbing_reward_reaches_the_policys_envs() {
         let a = [-1.0f32, 1.0, -1.0];
         let actions: Vec<f32> = a.iter().chain(&a).copied().collect();
         for t in 1..=1000usize {
-            let obs = r.envs.obs().to_vec();
             let s = r.envs.step(&actions);
             for i in 0..2 {
-                let r_hat = model.predict(&obs[i * 11..(i + 1) * 11], &a);
                 if !s.terminated[i] {
-                    assert_eq!(s.rewards[i], r_hat, "step {t}");
+                    assert_eq!(s.rewards[i], 0.0, "step {t}: r̂ is the loop's to add");
                     continue;
                 }
                 let terminal = s.final_obs[i].as_ref().unwrap();
                 let tail: f64 = (1..=(1000 - t) as i32).map(|k| gamma.powi(k)).sum();
-                return (t, s.rewards[i], r_hat, model.predict(terminal, &a) * tail);
+                return (t, s.rewards[i], model.predict(terminal, &a) * tail);
             }
         }
         panic!("Hopper did not fall");
     };
-    let (t, reward, r_hat, tail) = fall(true);
+    let (t, reward, tail) = fall(true);
     assert!(tail.abs() > 1e-3, "a zero tail would hide the term");
     assert!(
-        (reward - (r_hat + tail)).abs() < 1e-9 * (1.0 + tail.abs()),
-        "falling at step {t}: reward {reward}, r̂ {r_hat}, tail {tail}"
+        (reward - tail).abs() < 1e-9 * (1.0 + tail.abs()),
+        "falling at step {t}: reward {reward}, tail {tail}"
     );
-    let (_, reward, r_hat, _) = fall(false);
-    assert_eq!(reward, r_hat);
+    let (_, reward, _) = fall(false);
+    assert_eq!(reward, 0.0);
 }
