@@ -40,6 +40,16 @@ pub(crate) struct Sql {
 }
 
 impl Sql {
+    /// One text for both dialects: `$1`, `$2`, … are PostgreSQL's placeholders and also
+    /// SQLite's (`$NNN`, which sqlx's SQLite driver binds by number), so a statement that
+    /// differs in nothing else is written once and the two cannot drift apart.
+    pub const fn same(text: &'static str) -> Self {
+        Self {
+            sqlite: text,
+            postgres: text,
+        }
+    }
+
     /// The text in `pool`'s dialect.
     pub fn of(&self, pool: &Pool) -> &'static str {
         match pool {

@@ -232,27 +232,9 @@ pub async fn preferences(
     })
 }
 
-/// A run's completed queries after a cursor (the same text in both dialects but for the
-/// placeholders).
-const PREFERENCES_SQL: Sql = Sql {
-    sqlite: "SELECT id, client_id, n_left, n_right, n_equal, n_incomparable, completed_seq,
-                duplicate_of IS NOT NULL AND swapped AS swapped,
-                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
-                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
-                   AND l.choice = 'left') AS x_left,
-                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
-                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
-                   AND l.choice = 'right') AS x_right,
-                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
-                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
-                   AND l.choice = 'equal') AS x_equal,
-                (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
-                 WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
-                   AND l.choice = 'incomparable') AS x_incomparable
-         FROM queries q
-         WHERE run_id = ?1 AND completed_seq IS NOT NULL AND completed_seq > ?2
-         ORDER BY completed_seq LIMIT ?3",
-    postgres: "SELECT id, client_id, n_left, n_right, n_equal, n_incomparable, completed_seq,
+/// A run's completed queries after a cursor (one text for both dialects).
+const PREFERENCES_SQL: Sql = Sql::same(
+    "SELECT id, client_id, n_left, n_right, n_equal, n_incomparable, completed_seq,
                 duplicate_of IS NOT NULL AND swapped AS swapped,
                 (SELECT COUNT(*) FROM labels l JOIN labellers b ON b.id = l.labeller_id
                  WHERE l.query_id = COALESCE(q.duplicate_of, q.id) AND b.answers_excluded
@@ -269,7 +251,7 @@ const PREFERENCES_SQL: Sql = Sql {
          FROM queries q
          WHERE run_id = $1 AND completed_seq IS NOT NULL AND completed_seq > $2
          ORDER BY completed_seq LIMIT $3",
-};
+);
 
 #[derive(sqlx::FromRow)]
 struct PreferenceRow {
