@@ -10,6 +10,10 @@
 "use strict";
 (function () {
   const REFRESH_MS = 5000;
+  // The operator's run list (status, progress, counts) is asked for more often: its counts
+  // are read afresh from the store by whichever replica answers, so an answer given through
+  // any replica shows here within about a second.
+  const PROGRESS_MS = 1000;
   // A series kept longer than this in the page is thinned evenly to half of it.
   const MAX_KEPT_POINTS = 10000;
   const CHARTS = {
@@ -422,17 +426,47 @@
       }
       operator = true;
       showLabellers(labellers);
-      const list = await adminGet("/api/v1/runs");
-      const byId = new Map(((list && list.runs) || []).map((r) => [String(r.id), r]));
+      await refreshProgress();
       await Promise.all(runs.map(async (view) => {
-        const run = byId.get(view.id);
-        if (run) showRun(view, run);
         const stats = await adminGet("/api/v1/runs/" + encodeURIComponent(view.id) + "/stats");
         if (stats) showStats(view, stats);
       }));
     } catch (err) {
       const status = document.getElementById("labellers-status");
       if (status) status.textContent = "Cannot load the operator's figures: " + err.message;
+    }
+  }
+
+  // Each run's status, progress and counts (GET /api/v1/runs), for the operator.
+  async function refreshProgress() {
+    const list = await adminGet("/api/v1/runs");
+    if (list === null) {
+      operator = false;
+      return;
+    }
+    const byId = new Map((list.runs || []).map((r) => [String(r.id), r]));
+    for (const view of runs) {
+      const run = byId.get(view.id);
+      if (run) showRun(view, run);
+    }
+  }
+
+  // Between the full refreshes, the run list alone every PROGRESS_MS, once the visitor is
+  // known to be the operator; one request at a time, none while the tab is hidden.
+  let progressTimer = null;
+  let progressing = false;
+  async function progressLoop() {
+    clearTimeout(progressTimer);
+    if (progressing) return;
+    progressing = true;
+    try {
+      if (operator === true && !document.hidden && !refreshing) await refreshProgress();
+    } catch (err) {
+      const status = document.getElementById("labellers-status");
+      if (status) status.textContent = "Cannot load the runs' progress: " + err.message;
+    } finally {
+      progressing = false;
+      if (operator !== false) progressTimer = setTimeout(progressLoop, PROGRESS_MS);
     }
   }
 
@@ -486,4 +520,5 @@
     if (!document.hidden) refreshAll();
   });
   refreshAll();
+  progressLoop();
 })();

@@ -2,7 +2,8 @@
 //! answer through both at once, each request to either replica. No query is leased to more
 //! labellers than it needs labels (one-label queries to exactly one), every answer is stored
 //! once (a retry through the other replica is a 200), and every query completes with its
-//! labels, numbered once each.
+//! labels, numbered once each. And what one replica's dashboard shows includes what was just
+//! done through the other (item 6).
 //!
 //! PostgreSQL only (a second replica on SQLite would have a lease book of its own); skipped,
 //! saying so, without `RLHF_TEST_POSTGRES_URL`, failing in CI without it (`helpers`).
@@ -12,9 +13,12 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use reqwest::StatusCode;
+use serde_json::json;
 use tokio::task::JoinSet;
 
-use crate::helpers::{Store, TestApp, postgres_url, query, spawn_app_on, spawn_replica};
+use crate::helpers::{
+    ADMIN_TOKEN, Store, TestApp, postgres_url, query, spawn_app_on, spawn_replica,
+};
 
 /// Queries posted: even ones need one label, odd ones two.
 const QUERIES: usize = 60;
@@ -144,4 +148,78 @@ async fn two_replicas_never_lease_a_slot_twice_and_store_every_answer_once() {
         assert_eq!(listed[0].counts.complete, QUERIES as u64);
         assert_eq!(listed[0].counts.leased, 0);
     }
+}
+
+/// What replica `app` says about `run`: the run list's counts and the stats' labellers.
+async fn dashboard(app: &TestApp, run: i64) -> (wire::QueryCounts, Vec<(String, u64)>) {
+    let listed = app.runs().await;
+    let counts = listed.iter().find(|r| r.id == run).expect("the run").counts;
+    let response = app
+        .get(&format!("/api/v1/runs/{run}/stats"), Some(ADMIN_TOKEN))
+        .await;
+    assert_eq!(response.status(), StatusCode::OK);
+    let stats: wire::RunStats = response.json().await.expect("stats");
+    let answers = stats
+        .labellers
+        .iter()
+        .map(|l| (l.name.clone(), l.answers))
+        .collect();
+    (counts, answers)
+}
+
+/// How many points of `reward/spearman` replica `app` serves for `run`.
+async fn spearman_points(app: &TestApp, run: i64) -> usize {
+    let response = app
+        .get(
+            &format!("/api/v1/runs/{run}/metrics?names=reward/spearman"),
+            None,
+        )
+        .await;
+    assert_eq!(response.status(), StatusCode::OK);
+    let series: wire::MetricSeries = response.json().await.expect("series");
+    series.series.get("reward/spearman").map_or(0, Vec::len)
+}
+
+/// Item 6: the dashboard's figures served by one replica include what was just done through
+/// the other — the run list and the stats are read from the store on each request, and the
+/// metric series a replica keeps (`series_cache`) are at most `FRESH_FOR` (one second) old
+/// for points posted through another replica.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_answer_through_one_replica_shows_on_the_others_dashboard_at_once() {
+    if postgres_url().is_none() {
+        return;
+    }
+    let a = spawn_app_on(Store::Postgres).await;
+    let b = spawn_replica(&a).await;
+    let run = a.create_run("fresh").await;
+    a.add_queries(run, vec![query("q0", 1), query("q1", 1)])
+        .await;
+    let token = a.create_labeller("ann").await;
+    let (before, answers) = dashboard(&b, run).await;
+    assert_eq!((before.pending, before.complete), (2, 0));
+    assert!(answers.iter().all(|(_, n)| *n == 0), "{answers:?}");
+
+    let id = a.next_id(&token).await.expect("a query");
+    assert_eq!(dashboard(&b, run).await.0.leased, 1, "a lease through A");
+    let response = a.answer(&token, id, "left").await;
+    assert_eq!(response.status(), StatusCode::CREATED);
+    let (after, answers) = dashboard(&b, run).await;
+    assert_eq!((after.pending, after.leased, after.complete), (1, 0, 1));
+    assert_eq!(answers, vec![("ann".to_string(), 1)]);
+
+    // Metric points posted through A, read through B, which had kept the series: shown once
+    // B's kept answer is FRESH_FOR old.
+    let path = format!("/api/v1/runs/{run}/metrics");
+    let point = |step: u64| json!({"points": [{"step": step, "values": {"reward/spearman": 0.5}}]});
+    let posted = a.post(&path, Some(ADMIN_TOKEN), &point(1)).await;
+    assert_eq!(posted.status(), StatusCode::CREATED);
+    assert_eq!(spearman_points(&b, run).await, 1);
+    let posted = a.post(&path, Some(ADMIN_TOKEN), &point(2)).await;
+    assert_eq!(posted.status(), StatusCode::CREATED);
+    tokio::time::sleep(server::series_cache::FRESH_FOR + Duration::from_millis(50)).await;
+    assert_eq!(
+        spearman_points(&b, run).await,
+        2,
+        "a point posted through A, read through B"
+    );
 }
