@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
 # The README's test command: installs what the tests need if it is missing (Debian's chromium
-# and chromium-driver for the browser tests, and Debian's postgresql for the PostgreSQL
-# store's tests, which run on a throwaway cluster, as root or through sudo; MuJoCo 3.17.0's shared
-# library from the PyPI wheel; axe-core's engine, axe.min.js, from npm's registry for the
-# accessibility test, with Debian's npm if there is none), then runs every test, the MuJoCo
-# tasks included, checks the OpenAPI document with openapi-spec-validator,
-# openapi-python-client and schemathesis against the real server (scripts/check_openapi.sh),
-# and runs the Python client's tests (scripts/test_python.sh).
+# and chromium-driver for the browser tests, Debian's postgresql for the PostgreSQL store's
+# tests, which run on a throwaway cluster, and Debian's haproxy for the replica-kill test
+# (tests/replicas.rs), as root or through sudo; MuJoCo 3.17.0's shared library from the PyPI
+# wheel; axe-core's engine, axe.min.js, from npm's registry for the accessibility test, with
+# Debian's npm if there is none), then runs every test, the MuJoCo tasks included, checks the
+# OpenAPI document with openapi-spec-validator, openapi-python-client and schemathesis against
+# the real server (scripts/check_openapi.sh), and runs the Python client's tests
+# (scripts/test_python.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -16,6 +17,16 @@ if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; the
   if [ "$(id -u)" -ne 0 ]; then sudo_cmd="sudo"; fi
   $sudo_cmd apt-get update -q
   DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y -q chromium chromium-driver
+fi
+
+# haproxy: the balancer in front of two server replicas in tests/replicas.rs (which fails in CI
+# without it). Only the binary is used: the test runs its own, on a config of its own.
+if ! command -v haproxy >/dev/null && [ ! -x /usr/sbin/haproxy ]; then
+  echo "== installing Debian's haproxy (the replica-kill test)"
+  sudo_cmd=""
+  if [ "$(id -u)" -ne 0 ]; then sudo_cmd="sudo"; fi
+  $sudo_cmd apt-get update -q
+  DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y -q haproxy
 fi
 
 bash scripts/fetch_mujoco.sh
@@ -40,9 +51,10 @@ if [ ! -s "$AXE_CORE_JS" ]; then
   rm -rf "$tmp"
 fi
 
-# PostgreSQL (server/tests/api/postgres.rs, which fail in CI without it): a throwaway cluster
-# on 127.0.0.1 (scripts/start_postgres.sh), stopped when this script ends. The assignment
-# stops the script if the cluster does not start (`eval "$(…)"` alone would carry on).
+# PostgreSQL (server/tests/api/postgres.rs and tests/replicas.rs, which fail in CI without
+# it): a throwaway cluster on 127.0.0.1 (scripts/start_postgres.sh), stopped when this script
+# ends. The assignment stops the script if the cluster does not start (`eval "$(…)"` alone
+# would carry on).
 postgres_env=$(bash scripts/start_postgres.sh)
 eval "$postgres_env"
 trap 'bash scripts/start_postgres.sh --stop >/dev/null 2>&1 || true' EXIT

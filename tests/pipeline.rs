@@ -7,106 +7,23 @@
 //! The binaries are the workspace's own, found next to this test's executable (`cargo test
 //! --workspace` builds them); when they are missing they are built first.
 
-use anyhow::{Context, Result, bail};
+mod support;
+
+use anyhow::{Context, Result};
 use reqwest::blocking::Client;
 use std::collections::HashMap;
-use std::io::{BufRead, Read};
-use std::net::TcpListener;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::io::BufRead;
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
+use support::{
+    ADMIN, BotReport, Proc, admin_get, bin, free_port, new_labeller, run_id, start_bot, wait_ready,
+};
 
-const ADMIN: &str = "adm_e2e_test_token_0123456789abcdef";
-
-/// `target/<profile>/<name>`, building the workspace's binaries if it is not there.
-fn bin(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().expect("the test's own path");
-    let dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .expect("target/<profile>/deps/<test>");
-    let path = dir.join(name);
-    if !path.exists() {
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let status = Command::new(cargo)
-            .args(["build", "--bins", "-p", "server", "-p", "trainer"])
-            .status()
-            .expect("running cargo build");
-        assert!(status.success(), "cargo build --bins failed");
-    }
-    assert!(path.exists(), "{} was not built", path.display());
-    path
-}
-
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .expect("a free port")
-        .port()
-}
-
-/// A child process that is killed when dropped (a failing test leaves nothing running).
-struct Proc(Child, &'static str);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
+/// The server on `dir`'s SQLite file, leases of 3 s (a lease lost in the kill comes back soon).
 fn start_server(dir: &Path, port: u16) -> Proc {
-    let child = Command::new(bin("server"))
-        .args([
-            "--bind",
-            &format!("127.0.0.1:{port}"),
-            "--database-url",
-            &format!("sqlite://{}", dir.join("labels.db").display()),
-            "--admin-token",
-            ADMIN,
-            "--lease-seconds",
-            "3",
-        ])
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("starting the server");
-    Proc(child, "server")
-}
-
-fn wait_healthy(client: &Client, url: &str) -> Result<()> {
-    let t = Instant::now();
-    while t.elapsed() < Duration::from_secs(60) {
-        if client
-            .get(format!("{url}/healthz"))
-            .send()
-            .is_ok_and(|r| r.status().is_success())
-        {
-            return Ok(());
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    bail!("the server did not come up at {url}")
-}
-
-fn admin_get<T: serde::de::DeserializeOwned>(client: &Client, url: &str) -> Result<T> {
-    Ok(client
-        .get(url)
-        .bearer_auth(ADMIN)
-        .send()?
-        .error_for_status()?
-        .json()?)
-}
-
-fn new_labeller(client: &Client, url: &str, name: &str) -> Result<String> {
-    let created: wire::CreatedLabeller = client
-        .post(format!("{url}/api/v1/labellers"))
-        .bearer_auth(ADMIN)
-        .json(&wire::NewLabeller { name: name.into() })
-        .send()?
-        .error_for_status()?
-        .json()?;
-    Ok(created.token)
+    let url = format!("sqlite://{}", dir.join("labels.db").display());
+    support::start_server(&url, port, 3)
 }
 
 /// Every preference of the run, following the cursor to the end.
@@ -126,19 +43,6 @@ fn all_preferences(client: &Client, url: &str, run: i64) -> Result<Vec<wire::Pre
     }
 }
 
-fn wait_exit(p: &mut Proc, limit: Duration) -> Result<std::process::ExitStatus> {
-    let t = Instant::now();
-    loop {
-        if let Some(s) = p.0.try_wait()? {
-            return Ok(s);
-        }
-        if t.elapsed() > limit {
-            bail!("{} did not finish within {limit:?}", p.1);
-        }
-        std::thread::sleep(Duration::from_millis(200));
-    }
-}
-
 #[test]
 fn server_trainer_and_two_bots_survive_a_server_restart() -> Result<()> {
     let dir = tempfile::tempdir()?;
@@ -147,19 +51,16 @@ fn server_trainer_and_two_bots_survive_a_server_restart() -> Result<()> {
     let client = Client::builder().timeout(Duration::from_secs(10)).build()?;
 
     let mut server = start_server(dir.path(), port);
-    wait_healthy(&client, &url)?;
+    wait_ready(&client, &url)?;
 
     let mut bots: Vec<Proc> = (1..=2)
-        .map(|i| -> Result<Proc> {
-            let token = new_labeller(&client, &url, &format!("bot-{i}"))?;
-            let child = Command::new(bin("label-bot"))
-                .args(["--server", &url, "--token", &token, "--teacher", "oracle"])
-                .args(["--seed", &i.to_string(), "--poll-seconds", "0.05"])
-                .args(["--exit-when-idle", "20"])
-                .env("RUST_LOG", "warn")
-                .stdout(Stdio::piped())
-                .spawn()?;
-            Ok(Proc(child, "label-bot"))
+        .map(|i| {
+            start_bot(
+                &url,
+                &new_labeller(&client, &url, &format!("bot-{i}"))?.token,
+                i,
+                20,
+            )
         })
         .collect::<Result<_>>()?;
 
@@ -195,18 +96,8 @@ fn server_trainer_and_two_bots_survive_a_server_restart() -> Result<()> {
     );
 
     // Midway (a third of the budget answered), kill the server and restart it on the same file.
-    let run_file = out.join("server.json");
+    let run_id = run_id(&out)?;
     let t = Instant::now();
-    let run_id = loop {
-        if let Ok(text) = std::fs::read_to_string(&run_file)
-            && let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
-            && let Some(id) = v["run_id"].as_i64()
-        {
-            break id;
-        }
-        assert!(t.elapsed() < Duration::from_secs(120), "no run was created");
-        std::thread::sleep(Duration::from_millis(100));
-    };
     let before_kill = loop {
         let stats: wire::RunStats =
             admin_get(&client, &format!("{url}/api/v1/runs/{run_id}/stats"))?;
@@ -220,28 +111,16 @@ fn server_trainer_and_two_bots_survive_a_server_restart() -> Result<()> {
         assert!(t.elapsed() < Duration::from_secs(300), "labelling stalled");
         std::thread::sleep(Duration::from_millis(50));
     };
-    server.0.kill()?;
-    server.0.wait()?;
+    server.kill()?;
     std::thread::sleep(Duration::from_secs(2));
     let _server = start_server(dir.path(), port);
-    wait_healthy(&client, &url)?;
+    wait_ready(&client, &url)?;
 
-    let status = wait_exit(&mut trainer, Duration::from_secs(600))?;
+    let status = trainer.wait_exit(Duration::from_secs(600))?;
     assert!(status.success(), "the trainer failed: {status}");
     let mut bot_answers = 0;
     for b in &mut bots {
-        assert!(
-            wait_exit(b, Duration::from_secs(120))?.success(),
-            "a label-bot failed"
-        );
-        let mut text = String::new();
-        b.0.stdout
-            .take()
-            .context("bot stdout")?
-            .read_to_string(&mut text)?;
-        let last: serde_json::Value =
-            serde_json::from_str(text.lines().last().context("bot summary")?)?;
-        bot_answers += last["answered"].as_u64().context("answered")?;
+        bot_answers += BotReport::of(b)?.answered;
     }
 
     // The answers reached the reward model, which learned the task's reward.
@@ -307,8 +186,8 @@ fn a_killed_trainer_resumes_its_run_and_adopts_its_unanswered_queries() -> Resul
     let url = format!("http://127.0.0.1:{port}");
     let client = Client::builder().timeout(Duration::from_secs(10)).build()?;
     let _server = start_server(dir.path(), port);
-    wait_healthy(&client, &url)?;
-    let token = new_labeller(&client, &url, "bot")?;
+    wait_ready(&client, &url)?;
+    let token = new_labeller(&client, &url, "bot")?.token;
     let mut bot = Proc(
         Command::new(bin("label-bot"))
             .args([
@@ -380,7 +259,7 @@ fn a_killed_trainer_resumes_its_run_and_adopts_its_unanswered_queries() -> Resul
 
     let mut second = train(&["--resume", &out_s, "--total-steps", "40960"])?;
     assert!(
-        wait_exit(&mut second, Duration::from_secs(600))?.success(),
+        second.wait_exit(Duration::from_secs(600))?.success(),
         "resume failed"
     );
     let _ = bot.0.kill();
