@@ -8,9 +8,11 @@
 //!   bot counted as acknowledged (a 201, or a 200 for its retry of one already stored);
 //! - no query was leased to two labellers at once: the run's queries need one label each, so
 //!   two labellers holding one would give it two labels, or the second answer a 409 (which the
-//!   bots count as refused) — every query has exactly its one label and no bot was refused;
-//! - the run completes with all its labels: the trainer exits 0 having asked its budget and
-//!   been given an answer to each, every query is complete and no lease is left.
+//!   bots count as refused) — every query has exactly its one label (a duplicate pair none of
+//!   its own) and no bot was refused;
+//! - the run completes with all its labels: the trainer, which asks its whole budget before
+//!   PPO starts and waits for every answer, exits 0 having been given an answer to each; every
+//!   query is complete and no lease is left.
 //!
 //! And from the balancer's statistics, that the kill was felt and the restart undone: the
 //! killed replica had served answers before, the balancer saw it go down, and it served again
@@ -41,7 +43,7 @@ use support::{
 
 /// The trainer's budget: queries asked, each needing one label.
 const BUDGET: u64 = 200;
-/// The replica is killed once this many of them are complete...
+/// The replica is killed once this many queries are complete...
 const KILL_AT: u64 = 60;
 /// ... and started again once this many are (and the balancer has seen it down).
 const RESTART_AT: u64 = 110;
@@ -245,8 +247,8 @@ fn wait_complete(client: &Client, url: &str, run: i64, n: u64, trainer: &mut Pro
 struct Stored {
     /// Labels by labeller id.
     labels_by_labeller: HashMap<i64, u64>,
-    /// (query id, labels required, labels, complete) of each of the run's queries.
-    queries: Vec<(i64, i64, i64, bool)>,
+    /// (query id, labels required, labels, complete, a duplicate) of each of the run's queries.
+    queries: Vec<(i64, i64, i64, bool, bool)>,
     leases: i64,
     status: String,
 }
@@ -263,7 +265,7 @@ async fn stored(url: &str, run: i64) -> Result<Stored> {
     let queries = sqlx::query_as(
         "SELECT q.id, q.labels_required,
                 (SELECT COUNT(*) FROM labels l WHERE l.query_id = q.id),
-                q.completed_seq IS NOT NULL
+                q.completed_seq IS NOT NULL, q.duplicate_of IS NOT NULL
          FROM queries q WHERE q.run_id = $1 ORDER BY q.id",
     )
     .bind(run)
@@ -306,9 +308,17 @@ fn start_trainer(url: &str, out: &Path) -> Result<Proc> {
             "--max-queries",
             &BUDGET.to_string(),
         ])
-        // All asked in the first half of the run (--query-until 0.5), at most 20 waiting.
-        .args(["--initial-queries", "40", "--max-pending", "20"])
-        .args(["--total-steps", "20000", "--seed", "3"])
+        // Every query asked before PPO starts, which waits for all their answers: the trainer
+        // polls for them through the kill and the restart, and has them all when it ends.
+        .args(["--initial-queries", &BUDGET.to_string()])
+        .args([
+            "--initial-updates",
+            "20",
+            "--total-steps",
+            "2048",
+            "--seed",
+            "3",
+        ])
         .args(["--eval-every", "0", "--final-eval-episodes", "2"])
         .args(["--checkpoint-every", "0", "--out"])
         .arg(out)
@@ -396,11 +406,15 @@ fn a_replica_killed_behind_haproxy_loses_no_answer_and_leases_no_query_twice() -
     let reports: Vec<BotReport> = bots.iter_mut().map(BotReport::of).collect::<Result<_>>()?;
     let end = BalancerStats::read(&client, &stats_url)?;
     let stored = rt.block_on(stored(&schema.url, run))?;
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?;
 
     eprintln!(
-        "complete at the kill {before_kill}, at the restart {alone}; bots acknowledged {:?}, \
-         refused {:?}; r0 served {served_before} before the kill, {} in all; r1 {}; the \
-         balancer retried {} connections, redispatched {} requests, answered {} with a 5xx",
+        "complete at the kill {before_kill}, at the restart {alone}; {} duplicates; bots \
+         acknowledged {:?}, refused {:?}; r0 served {served_before} before the kill, {} in all; r1 {}; the \
+         balancer retried {} connections, redispatched {} requests, answered {} with a 5xx; \
+         the trainer's wall time {} s",
+        stored.queries.iter().filter(|q| q.4).count(),
         reports.iter().map(|r| r.answered).collect::<Vec<_>>(),
         reports.iter().map(|r| r.refused).collect::<Vec<_>>(),
         end.served("r0"),
@@ -408,6 +422,7 @@ fn a_replica_killed_behind_haproxy_loses_no_answer_and_leases_no_query_twice() -
         end.count("replicas/BACKEND", "wretr"),
         end.count("replicas/BACKEND", "wredis"),
         end.count("labelling/FRONTEND", "hrsp_5xx"),
+        summary["wall_seconds"],
     );
 
     // The kill was felt: r0 was serving, went down, and served again once back.
@@ -427,16 +442,20 @@ fn a_replica_killed_behind_haproxy_loses_no_answer_and_leases_no_query_twice() -
             labeller.name
         );
     }
+    // A pair the trainer happened to post twice is a duplicate (docs/SERVER.md, "Accidental
+    // duplicates"): it completes with its original's labels and has none of its own.
+    let duplicates = stored.queries.iter().filter(|q| q.4).count() as u64;
     let acknowledged: u64 = reports.iter().map(|r| r.answered).sum();
-    assert_eq!(acknowledged, BUDGET, "answers acknowledged");
+    assert_eq!(acknowledged, BUDGET - duplicates, "answers acknowledged");
 
     // No query leased to two labellers at once: one label each, and no answer refused.
-    for (id, required, labels, complete) in &stored.queries {
+    for &(id, required, labels, complete, duplicate) in &stored.queries {
+        let wanted = if duplicate { 0 } else { required };
         assert_eq!(
-            labels, required,
-            "query {id}: {labels} labels, {required} required"
+            labels, wanted,
+            "query {id}: {labels} labels, {required} required (a duplicate: {duplicate})"
         );
-        assert!(*complete, "query {id} is not complete");
+        assert!(complete, "query {id} is not complete");
     }
     assert!(
         reports.iter().all(|r| r.refused == 0),
@@ -447,8 +466,6 @@ fn a_replica_killed_behind_haproxy_loses_no_answer_and_leases_no_query_twice() -
     assert_eq!(stored.queries.len() as u64, BUDGET, "queries on the server");
     assert_eq!(stored.leases, 0, "leases left");
     assert_eq!(stored.status, "finished");
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?;
     let queries = &summary["queries"];
     assert_eq!(queries["asked"].as_u64(), Some(BUDGET), "{summary}");
     let used =
@@ -471,9 +488,8 @@ fn a_replica_killed_behind_haproxy_loses_no_answer_and_leases_no_query_twice() -
 /// the ports it names.
 #[test]
 fn the_documented_haproxy_config_is_the_tested_one() -> Result<()> {
-    let docs = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/SERVER.md"),
-    )?;
+    let docs =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/SERVER.md"))?;
     let documented = haproxy_config(8080, 8404, [8091, 8092]);
     assert!(
         docs.contains(&format!("```\n{documented}```\n")),
