@@ -118,9 +118,11 @@ fn server_trainer_and_two_bots_survive_a_server_restart() -> Result<()> {
 
     let status = trainer.wait_exit(Duration::from_secs(600))?;
     assert!(status.success(), "the trainer failed: {status}");
-    let mut bot_answers = 0;
+    let (mut bot_answers, mut bot_refused) = (0, 0);
     for b in &mut bots {
-        bot_answers += BotReport::of(b)?.answered;
+        let report = BotReport::of(b)?;
+        bot_answers += report.answered;
+        bot_refused += report.refused;
     }
 
     // The answers reached the reward model, which learned the task's reward.
@@ -132,7 +134,8 @@ fn server_trainer_and_two_bots_survive_a_server_restart() -> Result<()> {
     let spearman = summary["late_spearman"].as_f64().context("late_spearman")?;
     eprintln!(
         "answered before the kill {before_kill}; labels used by the reward model {labelled}; \
-         bots' accepted answers {bot_answers}; late Spearman {spearman:.3}; eval {}",
+         bots' accepted answers {bot_answers} (refused {bot_refused}); late Spearman \
+         {spearman:.3}; eval {}",
         summary["mean_return"]
     );
     assert!(

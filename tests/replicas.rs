@@ -388,6 +388,7 @@ fn a_replica_killed_behind_haproxy_loses_no_answer_and_leases_no_query_twice() -
         .map(|(l, seed)| support::start_bot(&url, &l.token, seed, 10))
         .collect::<Result<_>>()?;
     let out = dir.path().join("run");
+    let started = Instant::now();
     let mut trainer = start_trainer(&url, &out)?;
     let run = run_id(&out)?;
 
@@ -402,6 +403,7 @@ fn a_replica_killed_behind_haproxy_loses_no_answer_and_leases_no_query_twice() -
     let back = wait_balancer(&client, &stats_url, "r0 up again", |s| s.is_up("r0"))?;
 
     let status = trainer.wait_exit(Duration::from_secs(300))?;
+    let ran = started.elapsed();
     assert!(status.success(), "the trainer failed: {status}");
     let reports: Vec<BotReport> = bots.iter_mut().map(BotReport::of).collect::<Result<_>>()?;
     let end = BalancerStats::read(&client, &stats_url)?;
@@ -410,10 +412,11 @@ fn a_replica_killed_behind_haproxy_loses_no_answer_and_leases_no_query_twice() -
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?;
 
     eprintln!(
-        "complete at the kill {before_kill}, at the restart {alone}; {} duplicates; bots \
-         acknowledged {:?}, refused {:?}; r0 served {served_before} before the kill, {} in all; r1 {}; the \
-         balancer retried {} connections, redispatched {} requests, answered {} with a 5xx; \
-         the trainer's wall time {} s",
+        "the trainer's run {:.1?}; complete at the kill {before_kill}, at the restart {alone}; \
+         {} duplicates; bots acknowledged {:?}, refused {:?}; r0 served {served_before} before \
+         the kill, {} in all; r1 {}; the balancer retried {} connections, redispatched {} \
+         requests, answered {} with a 5xx",
+        ran,
         stored.queries.iter().filter(|q| q.4).count(),
         reports.iter().map(|r| r.answered).collect::<Vec<_>>(),
         reports.iter().map(|r| r.refused).collect::<Vec<_>>(),
@@ -422,7 +425,6 @@ fn a_replica_killed_behind_haproxy_loses_no_answer_and_leases_no_query_twice() -
         end.count("replicas/BACKEND", "wretr"),
         end.count("replicas/BACKEND", "wredis"),
         end.count("labelling/FRONTEND", "hrsp_5xx"),
-        summary["wall_seconds"],
     );
 
     // The kill was felt: r0 was serving, went down, and served again once back.
