@@ -4,9 +4,21 @@
 //! and enough queries, then runs N concurrent labeller tasks (reqwest, keep-alive), each
 //! looping `GET /api/v1/queries/next` → `POST /api/v1/queries/{id}/answer` until the queries
 //! run out or the time is up. Prints answers/s and p50/p99 latencies, then stops the server
-//! and checks in the database that every answer that got a 201 is stored exactly once.
-//! Between the set-up and the crowd, the set-up's WAL is checkpointed (see [`settle`];
-//! `--no-settle` skips it).
+//! and checks in the database that every answer that got a 201 is stored exactly once and
+//! that no query holds more labels than it needs. Between the set-up and the crowd, the
+//! set-up's WAL is checkpointed (see [`settle`]; `--no-settle` skips it).
+//!
+//! With `--database-url postgres://…` the store is a schema of its own in that database
+//! (`load_` and random hex, made for the run and dropped after the check, so runs never see
+//! each other's rows; it must be a database the URL's user may create schemas in), and
+//! `--replicas N` starts N applications on it, each on its own port and runtime (threads
+//! `server-1` … `server-N`), the labellers spread over them round-robin (labeller i asks
+//! replica i mod N for every request): leases and answers are then decided in PostgreSQL
+//! (`server/src/leasing/postgres.rs`), as behind a load balancer. The set-up, the trainer's
+//! posts and the readers go to replica 1 (the readers round-robin too). SQLite is served by
+//! one process (its lease book is in memory), so there `--replicas` must be 1. On
+//! PostgreSQL "settled" is a `VACUUM ANALYZE` of the set-up's tables, there is no WAL file
+//! to sample, and the `cpu:` lines add the cluster's processes when it runs on this machine.
 //!
 //! ```text
 //! cargo bench -p server --bench load                       # 200 labellers, unpaced
@@ -20,6 +32,9 @@
 //! # one paced labeller while 8 anonymous connections load the public index page:
 //! cargo bench -p server --bench load -- --queries 40000 --labellers 1 --rate 100 \
 //!     --index-readers 8
+//! # PostgreSQL (a throwaway cluster: eval "$(bash scripts/start_postgres.sh)"), two replicas:
+//! cargo bench -p server --bench load -- --database-url "$RLHF_TEST_POSTGRES_URL" \
+//!     --replicas 2 --rate 2000
 //! ```
 //!
 //! With `--index-readers` or `--metrics-readers`, that many anonymous connections ask for
@@ -47,10 +62,11 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, ensure};
-use clap::Parser;
+use clap::{CommandFactory, Parser};
 use reqwest::StatusCode;
 use server::config::Settings;
-use server::db::{DatabaseSettings, Synchronous};
+use server::db::{Backend, DatabaseSettings, Synchronous, redacted};
+use sqlx::PgPool;
 use server::startup::Application;
 use tokio::sync::{Barrier, oneshot};
 use wire::{Choice, Clip, NewQueries, NewQuery};
@@ -59,7 +75,7 @@ const MIB: f64 = 1024.0 * 1024.0;
 const ADMIN_TOKEN: &str = "adm_load-benchmark-admin-token-0123456789";
 
 #[derive(Debug, Parser)]
-#[command(about = "Load benchmark of the labelling server (loopback only)")]
+#[command(name = "load", about = "Load benchmark of the labelling server (loopback only)")]
 struct Args {
     /// Concurrent labeller tasks, each with its own token and connection.
     #[arg(long, default_value_t = 200)]
@@ -120,6 +136,17 @@ struct Args {
     /// Steps of the index page's four metrics posted for the run at set-up.
     #[arg(long, default_value_t = 0)]
     metric_steps: u64,
+    /// Serve from a fresh schema in this PostgreSQL database (`postgres://…`) instead of a
+    /// fresh SQLite file; the schema is dropped after the check.
+    #[arg(long)]
+    database_url: Option<String>,
+    /// Server applications on the one store, each on its own port and runtime; labeller i
+    /// talks to replica i mod N. More than one needs `--database-url postgres://…`.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
+    replicas: u16,
+    /// Keep the run's PostgreSQL schema after the check (to look at its plans, say).
+    #[arg(long)]
+    keep_schema: bool,
     /// Passed by `cargo bench`; ignored.
     #[arg(long, hide = true)]
     bench: bool,
@@ -140,30 +167,164 @@ struct TaskLog {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
+    let postgres = match args.database_url.as_deref().map(Backend::parse) {
+        None => None,
+        Some(Ok(Backend::Postgres(url))) => Some(url),
+        Some(_) => Args::command()
+            .error(
+                clap::error::ErrorKind::ValueValidation,
+                "--database-url: give a postgres://… URL (without it the store is a fresh \
+                 SQLite file)",
+            )
+            .exit(),
+    };
+    if postgres.is_none() && args.replicas > 1 {
+        Args::command()
+            .error(
+                clap::error::ErrorKind::ArgumentConflict,
+                format!(
+                    "--replicas {}: SQLite is served by one process (its lease book is in \
+                     memory); more replicas need --database-url postgres://…",
+                    args.replicas
+                ),
+            )
+            .exit();
+    }
     // The server binary's logging, to a sink: its spans cost what they cost in production.
     server::telemetry::init(server::telemetry::SERVER_FILTER, std::io::sink, false);
-    let server = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(args.server_threads)
-        .thread_name("server")
-        .enable_all()
-        .build()
-        .context("building the server's runtime")?;
+    let servers = (1..=args.replicas)
+        .map(|i| {
+            tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(args.server_threads)
+                .thread_name(if args.replicas == 1 {
+                    "server".to_owned()
+                } else {
+                    format!("server-{i}")
+                })
+                .enable_all()
+                .build()
+                .with_context(|| format!("building replica {i}'s runtime"))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let client = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(args.client_threads)
         .thread_name("client")
         .enable_all()
         .build()
         .context("building the crowd's runtime")?;
-    client.block_on(run(args, server.handle().clone()))
+    let handles = servers.iter().map(|rt| rt.handle().clone()).collect();
+    client.block_on(async {
+        let store = match postgres {
+            Some(url) => Store::postgres(&url).await?,
+            None => Store::sqlite()?,
+        };
+        let keep = args.keep_schema;
+        let outcome = run(args, &store, handles).await;
+        store.clean_up(outcome.is_ok() && !keep).await;
+        outcome
+    })
 }
 
-async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Result<()> {
-    let dir = tempfile::tempdir()?;
-    let db_url = format!("sqlite://{}", dir.path().join("load.db").display());
+/// The bench's store: a SQLite file in a temporary folder, or a schema of its own in a
+/// PostgreSQL database.
+enum Store {
+    Sqlite {
+        dir: tempfile::TempDir,
+        url: String,
+    },
+    Postgres {
+        /// The database's URL, as given.
+        admin_url: String,
+        schema: String,
+        /// `admin_url` with `options=-csearch_path=SCHEMA`: the server's connections work in it.
+        url: String,
+    },
+}
+
+impl Store {
+    fn sqlite() -> anyhow::Result<Store> {
+        let dir = tempfile::tempdir()?;
+        let url = format!("sqlite://{}", dir.path().join("load.db").display());
+        Ok(Store::Sqlite { dir, url })
+    }
+
+    /// A new schema `load_…` in the database `admin_url` names.
+    async fn postgres(admin_url: &str) -> anyhow::Result<Store> {
+        ensure!(
+            !admin_url.contains("options="),
+            "--database-url: the bench sets the connections' options itself (a search_path \
+             to its schema); give the URL without options="
+        );
+        let schema = format!("load_{:016x}", getrandom::u64().map_err(anyhow::Error::msg)?);
+        let admin = PgPool::connect(admin_url)
+            .await
+            .with_context(|| format!("connecting to {}", redacted(admin_url)))?;
+        sqlx::raw_sql(sqlx::AssertSqlSafe(format!("CREATE SCHEMA {schema}")))
+            .execute(&admin)
+            .await
+            .context("creating the run's schema")?;
+        admin.close().await;
+        let separator = if admin_url.contains('?') { '&' } else { '?' };
+        let url = format!("{admin_url}{separator}options=-csearch_path%3D{schema}");
+        Ok(Store::Postgres {
+            admin_url: admin_url.to_owned(),
+            schema,
+            url,
+        })
+    }
+
+    /// The URL the server opens.
+    fn url(&self) -> &str {
+        match self {
+            Store::Sqlite { url, .. } | Store::Postgres { url, .. } => url,
+        }
+    }
+
+    /// The SQLite file, if this is one.
+    fn sqlite_file(&self) -> Option<std::path::PathBuf> {
+        match self {
+            Store::Sqlite { dir, .. } => Some(dir.path().join("load.db")),
+            Store::Postgres { .. } => None,
+        }
+    }
+
+    /// Drop a PostgreSQL run's schema, or (`drop` false: after a failed run, or with
+    /// `--keep-schema`) say that it was kept. A SQLite file's temporary folder goes when the
+    /// store drops.
+    async fn clean_up(&self, drop: bool) {
+        let Store::Postgres {
+            admin_url, schema, ..
+        } = self
+        else {
+            return;
+        };
+        if !drop {
+            println!("the run's PostgreSQL schema {schema} is kept");
+            return;
+        }
+        let dropped = async {
+            let admin = PgPool::connect(admin_url).await?;
+            sqlx::raw_sql(sqlx::AssertSqlSafe(format!("DROP SCHEMA {schema} CASCADE")))
+                .execute(&admin)
+                .await?;
+            admin.close().await;
+            anyhow::Ok(())
+        };
+        if let Err(err) = dropped.await {
+            println!("could not drop the run's PostgreSQL schema {schema}: {err:#}");
+        }
+    }
+}
+
+async fn run(
+    args: Args,
+    store: &Store,
+    server_runtimes: Vec<tokio::runtime::Handle>,
+) -> anyhow::Result<()> {
     let settings = Settings {
         bind: "127.0.0.1:0".parse()?,
         database: DatabaseSettings {
-            url: db_url.clone(),
+            url: store.url().to_owned(),
             synchronous: args.synchronous,
             readers: 4,
         },
@@ -176,12 +337,19 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
         connections: server::serve::ConnectionLimits::default(),
         answers: server::config::AnswerRules::default(),
     };
-    let app = server_runtime.spawn(Application::build(settings)).await??;
-    let base = format!("http://127.0.0.1:{}", app.port()?);
-    let (stop, stopped) = oneshot::channel::<()>();
-    let server = server_runtime.spawn(app.run_until(async {
-        let _ = stopped.await;
-    }));
+    // One after the other: the first migrates the store, the others find it migrated.
+    let mut bases = Vec::with_capacity(server_runtimes.len());
+    let mut servers = Vec::with_capacity(server_runtimes.len());
+    for runtime in &server_runtimes {
+        let app = runtime.spawn(Application::build(settings.clone())).await??;
+        bases.push(format!("http://127.0.0.1:{}", app.port()?));
+        let (stop, stopped) = oneshot::channel::<()>();
+        let served = runtime.spawn(app.run_until(async {
+            let _ = stopped.await;
+        }));
+        servers.push((stop, served));
+    }
+    let base = bases[0].clone();
 
     let client = reqwest::Client::builder()
         .pool_max_idle_per_host(args.labellers + 8)
@@ -191,11 +359,11 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
     let settled = if args.no_settle {
         None
     } else {
-        Some(settle(dir.path().join("load.db")).await?)
+        Some(settle(store).await?)
     };
 
     println!(
-        "load: {} labellers, {} queries of 2×{} steps, {} s at most, {}, synchronous={:?}",
+        "load: {} labellers, {} queries of 2×{} steps, {} s at most, {}, {}",
         args.labellers,
         args.queries,
         args.steps,
@@ -205,14 +373,33 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
         } else {
             "unpaced".to_owned()
         },
-        args.synchronous
+        match store {
+            Store::Sqlite { .. } => format!("synchronous={:?}", args.synchronous),
+            Store::Postgres { schema, .. } => format!(
+                "PostgreSQL (schema {schema}), {} replica{}",
+                bases.len(),
+                if bases.len() == 1 { "" } else { "s" }
+            ),
+        }
     );
-    match settled {
-        Some(took) => {
+    match (settled, store) {
+        (Some(took), Store::Sqlite { .. }) => {
             println!("settled: the set-up's WAL checkpointed in {took:.2?} before the crowd starts")
         }
-        None => println!("not settled: the crowd starts with the set-up's WAL uncopied"),
+        (Some(took), Store::Postgres { .. }) => {
+            println!("settled: the set-up's tables vacuumed and analysed in {took:.2?}")
+        }
+        (None, Store::Sqlite { .. }) => {
+            println!("not settled: the crowd starts with the set-up's WAL uncopied")
+        }
+        (None, Store::Postgres { .. }) => {
+            println!("not settled: the crowd starts before the set-up's tables are analysed")
+        }
     }
+    let postgres = match store {
+        Store::Postgres { url, .. } => PostgresCpu::find(url).await,
+        Store::Sqlite { .. } => None,
+    };
     let barrier = Arc::new(Barrier::new(labellers.len() + 1));
     let deadline_after = Duration::from_secs(args.seconds);
     let interval =
@@ -231,7 +418,7 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
             interval
         };
         let client = client.clone();
-        let base = base.clone();
+        let base = bases[i % bases.len()].clone();
         let barrier = barrier.clone();
         tasks.spawn(async move {
             barrier.wait().await;
@@ -253,12 +440,15 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
         tokio::spawn(async move { post_while_labelling(client, base, run_id, steps, every).await })
     });
     // The WAL file's size during the crowd phase, sampled every 100 ms: the largest per second.
-    let wal = dir.path().join("load.db-wal");
+    let wal = store
+        .sqlite_file()
+        .map(|file| file.with_file_name("load.db-wal"));
     let wal_sizes = Arc::new(std::sync::Mutex::new(Vec::<u64>::new()));
     let wal_sampler = tokio::spawn({
         let sizes = wal_sizes.clone();
         async move {
             let started = Instant::now();
+            let Some(wal) = wal else { return };
             loop {
                 if let Ok(meta) = tokio::fs::metadata(&wal).await {
                     let second = started.elapsed().as_secs() as usize;
@@ -275,21 +465,23 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
     // Anonymous readers of the public pages, until the crowd is done.
     let readers_stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let mut readers = tokio::task::JoinSet::new();
-    let metrics_urls = METRIC_NAMES
+    let metrics_paths = METRIC_NAMES
         .iter()
-        .map(|name| format!("{base}/api/v1/runs/{run_id}/metrics?names={name}"));
-    let reader_urls = std::iter::repeat_n(("GET /", format!("{base}/")), args.index_readers).chain(
-        metrics_urls
+        .map(|name| format!("/api/v1/runs/{run_id}/metrics?names={name}"));
+    let reader_paths = std::iter::repeat_n(("GET /", "/".to_owned()), args.index_readers).chain(
+        metrics_paths
             .cycle()
             .take(args.metrics_readers)
-            .map(|url| ("GET metrics", url)),
+            .map(|path| ("GET metrics", path)),
     );
-    for (what, url) in reader_urls {
+    for (i, (what, path)) in reader_paths.enumerate() {
+        let url = format!("{}{path}", bases[i % bases.len()]);
         let (client, stop) = (client.clone(), readers_stop.clone());
         readers.spawn(async move { (what, read_until(client, url, stop).await) });
     }
     barrier.wait().await;
     let cpu_before = cpu_by_thread();
+    let postgres_before = postgres.as_ref().and_then(PostgresCpu::seconds);
     let started = Instant::now();
     let logs = tasks.join_all().await;
     let elapsed = started.elapsed();
@@ -302,23 +494,37 @@ async fn run(args: Args, server_runtime: tokio::runtime::Handle) -> anyhow::Resu
         }
     }
     let cpu = cpu_by_thread().since(&cpu_before);
+    let postgres_cpu = postgres
+        .as_ref()
+        .and_then(PostgresCpu::seconds)
+        .zip(postgres_before)
+        .map(|(after, before)| after - before);
     wal_sampler.abort();
 
-    let _ = stop.send(());
-    server.await??;
+    for (stop, served) in servers {
+        let _ = stop.send(());
+        served.await??;
+    }
     report(&logs, elapsed);
     report_readers(&readers, elapsed);
     first_and_last_tenth(&logs, elapsed, &fast);
     let wal_sizes = wal_sizes.lock().unwrap_or_else(|e| e.into_inner()).clone();
-    println!(
-        "WAL: at most {:.1} MiB during the crowd phase",
-        wal_sizes.iter().copied().max().unwrap_or(0) as f64 / MIB
-    );
-    if args.timeline {
-        timeline(&logs, &wal_sizes);
+    let wal_sizes = store.sqlite_file().map(|_| wal_sizes);
+    if let Some(sizes) = &wal_sizes {
+        println!(
+            "WAL: at most {:.1} MiB during the crowd phase",
+            sizes.iter().copied().max().unwrap_or(0) as f64 / MIB
+        );
     }
-    cpu.report(logs.iter().map(|l| l.accepted.len()).sum(), elapsed);
-    verify(&db_url, &logs).await
+    if args.timeline {
+        timeline(&logs, wal_sizes.as_deref());
+    }
+    cpu.report(
+        logs.iter().map(|l| l.accepted.len()).sum(),
+        elapsed,
+        postgres_cpu,
+    );
+    verify(store, &logs).await
 }
 
 /// CPU seconds (user + system) of this process's threads, by thread name.
@@ -364,10 +570,11 @@ impl CpuByThread {
     }
 
     /// The threads grouped: the crowd (`client` and the main thread), the server's HTTP
-    /// (`server`), its writer thread and sqlx's connection threads.
-    fn report(&self, answers: usize, elapsed: Duration) {
+    /// (`server`, or `server-1` … of the replicas), its writer thread and sqlx's connection
+    /// threads; then the PostgreSQL cluster's processes, if measured.
+    fn report(&self, answers: usize, elapsed: Duration, postgres: Option<f64>) {
         let group = |name: &str| match name {
-            "server" => "server http",
+            n if n.starts_with("server") => "server http",
             "rlhf-writer" => "server writer",
             n if n.starts_with("sqlx-sqlite") => "server sqlx",
             _ => "client",
@@ -392,6 +599,101 @@ impl CpuByThread {
         for (g, s) in groups {
             println!("  {g:<14} {s:6.2} s  {:6.0} µs per answer", per_answer(s));
         }
+        if let Some(s) = postgres {
+            println!(
+                "  {:<14} {s:6.2} s  {:6.0} µs per answer (its processes, beside this one; {:.2} cores busy)",
+                "postgres",
+                per_answer(s),
+                s / elapsed.as_secs_f64()
+            );
+        }
+    }
+}
+
+/// The PostgreSQL cluster's processes, when it runs on this machine: its postmaster, found as
+/// the parent of one of our connections' backends, and the postmaster's children.
+struct PostgresCpu {
+    postmaster: u32,
+}
+
+impl PostgresCpu {
+    /// `None` if the backend's process is not to be seen here (another host, another
+    /// namespace).
+    async fn find(url: &str) -> Option<PostgresCpu> {
+        let pool = PgPool::connect(url).await.ok()?;
+        let backend: i32 = sqlx::query_scalar("SELECT pg_backend_pid()")
+            .fetch_one(&pool)
+            .await
+            .ok()?;
+        pool.close().await;
+        let (comm, fields) = proc_stat(&format!("/proc/{backend}/stat"))?;
+        // `postgres`, or `postmaster` on some builds; another host's pid names anything.
+        if !comm.starts_with("postgres") && !comm.starts_with("postmaster") {
+            return None;
+        }
+        // Field 4 of stat, the parent's pid, is the first after the state.
+        let postmaster = fields.get(1)?.parse().ok()?;
+        Some(PostgresCpu { postmaster })
+    }
+
+    /// CPU seconds (user + system) of the postmaster, its live children and those it has
+    /// reaped (a backend that ends moves its time to the postmaster's `cutime`, `cstime`).
+    fn seconds(&self) -> Option<f64> {
+        let ticks = |fields: &[String], at: &[usize]| -> f64 {
+            at.iter()
+                .filter_map(|&i| fields.get(i)?.parse::<f64>().ok())
+                .sum()
+        };
+        let (_, own) = proc_stat(&format!("/proc/{}/stat", self.postmaster))?;
+        // utime, stime, cutime, cstime: fields 14–17, 11–14 after the state.
+        let mut total = ticks(&own, &[11, 12, 13, 14]);
+        let parent = self.postmaster.to_string();
+        for process in std::fs::read_dir("/proc").ok()?.flatten() {
+            let Some((_, fields)) = proc_stat(&process.path().join("stat").to_string_lossy())
+            else {
+                continue;
+            };
+            if fields.get(1) == Some(&parent) {
+                total += ticks(&fields, &[11, 12]);
+            }
+        }
+        Some(total / CLOCK_TICKS_PER_SECOND)
+    }
+}
+
+/// A `/proc/…/stat` file's name (comm) and its fields after it, the state first.
+fn proc_stat(path: &str) -> Option<(String, Vec<String>)> {
+    let stat = std::fs::read_to_string(path).ok()?;
+    // `pid (comm) state ...`: the name may hold spaces, so split at the last ')'.
+    let (open, close) = (stat.find('(')?, stat.rfind(')')?);
+    let fields = stat[close + 1..]
+        .split_whitespace()
+        .map(str::to_owned)
+        .collect();
+    Some((stat[open + 1..close].to_owned(), fields))
+}
+
+/// Settle the set-up: SQLite's WAL checkpointed and truncated ([`checkpoint_wal`]); on
+/// PostgreSQL, the tables the set-up filled vacuumed and analysed, as autovacuum would soon
+/// after a trainer's first large post. Not `labels` and `leases`, still empty: analysed
+/// empty, the planner would take them for one page for good (autovacuum analyses a table
+/// only after rows change), and the hot path's cached plans would scan them whole as they
+/// grow; never analysed, it reckons with at least ten pages and reads their indexes.
+async fn settle(store: &Store) -> anyhow::Result<Duration> {
+    match store {
+        Store::Sqlite { dir, .. } => checkpoint_wal(dir.path().join("load.db")).await,
+        Store::Postgres { url, .. } => {
+            let started = Instant::now();
+            let pool = PgPool::connect(url).await?;
+            sqlx::raw_sql(
+                "VACUUM ANALYZE queries, query_clips, runs, run_counts, labellers",
+            )
+            .execute(&pool)
+            .await
+            .context("vacuuming the set-up's tables")?;
+            pool.close().await;
+            Ok(started.elapsed())
+        }
     }
 }
 
@@ -403,7 +705,7 @@ impl CpuByThread {
 /// whose trainer posts a few hundred queries at a time never has that much to copy at once
 /// (`--post-every-ms` measures labelling while a trainer posts). Truncating also makes
 /// "WAL: at most" the crowd phase's own high-water mark.
-async fn settle(db_file: std::path::PathBuf) -> anyhow::Result<Duration> {
+async fn checkpoint_wal(db_file: std::path::PathBuf) -> anyhow::Result<Duration> {
     tokio::task::spawn_blocking(move || -> anyhow::Result<Duration> {
         let started = Instant::now();
         let conn = rusqlite::Connection::open(&db_file)?;
@@ -812,8 +1114,9 @@ fn first_and_last_tenth(logs: &[TaskLog], elapsed: Duration, fast: &HashSet<i64>
     }
 }
 
-/// Per second of the crowd phase: how many `GET next` were sent and their p99.
-fn timeline(logs: &[TaskLog], wal_sizes: &[u64]) {
+/// Per second of the crowd phase: how many `GET next` were sent and their p99 (and the WAL's
+/// size, on SQLite).
+fn timeline(logs: &[TaskLog], wal_sizes: Option<&[u64]>) {
     let mut by_second: Vec<Vec<Duration>> = Vec::new();
     for log in logs {
         for (sent, latency) in log.next_sent.iter().zip(&log.next_latency) {
@@ -826,27 +1129,76 @@ fn timeline(logs: &[TaskLog], wal_sizes: &[u64]) {
     }
     for (second, mut latencies) in by_second.into_iter().enumerate() {
         latencies.sort_unstable();
+        let wal = wal_sizes.map_or(String::new(), |sizes| {
+            format!(
+                ", WAL ≤ {:.0} MiB",
+                sizes.get(second).copied().unwrap_or(0) as f64 / MIB
+            )
+        });
         println!(
-            "  second {second:>3}: {:>6} GET next, p99 {:.2} ms, max {:.2} ms, WAL ≤ {:.0} MiB",
+            "  second {second:>3}: {:>6} GET next, p99 {:.2} ms, max {:.2} ms{wal}",
             latencies.len(),
             percentile(&latencies, 99.0).as_secs_f64() * 1e3,
             latencies.last().copied().unwrap_or_default().as_secs_f64() * 1e3,
-            wal_sizes.get(second).copied().unwrap_or(0) as f64 / MIB
         );
+    }
+}
+
+/// Every label's (query, labeller, choice as posted, swapped).
+const LABELS_SQL: &str = "SELECT query_id, labeller_id, choice, swapped FROM labels";
+
+/// Queries whose counts disagree with their labels.
+const MISCOUNTED_SQL: &str = "SELECT COUNT(*) FROM queries q WHERE n_left + n_right + n_equal + n_incomparable
+       != (SELECT COUNT(*) FROM labels l WHERE l.query_id = q.id)";
+
+/// Queries holding more labels than they need (a slot handed out twice).
+const OVERFULL_SQL: &str = "SELECT COUNT(*) FROM queries q
+     WHERE (SELECT COUNT(*) FROM labels l WHERE l.query_id = q.id) > q.labels_required";
+
+/// What [`verify`] reads from the store.
+struct Stored {
+    labels: Vec<(i64, i64, String, bool)>,
+    miscounted: i64,
+    overfull: i64,
+}
+
+async fn read_stored(store: &Store) -> anyhow::Result<Stored> {
+    match store {
+        Store::Sqlite { url, .. } => {
+            let pool = sqlx::SqlitePool::connect(url).await?;
+            let stored = Stored {
+                labels: sqlx::query_as(LABELS_SQL).fetch_all(&pool).await?,
+                miscounted: sqlx::query_scalar(MISCOUNTED_SQL).fetch_one(&pool).await?,
+                overfull: sqlx::query_scalar(OVERFULL_SQL).fetch_one(&pool).await?,
+            };
+            pool.close().await;
+            Ok(stored)
+        }
+        Store::Postgres { url, .. } => {
+            let pool = PgPool::connect(url).await?;
+            let stored = Stored {
+                labels: sqlx::query_as(LABELS_SQL).fetch_all(&pool).await?,
+                miscounted: sqlx::query_scalar(MISCOUNTED_SQL).fetch_one(&pool).await?,
+                overfull: sqlx::query_scalar(OVERFULL_SQL).fetch_one(&pool).await?,
+            };
+            pool.close().await;
+            Ok(stored)
+        }
     }
 }
 
 /// Every accepted answer is in `labels` exactly once, with its choice (as the labeller was
 /// shown the pair: `--swap-sides` stores a swapped lease's "left" as "right"), and nothing
-/// else is.
-async fn verify(db_url: &str, logs: &[TaskLog]) -> anyhow::Result<()> {
-    let pool = sqlx::SqlitePool::connect(db_url).await?;
-    let rows: Vec<(i64, i64, String, bool)> =
-        sqlx::query_as("SELECT query_id, labeller_id, choice, swapped FROM labels")
-            .fetch_all(&pool)
-            .await?;
-    let mut stored: HashMap<(i64, i64), String> = HashMap::with_capacity(rows.len());
-    for (query_id, labeller_id, choice, swapped) in rows {
+/// else is; every query's counts are its labels', and no query holds more labels than it
+/// needs.
+async fn verify(store: &Store, logs: &[TaskLog]) -> anyhow::Result<()> {
+    let Stored {
+        labels,
+        miscounted,
+        overfull,
+    } = read_stored(store).await?;
+    let mut stored: HashMap<(i64, i64), String> = HashMap::with_capacity(labels.len());
+    for (query_id, labeller_id, choice, swapped) in labels {
         let choice = match Choice::parse(&choice) {
             Some(seen) if swapped => seen.mirrored().as_str().to_owned(),
             _ => choice,
@@ -874,17 +1226,17 @@ async fn verify(db_url: &str, logs: &[TaskLog]) -> anyhow::Result<()> {
         "{} labels stored but {accepted} answers accepted",
         stored.len()
     );
-    let mismatched: i64 = sqlx::query_scalar(
-        "SELECT COUNT(*) FROM queries q WHERE n_left + n_right + n_equal + n_incomparable
-           != (SELECT COUNT(*) FROM labels l WHERE l.query_id = q.id)",
-    )
-    .fetch_one(&pool)
-    .await?;
     ensure!(
-        mismatched == 0,
-        "{mismatched} queries' counts disagree with their labels"
+        miscounted == 0,
+        "{miscounted} queries' counts disagree with their labels"
     );
-    pool.close().await;
-    println!("verified: {accepted} accepted answers, each stored exactly once");
+    ensure!(
+        overfull == 0,
+        "{overfull} queries hold more labels than they need"
+    );
+    println!(
+        "verified: {accepted} accepted answers, each stored exactly once; no query over its \
+         labels"
+    );
     Ok(())
 }

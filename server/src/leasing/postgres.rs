@@ -61,14 +61,39 @@ const WITHIN_QUOTA: &str = "(r.quota IS NULL
            WHERE aq.run_id = r.id AND a.labeller_id = $1) < r.quota)";
 
 /// The live lease `$1` holds on an open query of an active run, the one expiring first.
-const HELD_SQL: &str = "SELECT s.query_id, s.swapped
+pub const HELD_SQL: &str = "SELECT s.query_id, s.swapped
      FROM leases s JOIN queries q ON q.id = s.query_id JOIN runs r ON r.id = q.run_id
      WHERE s.labeller_id = $1 AND s.expires_at > $2 AND q.completed_seq IS NULL
        AND r.status = 'active'
      ORDER BY s.expires_at, s.query_id LIMIT 1";
 
+/// The first free preference query for `$1` at `$2`, in lease order, locked (`skip_locked`:
+/// passing over the queries other transactions hold). The walk in lease order is the index
+/// `queries_lease_order` (`migrations/postgres/20261225000002_lease_indexes.sql`).
+pub fn pick_sql(skip_locked: bool) -> String {
+    let lock = if skip_locked {
+        "FOR UPDATE OF q SKIP LOCKED"
+    } else {
+        "FOR UPDATE OF q"
+    };
+    format!(
+        "SELECT q.id FROM queries q JOIN runs r ON r.id = q.run_id
+             WHERE q.completed_seq IS NULL AND r.status = 'active'
+               AND q.gold IS NULL AND q.repeat_of IS NULL AND q.duplicate_of IS NULL
+               AND NOT EXISTS (SELECT 1 FROM labels l
+                               WHERE l.query_id = q.id AND l.labeller_id = $1)
+               AND q.labels_required >
+                     (SELECT COUNT(*) FROM labels l WHERE l.query_id = q.id)
+                   + (SELECT COUNT(*) FROM leases s
+                      WHERE s.query_id = q.id AND s.expires_at > $2)
+               AND {WITHIN_QUOTA}
+             ORDER BY q.priority DESC, q.id LIMIT 1
+             {lock}"
+    )
+}
+
 /// Preference answers of `$1` since its last check answer.
-const SINCE_CHECK_SQL: &str = "SELECT COUNT(*) FROM labels l JOIN queries q ON q.id = l.query_id
+pub const SINCE_CHECK_SQL: &str = "SELECT COUNT(*) FROM labels l JOIN queries q ON q.id = l.query_id
      WHERE l.labeller_id = $1 AND q.gold IS NULL AND q.repeat_of IS NULL
        AND l.answered_at > COALESCE((
          SELECT MAX(c.answered_at) FROM labels c JOIN queries k ON k.id = c.query_id
@@ -95,6 +120,11 @@ const ROW_SIDES_SQL: &str = "SELECT swapped FROM leases WHERE query_id = $1 AND 
 /// The run and clips of a leased query.
 const CLIPS_SQL: &str = "SELECT q.run_id, c.left_clip, c.right_clip
      FROM queries q JOIN query_clips c ON c.query_id = q.id WHERE q.id = $1";
+
+/// The open duplicates of `$1` (a query an answer just completed), with their sides: found by
+/// `queries_by_duplicate`.
+pub const DUPLICATES_SQL: &str = "SELECT id, swapped FROM queries
+     WHERE duplicate_of = $1 AND completed_seq IS NULL ORDER BY id";
 
 /// A duplicate completes with the counts of the query it duplicates (just completed), left
 /// and right exchanged if its clips are: SQLite's `SETTLE_DUPLICATE_SQL` numbered by
@@ -243,25 +273,7 @@ impl Leasing {
                 }
             }
         }
-        let lock = if skip_locked {
-            "FOR UPDATE OF q SKIP LOCKED"
-        } else {
-            "FOR UPDATE OF q"
-        };
-        let pick: Option<i64> = sqlx::query_scalar(sqlx::AssertSqlSafe(format!(
-            "SELECT q.id FROM queries q JOIN runs r ON r.id = q.run_id
-                 WHERE q.completed_seq IS NULL AND r.status = 'active'
-                   AND q.gold IS NULL AND q.repeat_of IS NULL AND q.duplicate_of IS NULL
-                   AND NOT EXISTS (SELECT 1 FROM labels l
-                                   WHERE l.query_id = q.id AND l.labeller_id = $1)
-                   AND q.labels_required >
-                         (SELECT COUNT(*) FROM labels l WHERE l.query_id = q.id)
-                       + (SELECT COUNT(*) FROM leases s
-                          WHERE s.query_id = q.id AND s.expires_at > $2)
-                   AND {WITHIN_QUOTA}
-                 ORDER BY q.priority DESC, q.id LIMIT 1
-                 {lock}"
-        )))
+        let pick: Option<i64> = sqlx::query_scalar(sqlx::AssertSqlSafe(pick_sql(skip_locked)))
         .bind(labeller)
         .bind(now.0)
         .fetch_optional(&mut *tx)
@@ -402,14 +414,11 @@ impl Leasing {
         .await
         .context("storing a label")?;
         if completes {
-            let duplicates: Vec<(i64, bool)> = sqlx::query_as(
-                "SELECT id, swapped FROM queries
-                 WHERE duplicate_of = $1 AND completed_seq IS NULL ORDER BY id",
-            )
-            .bind(query_id)
-            .fetch_all(&mut *tx)
-            .await
-            .context("reading the answered query's duplicates")?;
+            let duplicates: Vec<(i64, bool)> = sqlx::query_as(DUPLICATES_SQL)
+                .bind(query_id)
+                .fetch_all(&mut *tx)
+                .await
+                .context("reading the answered query's duplicates")?;
             for (duplicate, swapped) in duplicates {
                 sqlx::query(SETTLE_DUPLICATE_SQL)
                     .bind(duplicate)
