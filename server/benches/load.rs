@@ -66,8 +66,8 @@ use clap::{CommandFactory, Parser};
 use reqwest::StatusCode;
 use server::config::Settings;
 use server::db::{Backend, DatabaseSettings, Synchronous, redacted};
-use sqlx::PgPool;
 use server::startup::Application;
+use sqlx::PgPool;
 use tokio::sync::{Barrier, oneshot};
 use wire::{Choice, Clip, NewQueries, NewQuery};
 
@@ -75,7 +75,10 @@ const MIB: f64 = 1024.0 * 1024.0;
 const ADMIN_TOKEN: &str = "adm_load-benchmark-admin-token-0123456789";
 
 #[derive(Debug, Parser)]
-#[command(name = "load", about = "Load benchmark of the labelling server (loopback only)")]
+#[command(
+    name = "load",
+    about = "Load benchmark of the labelling server (loopback only)"
+)]
 struct Args {
     /// Concurrent labeller tasks, each with its own token and connection.
     #[arg(long, default_value_t = 200)]
@@ -255,7 +258,10 @@ impl Store {
             "--database-url: the bench sets the connections' options itself (a search_path \
              to its schema); give the URL without options="
         );
-        let schema = format!("load_{:016x}", getrandom::u64().map_err(anyhow::Error::msg)?);
+        let schema = format!(
+            "load_{:016x}",
+            getrandom::u64().map_err(anyhow::Error::msg)?
+        );
         let admin = PgPool::connect(admin_url)
             .await
             .with_context(|| format!("connecting to {}", redacted(admin_url)))?;
@@ -341,7 +347,9 @@ async fn run(
     let mut bases = Vec::with_capacity(server_runtimes.len());
     let mut servers = Vec::with_capacity(server_runtimes.len());
     for runtime in &server_runtimes {
-        let app = runtime.spawn(Application::build(settings.clone())).await??;
+        let app = runtime
+            .spawn(Application::build(settings.clone()))
+            .await??;
         bases.push(format!("http://127.0.0.1:{}", app.port()?));
         let (stop, stopped) = oneshot::channel::<()>();
         let served = runtime.spawn(app.run_until(async {
@@ -685,12 +693,10 @@ async fn settle(store: &Store) -> anyhow::Result<Duration> {
         Store::Postgres { url, .. } => {
             let started = Instant::now();
             let pool = PgPool::connect(url).await?;
-            sqlx::raw_sql(
-                "VACUUM ANALYZE queries, query_clips, runs, run_counts, labellers",
-            )
-            .execute(&pool)
-            .await
-            .context("vacuuming the set-up's tables")?;
+            sqlx::raw_sql("VACUUM ANALYZE queries, query_clips, runs, run_counts, labellers")
+                .execute(&pool)
+                .await
+                .context("vacuuming the set-up's tables")?;
             pool.close().await;
             Ok(started.elapsed())
         }
@@ -1148,7 +1154,8 @@ fn timeline(logs: &[TaskLog], wal_sizes: Option<&[u64]>) {
 const LABELS_SQL: &str = "SELECT query_id, labeller_id, choice, swapped FROM labels";
 
 /// Queries whose counts disagree with their labels.
-const MISCOUNTED_SQL: &str = "SELECT COUNT(*) FROM queries q WHERE n_left + n_right + n_equal + n_incomparable
+const MISCOUNTED_SQL: &str =
+    "SELECT COUNT(*) FROM queries q WHERE n_left + n_right + n_equal + n_incomparable
        != (SELECT COUNT(*) FROM labels l WHERE l.query_id = q.id)";
 
 /// Queries holding more labels than they need (a slot handed out twice).

@@ -93,7 +93,8 @@ pub fn pick_sql(skip_locked: bool) -> String {
 }
 
 /// Preference answers of `$1` since its last check answer.
-pub const SINCE_CHECK_SQL: &str = "SELECT COUNT(*) FROM labels l JOIN queries q ON q.id = l.query_id
+pub const SINCE_CHECK_SQL: &str =
+    "SELECT COUNT(*) FROM labels l JOIN queries q ON q.id = l.query_id
      WHERE l.labeller_id = $1 AND q.gold IS NULL AND q.repeat_of IS NULL
        AND l.answered_at > COALESCE((
          SELECT MAX(c.answered_at) FROM labels c JOIN queries k ON k.id = c.query_id
@@ -274,11 +275,11 @@ impl Leasing {
             }
         }
         let pick: Option<i64> = sqlx::query_scalar(sqlx::AssertSqlSafe(pick_sql(skip_locked)))
-        .bind(labeller)
-        .bind(now.0)
-        .fetch_optional(&mut *tx)
-        .await
-        .context("picking a query to lease")?;
+            .bind(labeller)
+            .bind(now.0)
+            .fetch_optional(&mut *tx)
+            .await
+            .context("picking a query to lease")?;
         let Some(query_id) = pick else {
             return Ok(Attempt::Nothing);
         };

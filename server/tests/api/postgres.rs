@@ -81,6 +81,16 @@ async fn migrate_applies_every_postgres_migration_to_a_new_schema_then_none() {
 /// migrations/postgres/20261218000001_initial.sql: the completion counter.
 const POSTGRES_ONLY_TABLES: &[&str] = &["completions"];
 
+/// Indexes of PostgreSQL's schema that SQLite's has not: the lookups of the hot path, which
+/// SQLite decides in its lease book and PostgreSQL with statements
+/// (migrations/postgres/20261225000002_lease_indexes.sql).
+const POSTGRES_ONLY_INDEXES: &[(&str, &str)] = &[
+    ("queries", "queries_lease_order"),
+    ("queries", "queries_by_duplicate"),
+    ("labels", "labels_by_labeller"),
+    ("leases", "leases_by_labeller"),
+];
+
 /// The 0/1 columns of SQLite's schema that are BOOLEAN in PostgreSQL's (the server binds
 /// and reads them as `bool`); every other INTEGER is a BIGINT.
 const FLAGS: &[(&str, &str)] = &[
@@ -199,7 +209,7 @@ async fn sqlite_schema(pool: &SqlitePool) -> Schema {
 }
 
 /// The PostgreSQL store's schema (in the connection's schema), less
-/// [`POSTGRES_ONLY_TABLES`] and sqlx's own table.
+/// [`POSTGRES_ONLY_TABLES`], [`POSTGRES_ONLY_INDEXES`] and sqlx's own table.
 async fn postgres_schema(pool: &PgPool) -> Schema {
     let not_ours = |table: &String| {
         table == "_sqlx_migrations" || POSTGRES_ONLY_TABLES.contains(&table.as_str())
@@ -272,9 +282,34 @@ async fn postgres_schema(pool: &PgPool) -> Schema {
             .into_iter()
             .filter(|f| !not_ours(&f.0))
             .collect(),
-        indexes: indexes.into_iter().filter(|i| !not_ours(&i.0)).collect(),
+        indexes: indexes
+            .into_iter()
+            .filter(|i| !not_ours(&i.0))
+            .filter(|(table, name)| {
+                !POSTGRES_ONLY_INDEXES.contains(&(table.as_str(), name.as_str()))
+            })
+            .collect(),
         triggers: triggers.into_iter().filter(|t| !not_ours(&t.0)).collect(),
     }
+}
+
+/// How many of [`POSTGRES_ONLY_INDEXES`] the connection's schema has.
+async fn postgres_only_indexes(pool: &PgPool) -> usize {
+    let indexes: Vec<(String, String)> = sqlx::query_as(
+        "SELECT tablename::text, indexname::text FROM pg_indexes
+         WHERE schemaname = current_schema()",
+    )
+    .fetch_all(pool)
+    .await
+    .expect("PostgreSQL's indexes");
+    POSTGRES_ONLY_INDEXES
+        .iter()
+        .filter(|(table, name)| {
+            indexes
+                .iter()
+                .any(|(t, n)| (t.as_str(), n.as_str()) == (*table, *name))
+        })
+        .count()
 }
 
 /// Each `what` in only one of the two schemas, as a line of `differences`.
@@ -331,6 +366,10 @@ async fn postgres_has_the_schema_sqlite_has() {
     migrate(&schema.settings()).await.expect("migrate");
     let pool = schema.pool().await;
     let actual = postgres_schema(&pool).await;
+    assert_eq!(
+        postgres_only_indexes(&pool).await,
+        POSTGRES_ONLY_INDEXES.len()
+    );
     pool.close().await;
     // Every difference, each named, rather than two long sets.
     let mut differences = Vec::new();
@@ -551,6 +590,133 @@ async fn the_triggers_keep_the_same_counts_on_sqlite_and_postgres() {
         .await
         .expect("the completion counter");
     assert_eq!(last, 4);
+    pool.close().await;
+    schema.drop().await;
+}
+
+/// What the triggers kept in a PostgreSQL store ([`play!`] reads it after playing).
+async fn postgres_kept(pool: &PgPool) -> Kept {
+    Kept {
+        queries: sqlx::query_as(KEPT_QUERIES)
+            .fetch_all(pool)
+            .await
+            .expect("queries"),
+        run_counts: sqlx::query_as(KEPT_RUN_COUNTS)
+            .fetch_all(pool)
+            .await
+            .expect("run counts"),
+        leases: sqlx::query_as(KEPT_LEASES)
+            .fetch_all(pool)
+            .await
+            .expect("leases"),
+    }
+}
+
+/// The lease indexes (PostgreSQL only, `20261225000002_lease_indexes.sql`) on a store that
+/// was migrated before them and holds rows: `migrate` applies that migration alone, the rows
+/// and the triggers' counts stay as they were, and the indexes are there. (A new store gets
+/// them with the rest: `postgres_has_the_schema_sqlite_has`.)
+#[tokio::test]
+async fn the_lease_indexes_apply_to_a_postgres_store_migrated_before_them() {
+    let Some(schema) = PgSchema::new().await else {
+        return;
+    };
+    let old = tempfile::tempdir().expect("temp dir");
+    let initial = "20261218000001_initial.sql";
+    std::fs::copy(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../migrations/postgres")
+            .join(initial),
+        old.path().join(initial),
+    )
+    .expect("copy the first migration");
+    let pool = schema.pool().await;
+    sqlx::migrate::Migrator::new(old.path())
+        .await
+        .expect("the first migration")
+        .run(&pool)
+        .await
+        .expect("migrate to the first");
+    assert_eq!(postgres_only_indexes(&pool).await, 0);
+    assert_eq!(play!(&pool, &POSTGRES), expected_kept());
+
+    let migrated = migrate(&schema.settings()).await.expect("migrate");
+    let applied: Vec<(i64, &str)> = migrated
+        .applied
+        .iter()
+        .map(|m| (m.version, m.description.as_str()))
+        .collect();
+    assert_eq!(applied, [(20261225000002, "lease indexes")]);
+    assert_eq!(postgres_kept(&pool).await, expected_kept());
+    assert_eq!(
+        postgres_only_indexes(&pool).await,
+        POSTGRES_ONLY_INDEXES.len()
+    );
+    pool.close().await;
+    schema.drop().await;
+}
+
+/// The `EXPLAIN` of one of the hot path's statements, bound to labeller 1 (and time 0, if
+/// it takes a time).
+async fn hot_plan(pool: &PgPool, sql: &str) -> String {
+    let mut explain = sqlx::query_scalar(sqlx::AssertSqlSafe(format!("EXPLAIN {sql}"))).bind(1_i64);
+    if sql.contains("$2") {
+        explain = explain.bind(0_i64);
+    }
+    let plan: Vec<String> = explain
+        .fetch_all(pool)
+        .await
+        .unwrap_or_else(|err| panic!("EXPLAIN {sql}: {err}"));
+    plan.join("\n")
+}
+
+/// The hot path's lookups read the lease indexes: the pick walks `queries_lease_order` from
+/// its start and stops at the first free query (without it every `GET next` read and sorted
+/// every open query: 1 answer/s at 80,000 queries, docs/SERVER.md "Load benchmark"), an
+/// answer that completes its query finds the open duplicates by `queries_by_duplicate` (not
+/// by reading every query), and a labeller's held lease and its answers since its last check
+/// are found by labeller. On a store of 20,000 open queries, 20,000 labels of 200 labellers
+/// and 4,000 leases (a table of a few pages is read whole whatever its indexes), analysed.
+#[tokio::test]
+async fn the_hot_lookups_read_the_lease_indexes_on_postgres() {
+    let Some(schema) = PgSchema::new().await else {
+        return;
+    };
+    migrate(&schema.settings()).await.expect("migrate");
+    let pool = schema.pool().await;
+    sqlx::raw_sql(
+        "INSERT INTO runs (name, env, created_at) VALUES ('one', 'Pendulum-v1', 1);
+         INSERT INTO labellers (name, token_hash, created_at)
+           SELECT 'bot ' || i, int4send(i), 1 FROM generate_series(1, 200) i;
+         INSERT INTO queries (run_id, client_id, labels_required, created_at)
+           SELECT 1, 'q' || i, 3, 10 FROM generate_series(1, 20000) i;
+         INSERT INTO queries (run_id, client_id, labels_required, created_at, duplicate_of)
+           SELECT 1, 'd' || i, 3, 10, i FROM generate_series(1, 20) i;
+         INSERT INTO labels (query_id, labeller_id, choice, leased_at, answered_at)
+           SELECT q, l, 'left', 20, 30 + q
+           FROM generate_series(1, 100) q, generate_series(1, 200) l;
+         INSERT INTO leases (query_id, labeller_id, leased_at, expires_at)
+           SELECT 100 + q, l, 20, 100 FROM generate_series(1, 20) q, generate_series(1, 200) l;
+         ANALYZE;",
+    )
+    .execute(&pool)
+    .await
+    .expect("a store of 20,000 open queries");
+    use server::leasing::postgres::{DUPLICATES_SQL, HELD_SQL, SINCE_CHECK_SQL, pick_sql};
+    let pick = hot_plan(&pool, &pick_sql(true)).await;
+    assert!(
+        pick.contains("Index Scan using queries_lease_order on queries q"),
+        "{pick}"
+    );
+    assert!(!pick.contains("Seq Scan on queries"), "{pick}");
+    for (sql, index) in [
+        (DUPLICATES_SQL, "queries_by_duplicate"),
+        (HELD_SQL, "leases_by_labeller"),
+        (SINCE_CHECK_SQL, "labels_by_labeller"),
+    ] {
+        let plan = hot_plan(&pool, sql).await;
+        assert!(plan.contains(index), "{sql}\n{plan}");
+    }
     pool.close().await;
     schema.drop().await;
 }
