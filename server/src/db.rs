@@ -2,8 +2,9 @@
 //! PostgreSQL's pool (docs/SERVER.md "PostgreSQL"). Either is a [`Db`], whose [`Pool`]s the
 //! store's functions ([`crate::store`]) take and dispatch on.
 //!
-//! PostgreSQL: one pool of `--readers` + 4 connections serves reads and writes alike (it has
-//! no one-writer rule to queue for); the hot path runs on it too ([`crate::leasing::postgres`]).
+//! PostgreSQL: one pool of [`DatabaseSettings::readers`] + 4 connections (8; no flag sets it)
+//! serves reads and writes alike (it has no one-writer rule to queue for); the hot path runs
+//! on it too ([`crate::leasing::postgres`]).
 //! The rest of this doc is SQLite's.
 //!
 //! SQLite allows one writer at a time, so writes go through a pool of exactly one connection:
