@@ -633,8 +633,10 @@ impl PostgresCpu {
             .fetch_one(&pool)
             .await
             .ok()?;
+        // Read while the backend lives: it exits as its connection closes.
+        let stat = proc_stat(&format!("/proc/{backend}/stat"));
         pool.close().await;
-        let (comm, fields) = proc_stat(&format!("/proc/{backend}/stat"))?;
+        let (comm, fields) = stat?;
         // `postgres`, or `postmaster` on some builds; another host's pid names anything.
         if !comm.starts_with("postgres") && !comm.starts_with("postmaster") {
             return None;
