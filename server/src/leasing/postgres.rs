@@ -13,7 +13,7 @@
 //!
 //! How a slot is taken without two replicas taking the same one: every change to a query's
 //! slots (a lease, an answer) holds the lock on its `queries` row. A lease picks its query
-//! with `SELECT … ORDER BY priority DESC, id LIMIT 1 FOR UPDATE OF q SKIP LOCKED` (a query
+//! with `SELECT … ORDER BY priority DESC, id LIMIT 1 FOR NO KEY UPDATE OF q SKIP LOCKED` (a query
 //! another transaction is leasing or answering is skipped, not waited for; only if that finds
 //! nothing does a second try wait for the locks, so that a labeller hears 204 only when no
 //! slot is free for it, not when every free one was locked for a moment), then writes the
@@ -24,8 +24,11 @@
 //! transaction leased it and committed (the lock free again, the `queries` row unchanged, so
 //! no re-check) would count that query's leases as they were before and lease it once too
 //! often. The second statement starts after the lock is held, so it sees every lease of the
-//! query committed before. An answer takes the same row lock (`FOR UPDATE` of its query,
-//! `FOR SHARE` of its run, so a run's status change waits for the answers in flight and
+//! query committed before. An answer takes the same row lock (`FOR NO KEY UPDATE` of its
+//! query — the lock an `UPDATE` of non-key columns takes, which leaves the `KEY SHARE` of a
+//! foreign-key check free: with `FOR UPDATE`, posting a duplicate of the query being answered
+//! waited on the answer while holding the run's counts row the answer's trigger needed, a
+//! deadlock the e2e replicas test once hit — and `FOR SHARE` of its run, so a run's status change waits for the answers in flight and
 //! every answer is either committed before a run finished or refused after). Completion
 //! numbers come from `next_completion()` in the trigger `label_counted`
 //! (`migrations/postgres/20261218000001_initial.sql`), in commit order.
@@ -72,9 +75,9 @@ pub const HELD_SQL: &str = "SELECT s.query_id, s.swapped
 /// `queries_lease_order` (`migrations/postgres/20261225000002_lease_indexes.sql`).
 pub fn pick_sql(skip_locked: bool) -> String {
     let lock = if skip_locked {
-        "FOR UPDATE OF q SKIP LOCKED"
+        "FOR NO KEY UPDATE OF q SKIP LOCKED"
     } else {
-        "FOR UPDATE OF q"
+        "FOR NO KEY UPDATE OF q"
     };
     format!(
         "SELECT q.id FROM queries q JOIN runs r ON r.id = q.run_id
@@ -341,7 +344,7 @@ impl Leasing {
         // held the lock and committed while this one waited for it.
         let exists: Option<i64> = sqlx::query_scalar(
             "SELECT q.id FROM queries q JOIN runs r ON r.id = q.run_id
-                 WHERE q.id = $1 FOR UPDATE OF q FOR SHARE OF r",
+                 WHERE q.id = $1 FOR NO KEY UPDATE OF q FOR SHARE OF r",
         )
         .bind(query_id)
         .fetch_optional(&mut *tx)
