@@ -334,7 +334,12 @@ impl Worker {
             };
             self.client.post_queries(self.cfg.run.run_id, &body)?;
             let mut s = self.shared.lock();
-            for q in s.outbox.drain(..batch.len()).collect::<Vec<_>>() {
+            // The batch was the outbox's head, unless `RunCloser::finish` emptied the outbox
+            // while it was on its way: only what is still there leaves it. The server has
+            // stored the whole batch either way, so all of it is posted (its answers are read).
+            let n = batch.len().min(s.outbox.len());
+            s.outbox.drain(..n);
+            for q in batch {
                 s.posted.insert(client_id(q.id), q);
             }
         }
