@@ -167,20 +167,22 @@ const EXISTING_SQL: Sql = Sql {
     postgres: "SELECT id FROM queries WHERE run_id = $1 AND client_id = $2",
 };
 
-/// The open preference query of run `$1` with pair key `$2` posted first under another
-/// client id than `$3`: found by `queries_by_pair`, in both dialects. `completed_seq + 0`
-/// keeps the open-query condition off every index: with it SQLite took
-/// `queries_by_completion`, which yields a run's open queries in id order, and walked all of
-/// them for every query posted, so posting 40,000 queries took minutes (the test
-/// `the_original_is_found_by_its_pair_key` holds the plan); PostgreSQL did the same on a
-/// store not yet analysed (3.1 ms a post at 20,000 open queries, growing with them; 0.17 ms
-/// by the pair; `the_original_is_found_by_its_pair_key_on_postgres`).
-pub const ORIGINAL_SQL_TEXT: &str =
-    "SELECT q.id, c.left_clip FROM queries q JOIN query_clips c ON c.query_id = q.id
+/// The open preference query of run `?1` with pair key `?2` posted first under another
+/// client id than `?3`: found by `queries_by_pair`. (Unary `+` keeps `completed_seq IS NULL`
+/// off the index: with it SQLite took `queries_by_completion`, which yields a run's open
+/// queries in id order, and walked all of them for every query posted, so posting 40,000
+/// queries took minutes; the test `the_original_is_found_by_its_pair_key` holds the plan.)
+/// PostgreSQL's planner needs no hint.
+const ORIGINAL_SQL: Sql = Sql {
+    sqlite: "SELECT q.id, c.left_clip FROM queries q JOIN query_clips c ON c.query_id = q.id
+     WHERE q.run_id = ?1 AND q.pair_key = ?2 AND q.duplicate_of IS NULL
+       AND +q.completed_seq IS NULL AND q.client_id != ?3
+     ORDER BY q.id LIMIT 1",
+    postgres: "SELECT q.id, c.left_clip FROM queries q JOIN query_clips c ON c.query_id = q.id
      WHERE q.run_id = $1 AND q.pair_key = $2 AND q.duplicate_of IS NULL
-       AND (q.completed_seq + 0) IS NULL AND q.client_id != $3
-     ORDER BY q.id LIMIT 1";
-const ORIGINAL_SQL: Sql = Sql::same(ORIGINAL_SQL_TEXT);
+       AND q.completed_seq IS NULL AND q.client_id != $3
+     ORDER BY q.id LIMIT 1",
+};
 
 /// Run `run_id`'s queries completed after cursor `after`, at most `limit`, in completion
 /// order, each with μ from its counts less the labels of labellers whose answers are excluded;

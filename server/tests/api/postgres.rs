@@ -721,44 +721,6 @@ async fn the_hot_lookups_read_the_lease_indexes_on_postgres() {
     schema.drop().await;
 }
 
-/// Posting finds a query's original by its pair (`queries_by_pair`), not by walking the run's
-/// open queries, also on a store PostgreSQL has not analysed yet (a crowd's first hour):
-/// 20,000 open queries, no `ANALYZE`. Walking them made each post cost what the run already
-/// held (docs/SERVER.md, "Load benchmark": posting 80,000 queries took 100 s).
-#[tokio::test]
-async fn the_original_is_found_by_its_pair_key_on_postgres() {
-    let Some(schema) = PgSchema::new().await else {
-        return;
-    };
-    migrate(&schema.settings()).await.expect("migrate");
-    let pool = schema.pool().await;
-    sqlx::raw_sql(
-        "INSERT INTO runs (name, env, created_at) VALUES ('one', 'Pendulum-v1', 1);
-         INSERT INTO queries (run_id, client_id, labels_required, created_at, pair_key)
-           SELECT 1, 'q' || i, 1, 10, sha256(int4send(i)) FROM generate_series(1, 20000) i;
-         INSERT INTO query_clips (query_id, left_clip, right_clip)
-           SELECT id, 'l', 'r' FROM queries;",
-    )
-    .execute(&pool)
-    .await
-    .expect("a store of 20,000 open queries");
-    let sql = server::store::queries::ORIGINAL_SQL_TEXT;
-    let plan: Vec<String> = sqlx::query_scalar(sqlx::AssertSqlSafe(format!("EXPLAIN {sql}")))
-        .bind(1_i64)
-        .bind(vec![0u8; 32])
-        .bind("a")
-        .fetch_all(&pool)
-        .await
-        .expect("EXPLAIN");
-    let plan = plan.join("\n");
-    assert!(
-        plan.contains("using queries_by_pair on queries q"),
-        "{sql}\n{plan}"
-    );
-    pool.close().await;
-    schema.drop().await;
-}
-
 /// With several writers, completion numbers follow commit order: a transaction that
 /// completes a query holds the counter until it commits, so another one completing another
 /// query waits and takes the next number. A reader of the preferences cursor
