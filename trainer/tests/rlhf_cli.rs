@@ -256,6 +256,32 @@ fn the_alive_bonus_defaults_to_two_where_episodes_end_in_failure() {
     );
 }
 
+/// `--ent-coef` unless given: 0.05 over the action dimensions (Pendulum-v1's 0.05 and
+/// HalfCheetah-v5's six dimensions 0.05 / 6), as given when it is.
+#[cfg(feature = "mujoco")]
+#[test]
+fn the_entropy_bonus_defaults_to_a_twentieth_per_action_dimension() {
+    let ent = |name: &str, env: &str, flags: &[&str]| {
+        let flags: Vec<&str> = ["--reward", "learned", "--num-envs", "1", "--env", env]
+            .iter()
+            .chain(flags)
+            .copied()
+            .collect();
+        config_of(name, &flags)["ppo"]["ent_coef"].as_f64().unwrap()
+    };
+    assert_eq!(ent("ent-pendulum", "Pendulum-v1", &[]), 0.05);
+    assert_eq!(ent("ent-cheetah", "HalfCheetah-v5", &[]), 0.05 / 6.0);
+    assert_eq!(ent("ent-ant", "Ant-v5", &[]), 0.05 / 8.0);
+    assert_eq!(
+        ent(
+            "ent-cheetah-given",
+            "HalfCheetah-v5",
+            &["--ent-coef", "0.05"]
+        ),
+        0.05
+    );
+}
+
 /// A random policy whose episodes all end before `--segment-len` steps completes no segment:
 /// the run stops before PPO with a message naming the flag (it waited forever before).
 #[cfg(feature = "mujoco")]

@@ -142,7 +142,11 @@ fn half() -> f64 {
 /// PPO settings that a learned-reward run uses unless its command line sets them: PPO's own
 /// defaults are for the true reward (docs/RLHF.md, "Defaults").
 pub mod learned_defaults {
-    /// Entropy bonus: a policy chasing a changing reward needs to keep exploring (seed §4.1).
+    /// Entropy bonus per action dimension: a policy chasing a changing reward needs to keep
+    /// exploring (seed §4.1). `--ent-coef` defaults to this over the env's action dimensions,
+    /// so the bonus is 0.05 times the policy's entropy per dimension whatever their number:
+    /// 0.05 on all six dimensions of HalfCheetah-v5 held σ at the cap from the first update
+    /// and the policy never learned (−220 where 0.05 / 6 reached 1,793; docs/MUJOCO.md).
     pub const ENT_COEF: f64 = 0.05;
     /// Initial log σ of the policy (σ ≈ 2.7, PPO's default 1): a policy that starts out
     /// exploring widely did not settle into pushing one way forever from some starts, which a
@@ -174,8 +178,11 @@ impl TrainArgs {
         if self.reward != RewardSource::Learned {
             return;
         }
+        // An unknown env is reported where the run builds it.
+        let spec = crate::env::spec(&self.env).ok();
         if !explicit("ent_coef") {
-            self.ppo.ent_coef = learned_defaults::ENT_COEF;
+            let dims = spec.as_ref().map_or(1, |s| s.act_dim.max(1));
+            self.ppo.ent_coef = learned_defaults::ENT_COEF / dims as f64;
         }
         // --seed-defaults reproduces the recorded runs, which started from PPO's σ.
         if !explicit("init_log_std") && !self.rlhf.seed_defaults {
@@ -187,13 +194,11 @@ impl TrainArgs {
         if !explicit("max_std_ratio") && !self.rlhf.seed_defaults {
             self.ppo.max_std_ratio = learned_defaults::MAX_STD_RATIO;
         }
-        if !explicit("alive_bonus") && !self.rlhf.seed_defaults {
-            // An unknown env is reported where the run builds it.
-            let ends_in_failure =
-                crate::env::make(&self.env).is_ok_and(|env| env.spec().ends_in_failure);
-            if ends_in_failure {
-                self.rlhf.alive_bonus = learned_defaults::ALIVE_BONUS;
-            }
+        if !explicit("alive_bonus")
+            && !self.rlhf.seed_defaults
+            && spec.as_ref().is_some_and(|s| s.ends_in_failure)
+        {
+            self.rlhf.alive_bonus = learned_defaults::ALIVE_BONUS;
         }
         if self.rlhf.seed_defaults {
             let seed = crate::rlhf::RlhfConfig::seed();
