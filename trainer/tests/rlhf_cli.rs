@@ -316,6 +316,34 @@ fn a_segment_longer_than_every_random_episode_is_an_error() {
     );
 }
 
+/// On InvertedPendulum-v5 a random policy's episodes rarely last 25 steps: fewer segments
+/// than the default initial queries want. The run asks about those it has and trains on (it
+/// stopped before PPO with "no complete segment" before).
+#[cfg(feature = "mujoco")]
+#[test]
+fn too_few_random_segments_still_start_ppo() {
+    let dir = std::env::temp_dir().join(format!("rlhf-cli-few-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = Command::new(env!("CARGO_BIN_EXE_trainer"))
+        .args([
+            "train",
+            "--reward",
+            "learned",
+            "--env",
+            "InvertedPendulum-v5",
+        ])
+        .args(["--total-steps", "4096", "--seed", "1"])
+        .args(["--out", dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    let summary = std::fs::read_to_string(dir.join("summary.json"));
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("segments wanted"), "{err}");
+    assert!(summary.is_ok(), "no summary.json: {err}");
+}
+
 /// `--never-terminate` reaches the policy's envs: on Hopper-v5, where this policy falls within
 /// a few dozen steps, every training episode lasts the 1000-step time limit.
 #[cfg(feature = "mujoco")]

@@ -117,7 +117,8 @@ pub fn add_r_hat(
 }
 
 /// The random policy's segments before PPO starts are given up on when no env copy has
-/// completed one in this many segment lengths of steps.
+/// completed one in this many segment lengths of steps: the initial queries are asked about
+/// the segments there are, or the run stops if there are fewer than two.
 const STALLED_SEGMENTS: usize = 200;
 
 /// Where the loop says what it is waiting for.
@@ -302,6 +303,17 @@ impl Rlhf {
                 (grew_at, pool_len) = (self.copy_steps, self.pool.len());
             }
             let stalled = self.copy_steps - grew_at;
+            if stalled > STALLED_SEGMENTS * self.cfg.segment_len && self.pool.len() >= 2 {
+                // Rare long episodes gave some segments: ask about those (pairs share segments).
+                tracing::warn!(
+                    "the random policy on {} completed {} of the {wanted} segments wanted (no \
+                     new one in {} steps); asking the {n} initial queries about those",
+                    spec.id,
+                    self.pool.len(),
+                    stalled * self.envs.num_envs()
+                );
+                break;
+            }
             if stalled > STALLED_SEGMENTS * self.cfg.segment_len {
                 anyhow::bail!(
                     "no complete segment in {} steps of the random policy on {}: its episodes \
